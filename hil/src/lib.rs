@@ -1,0 +1,15 @@
+//! boatland-hil: the world the controller flies in, and the tools around it.
+//!
+//! # Layout
+//! - [`world`]: multirotor, boat, waves, wind, deck contact, range sensor, geometric camera
+//!   (seeded, simulated time; no I/O).
+//! - [`episode`]: one landing = world + the controller core, in simulated time.
+//! - [`scenario`]: named scenario suites loaded from `config/suites/*.toml`.
+//! - [`eval`]: runs suites in parallel and reports the paper's figures.
+//!
+//! This crate depends on `boatland`, never the reverse.
+
+pub mod episode;
+pub mod eval;
+pub mod scenario;
+pub mod world;

@@ -1,0 +1,25 @@
+//! boatland: a MAVLink offboard autopilot that lands a multirotor on a moving boat, with the
+//! controller of Wu et al., "Neural Network-PSO-based Velocity Control Algorithm for Landing UAVs
+//! on a Boat".
+//!
+//! # Layout
+//! - [`types`]: the core's inputs and outputs, and the frames they are expressed in.
+//! - [`geometry`]: rotations between those frames.
+//! - [`config`]: the controller's typed, validated configuration.
+//! - [`control`]: PID, ramp, tanh descent, gain schedules (pure).
+//! - [`estimate`]: camera → level frame, target and boat-velocity estimation (pure).
+//! - [`mission`]: the Explore / Align / Land phases and their rules (pure).
+//! - [`core`]: the controller core that ties the three together: `tick(inputs) -> output`.
+//! - [`vision`]: camera model, marker board, board pose from tag corners (pure so far).
+//!
+//! Everything in this crate so far is pure: no I/O, no clock, no threads. Time arrives with the
+//! inputs. The simulator in `hil/` and the tests drive the same code the daemon will.
+
+pub mod config;
+pub mod control;
+pub mod core;
+pub mod estimate;
+pub mod geometry;
+pub mod mission;
+pub mod types;
+pub mod vision;
