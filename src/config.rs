@@ -1,7 +1,668 @@
-//! (being written) The controller's configuration.
+//! The controller core's configuration: typed, with units in the field names, validated at load.
+//!
+//! Every struct is `#[serde(default, deny_unknown_fields)]`: a partial TOML file fills the rest
+//! with the defaults below, and a misspelt key is an error instead of a silently ignored line.
+//! [`ControllerConfig::validate`] checks each field's range; its errors name the file, the dotted
+//! key and what is wrong. The vision sections (`camera`, `mount`, `board`) reuse the types of
+//! [`crate::vision`]; they default as a whole when absent, but a section that is present must be
+//! complete (those types have no per-field defaults).
+//!
+//! This module reads a file only in [`ControllerConfig::load`]; everything else is pure.
+
+use std::path::Path;
+
 use serde::{Deserialize, Serialize};
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
-pub struct ControllerConfig {}
+
+use crate::control::schedule::Gains;
+use crate::vision::board::BoardLayout;
+use crate::vision::camera::{CameraModel, CameraMount};
+
+/// Everything the controller core needs, in one file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct ControllerConfig {
+    /// Tick rate and the horizontal PID's limits.
+    pub control: ControlConfig,
+    /// The tanh descent profile (paper eq. 7).
+    pub descent: DescentConfig,
+    /// The Align-stage velocity ramp (paper eq. 8).
+    pub ramp: RampConfig,
+    /// The constant gain schedule's gains (paper's best PSO result); a trained neural-network
+    /// schedule replaces them when one is loaded.
+    pub gains: Gains,
+    /// Target and boat-velocity estimation.
+    pub estimate: EstimateConfig,
+    /// Explore / Align / Land rules and thresholds.
+    pub mission: MissionConfig,
+    /// Hard limits every setpoint is clamped to.
+    pub limits: LimitsConfig,
+    /// The downward range sensor.
+    pub range: RangeConfig,
+    /// Camera intrinsics and distortion.
+    pub camera: CameraModel,
+    /// Camera mount on the airframe.
+    pub mount: CameraMount,
+    /// The marker board on the deck.
+    pub board: BoardLayout,
+}
+
+/// Tick rate and the horizontal PID's limits.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ControlConfig {
+    /// Control loop rate, Hz. Range 5..=200, default 20 (the paper's T = 0.05 s). The daemon
+    /// and the simulator tick at this rate; the core uses `1/rate_hz` as T on the first tick
+    /// after a reset, when no measured dt exists yet. Raising it tightens the loop but makes the
+    /// derivative term noisier (it divides by T).
+    pub rate_hz: f64,
+    /// Smallest dt the PID and ramp accept, s. Range 0.001..=period, default 0.01. A measured
+    /// tick dt below it is raised to it, so a burst of back-to-back ticks cannot blow up the
+    /// derivative term. Lowering it lets jittery loops differentiate over shorter intervals.
+    pub dt_min_s: f64,
+    /// Largest dt the PID and ramp accept, s. Range period..=1, default 0.2. A longer gap (a
+    /// stalled loop) is treated as this long, so one late tick cannot integrate or ramp a huge
+    /// step. Raising it makes the controller trust long gaps more.
+    pub dt_max_s: f64,
+    /// Anti-windup limit of the PID's accumulated error `I_e` per axis, m·s. Range 0..=1000,
+    /// default 30 (with Ki = 0.121 the integral term contributes at most 3.6 m/s). Our addition
+    /// beyond the paper. Raising it lets the integrator alone carry a faster boat when the
+    /// feed-forward is off, at the cost of longer overshoot after a target jump.
+    pub integrator_limit_m_s: f64,
+    /// Limit of the PID's horizontal output (norm of x and y, direction kept), m/s. Range
+    /// 0.1..=50, default 12. Our addition beyond the paper. The boat-velocity feed-forward is
+    /// added after it and the sum is clamped again to `limits.max_horizontal_speed_mps`; lowering
+    /// it makes the correction on top of the feed-forward gentler.
+    pub output_limit_mps: f64,
+    /// While the Align ramp holds the command back (by more than its deadband, in the direction
+    /// of the error), the PID's integrator on that axis is not advanced. Default true. Our
+    /// addition beyond the paper: with the boat-velocity feed-forward, an integrator charged
+    /// during the ramp only overshoots and then takes many seconds to unwind (Ki is small).
+    /// `false` is the paper's behaviour, where the integrator "proactively contributes" during
+    /// the ramp (it has to learn the boat's speed when there is no feed-forward).
+    pub ramp_holds_integrator: bool,
+}
+
+impl Default for ControlConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 20.0,
+            dt_min_s: 0.01,
+            dt_max_s: 0.2,
+            integrator_limit_m_s: 30.0,
+            output_limit_mps: 12.0,
+            ramp_holds_integrator: true,
+        }
+    }
+}
+
+impl ControlConfig {
+    /// The nominal control period T = 1/rate_hz, s.
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+}
+
+/// The tanh descent profile `v_z = v_max/2 (tanh(alpha h - 3) + 1) + v_min` (paper eq. 7).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DescentConfig {
+    /// `v_max`, the span of the descent speed, m/s (down). Range 0.05..=5, default 1.5 (PX4's
+    /// MPC_Z_VEL_MAX_DN). High up the drone descends at `v_max + v_min` (then clamped to
+    /// `limits.max_down_speed_mps`). Raising it shortens the descent and raises the touchdown speed
+    /// unless `alpha` is lowered too.
+    pub v_max_mps: f64,
+    /// `v_min`, the descent speed at the deck, m/s (down). Range 0..=1, default 0.1. Keeps the
+    /// drone sinking onto the deck instead of hovering a few cm above it; raising it hits the deck
+    /// harder.
+    pub v_min_mps: f64,
+    /// `alpha`, the tanh's slope, 1/m. Range 0.01..=20, default 2.0 (the braking knee is at
+    /// h = 3/alpha = 1.5 m). Raising it moves the knee lower: faster descent, later braking.
+    /// Trained by PSO together with the descent gains.
+    pub alpha: f64,
+}
+
+impl Default for DescentConfig {
+    fn default() -> Self {
+        Self { v_max_mps: 1.5, v_min_mps: 0.1, alpha: 2.0 }
+    }
+}
+
+/// The Align-stage ramp (paper eq. 8).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RampConfig {
+    /// Ramp acceleration, m/s². Range 0.01..=20, default 2.0; the paper's lambda is
+    /// `accel_mps2 * dt` per tick (0.1 m/s at 20 Hz). Raising it makes Align reach the PID's
+    /// velocity sooner (less lag, more tilt and more risk of losing the tag at the image edge).
+    pub accel_mps2: f64,
+    /// The deadband delta, m/s. Range 0..=2, default 0.05. Inside it the ramp output snaps to
+    /// the PID output; raising it snaps earlier (bigger final step).
+    pub deadband_mps: f64,
+}
+
+impl Default for RampConfig {
+    fn default() -> Self {
+        Self { accel_mps2: 2.0, deadband_mps: 0.05 }
+    }
+}
+
+/// Target and boat-velocity estimation.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EstimateConfig {
+    /// n, the number of per-frame velocity samples averaged (paper eq. 10). Range 1..=200,
+    /// default 15 (0.5 s at 30 fps). Raising it smooths the boat velocity and slows its response
+    /// to a real change of speed.
+    pub velocity_window_n: usize,
+    /// Samples the window needs before the boat velocity counts as valid (and is fed forward).
+    /// Range 1..=velocity_window_n, default 5. Raising it delays the first feed-forward but makes
+    /// it less noisy.
+    pub min_velocity_samples: usize,
+    /// Smallest frame interval Ts used for a velocity sample, s. Range 0.001..max_sample_dt_s,
+    /// default 0.01. A frame closer to the previous reference than this is used for position only
+    /// (the difference is kept for the next frame), because dividing noise by a tiny Ts makes a
+    /// huge velocity.
+    pub min_sample_dt_s: f64,
+    /// Largest frame interval Ts used for a velocity sample, s. Range min_sample_dt_s..=5,
+    /// default 0.5. A longer gap (dropped frames, tag out of view) gives no sample and restarts
+    /// the differencing from the new frame. Raising it accepts differences across longer gaps,
+    /// which a manoeuvring boat makes wrong.
+    pub max_sample_dt_s: f64,
+    /// Outlier gate, m/s. Range 0.1..=100, default 4.0. Once the window holds at least n/2
+    /// samples, a sample further than this from the window's mean is rejected. Lowering it rejects
+    /// more noise and more real accelerations (those end in a window reset, see below).
+    pub outlier_gate_mps: f64,
+    /// Consecutive rejected samples after which the window is reset (the boat really changed
+    /// speed), and the last rejected sample seeds the new window. Range 1..=100, default 5.
+    /// Raising it tolerates longer bursts of bad frames and adapts later to a real change.
+    pub max_consecutive_rejections: u32,
+    /// No accepted observation for this long resets the whole target estimate, s. Range
+    /// 0.1..=60, default 5.0. Must be at least `mission.predict_max_s` (the prediction needs the
+    /// estimate). Raising it keeps flying on old predictions longer.
+    pub reset_timeout_s: f64,
+    /// Length of the attitude and drone-velocity histories, samples. Range 10..=10000, default
+    /// 200 (4 s at 50 Hz). Must cover the camera latency and `max_sample_dt_s`; longer costs only
+    /// memory.
+    pub telemetry_history_len: usize,
+    /// How far a time may lie outside the telemetry history and still use its nearest sample, s.
+    /// Range 0..=1, default 0.1. A camera frame captured further than this from any attitude
+    /// sample cannot be rotated into the level frame and is dropped.
+    pub max_telemetry_gap_s: f64,
+    /// Attitude or velocity older than this counts as stale, s. Range 0.01..=5, default 0.5.
+    /// Stale drone velocity disables touchdown detection by speed.
+    pub telemetry_timeout_s: f64,
+    /// How far in the future (beyond the tick's `now_s`) a sample's time may lie, s. Range
+    /// 0..=1, default 0.02 (clock jitter between threads). Samples from further in the future are
+    /// dropped, so one bad timestamp cannot block the histories.
+    pub future_tolerance_s: f64,
+}
+
+impl Default for EstimateConfig {
+    fn default() -> Self {
+        Self {
+            velocity_window_n: 15,
+            min_velocity_samples: 5,
+            min_sample_dt_s: 0.01,
+            max_sample_dt_s: 0.5,
+            outlier_gate_mps: 4.0,
+            max_consecutive_rejections: 5,
+            reset_timeout_s: 5.0,
+            telemetry_history_len: 200,
+            max_telemetry_gap_s: 0.1,
+            telemetry_timeout_s: 0.5,
+            future_tolerance_s: 0.02,
+        }
+    }
+}
+
+/// Explore / Align / Land rules (see [`crate::mission`] for the rules themselves).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MissionConfig {
+    /// Explore: climb speed while searching, m/s (up). Range 0..=3, default 0.5. A higher view
+    /// widens the camera's footprint on the water; raising it regains the view sooner.
+    pub search_climb_mps: f64,
+    /// Explore: climb until this height above the deck (or water), m. Range 0.5..=50, default 6.
+    /// Higher sees more but the small tag is unreadable and the large one near its limit.
+    pub search_height_m: f64,
+    /// Explore: fly towards the predicted target while the last observation is younger than this
+    /// and the boat velocity is valid, s. Range 0..=reset_timeout, default 3. Raising it chases a
+    /// lost boat longer on dead reckoning.
+    pub predict_max_s: f64,
+    /// Explore longer than this aborts the mission (target not found), s. Range 1..=3600,
+    /// default 60.
+    pub explore_timeout_s: f64,
+    /// Align: target age at which the target counts as lost (→ Explore), s. Also the estimator's
+    /// "target valid" limit. Range 0.05..=10, default 0.5 (15 frames at 30 fps). Raising it rides
+    /// out longer occlusions on the prediction.
+    pub lost_timeout_s: f64,
+    /// Smallest alignment radius, m. Range 0.01..=5, default 0.08. Align → Land needs the
+    /// horizontal error below `max(align_radius_min_m, align_radius_per_m * h)`.
+    pub align_radius_min_m: f64,
+    /// Alignment radius per metre of height, m/m. Range 0..=1, default 0.05 (30 cm at 6 m): high
+    /// up the pose is noisier and the error will shrink during the descent anyway.
+    pub align_radius_per_m: f64,
+    /// Align → Land needs the error inside the radius continuously for this long, s. Range
+    /// 0..=10, default 0.5. Raising it lands later but only from a settled track.
+    pub align_dwell_s: f64,
+    /// Land → Align when the error exceeds this many alignment radii (for `land_abort_dwell_s`,
+    /// above the commit height). Range 1..=100, default 3.
+    pub land_abort_factor: f64,
+    /// How long the error must stay above the abort radius before Land gives up, s. Range 0..=10,
+    /// default 0.3 (one noisy frame does not abort).
+    pub land_abort_dwell_s: f64,
+    /// Land → Align when the target age reaches this above the commit height, s. Range 0.05..=10,
+    /// default 0.4. Align then holds altitude and its own `lost_timeout_s` takes it to Explore.
+    pub land_lost_timeout_s: f64,
+    /// Below this height Land commits: no more aborts, it keeps descending on the predicted
+    /// target, m. Range 0..=5, default 0.3 (the camera is too close to see the board whole, and
+    /// climbing away from a heaving deck is riskier than landing).
+    pub commit_height_m: f64,
+    /// Touchdown when the height is below this (with a low vertical speed, for
+    /// `touchdown_dwell_s`), m. Range 0..commit_height_m, default 0.05.
+    pub touchdown_height_m: f64,
+    /// Touchdown needs |drone vertical speed| below this, m/s. Range 0.01..=2, default 0.2.
+    pub touchdown_speed_mps: f64,
+    /// Touchdown needs both conditions for this long, s. Range 0..=5, default 0.3. (The
+    /// autopilot's own landed flag triggers Touchdown at once.)
+    pub touchdown_dwell_s: f64,
+    /// Gain of the boat-velocity feed-forward added to the PID output, 0..=1, default 1.0. Our
+    /// addition beyond the paper (whose integrator alone carries the boat's speed): 0 flies the
+    /// paper's controller, 1 feeds the full estimated boat velocity forward.
+    pub feedforward_gain: f64,
+    /// Yaw-rate gain on the board's yaw relative to the heading, 1/s. Range 0..=10, default 1.0
+    /// (0 disables yaw tracking). Keeps the board's axes under the camera on a turning boat;
+    /// raising it turns faster and couples more pose noise into yaw.
+    pub yaw_gain_per_s: f64,
+}
+
+impl Default for MissionConfig {
+    fn default() -> Self {
+        Self {
+            search_climb_mps: 0.5,
+            search_height_m: 6.0,
+            predict_max_s: 3.0,
+            explore_timeout_s: 60.0,
+            lost_timeout_s: 0.5,
+            align_radius_min_m: 0.08,
+            align_radius_per_m: 0.05,
+            align_dwell_s: 0.5,
+            land_abort_factor: 3.0,
+            land_abort_dwell_s: 0.3,
+            land_lost_timeout_s: 0.4,
+            commit_height_m: 0.3,
+            touchdown_height_m: 0.05,
+            touchdown_speed_mps: 0.2,
+            touchdown_dwell_s: 0.3,
+            feedforward_gain: 1.0,
+            yaw_gain_per_s: 1.0,
+        }
+    }
+}
+
+impl MissionConfig {
+    /// The height-dependent alignment radius `max(align_radius_min_m, align_radius_per_m * h)`,
+    /// m (h unknown counts as 0).
+    pub fn align_radius_m(&self, height_m: Option<f64>) -> f64 {
+        let h = height_m.filter(|h| h.is_finite()).unwrap_or(0.0).max(0.0);
+        self.align_radius_min_m.max(self.align_radius_per_m * h)
+    }
+}
+
+/// Hard limits every setpoint is clamped to, whatever the inputs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LimitsConfig {
+    /// Largest horizontal speed (norm), m/s. Range 0.1..=30, default 12 (the Iris tops out at
+    /// 11 m/s; the autopilot clamps as well).
+    pub max_horizontal_speed_mps: f64,
+    /// Largest climb speed, m/s. Range 0.1..=10, default 3 (PX4 MPC_Z_VEL_MAX_UP).
+    pub max_up_speed_mps: f64,
+    /// Largest descent speed, m/s. Range 0.1..=10, default 1.5 (PX4 MPC_Z_VEL_MAX_DN).
+    pub max_down_speed_mps: f64,
+    /// Largest yaw rate, rad/s. Range 0.01..=10, default 0.785 (45 °/s).
+    pub max_yaw_rate_radps: f64,
+}
+
+impl Default for LimitsConfig {
+    fn default() -> Self {
+        Self { max_horizontal_speed_mps: 12.0, max_up_speed_mps: 3.0, max_down_speed_mps: 1.5, max_yaw_rate_radps: 0.785 }
+    }
+}
+
+/// The downward range sensor (LiDAR-Lite via `DISTANCE_SENSOR`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RangeConfig {
+    /// The range reading when the drone sits on the deck, m. Range 0..=5, default 0.15. The
+    /// height above the deck is `range·cos(roll)·cos(pitch) - offset_m`, clamped at 0.
+    pub offset_m: f64,
+    /// A range sample older than this is stale, s. Range 0.01..=5, default 0.3 (6 samples at
+    /// 20 Hz). Then the camera's vertical distance is used when the target is fresh.
+    pub timeout_s: f64,
+    /// Readings above this are dropped as out of range, m. Range 1..=1000, default 40
+    /// (LiDAR-Lite v3).
+    pub max_m: f64,
+}
+
+impl Default for RangeConfig {
+    fn default() -> Self {
+        Self { offset_m: 0.15, timeout_s: 0.3, max_m: 40.0 }
+    }
+}
+
+/// Why a config was refused. Every variant names the file (`source_name`).
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("{source_name}: cannot read the config: {error}")]
+    Read {
+        /// The file.
+        source_name: String,
+        /// The I/O error.
+        #[source]
+        error: std::io::Error,
+    },
+    /// The text is not valid TOML, or does not match the structure (unknown key, wrong type).
+    #[error("{source_name}:{line}:{column}: {message}")]
+    Parse {
+        /// The file.
+        source_name: String,
+        /// 1-based line of the error.
+        line: usize,
+        /// 1-based column of the error.
+        column: usize,
+        /// What the TOML parser said (names the unknown key or the expected type).
+        message: String,
+    },
+    /// A value is outside its range.
+    #[error("{source_name}: {key} = {value}: {problem}")]
+    Invalid {
+        /// The file.
+        source_name: String,
+        /// The dotted key, e.g. `descent.v_min_mps`.
+        key: String,
+        /// The offending value as written back.
+        value: String,
+        /// What is wrong with it.
+        problem: String,
+    },
+}
+
+/// A range violation before it is attached to a file name.
+struct Bad {
+    key: String,
+    value: String,
+    problem: String,
+}
+
+fn bad(key: &str, value: impl std::fmt::Display, problem: impl Into<String>) -> Bad {
+    Bad { key: key.to_string(), value: value.to_string(), problem: problem.into() }
+}
+
+/// `lo <= v <= hi` and finite.
+fn range(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), Bad> {
+    if v.is_finite() && v >= lo && v <= hi {
+        Ok(())
+    } else {
+        Err(bad(key, v, format!("must be within {lo}..={hi}")))
+    }
+}
+
+fn range_usize(key: &str, v: usize, lo: usize, hi: usize) -> Result<(), Bad> {
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(bad(key, v, format!("must be within {lo}..={hi}")))
+    }
+}
+
 impl ControllerConfig {
-    pub fn load(_p: &std::path::Path) -> anyhow::Result<Self> { Ok(Self::default()) }
+    /// Parses and validates a TOML text; `source_name` (a file name) goes into every error.
+    ///
+    /// # Errors
+    /// [`ConfigError::Parse`] with the line and column for bad TOML, an unknown key or a wrong
+    /// type; [`ConfigError::Invalid`] naming the dotted key for a value out of range.
+    pub fn from_toml_str(text: &str, source_name: &str) -> Result<Self, ConfigError> {
+        let cfg: Self = toml::from_str(text).map_err(|e| {
+            let (line, column) = match e.span() {
+                Some(span) => line_col(text, span.start),
+                None => (1, 1),
+            };
+            ConfigError::Parse { source_name: source_name.to_string(), line, column, message: e.message().trim().to_string() }
+        })?;
+        cfg.validate_named(source_name)?;
+        Ok(cfg)
+    }
+
+    /// Reads, parses and validates a TOML file.
+    ///
+    /// # Errors
+    /// [`ConfigError::Read`] when the file cannot be read, otherwise as
+    /// [`ControllerConfig::from_toml_str`].
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let name = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|error| ConfigError::Read { source_name: name.clone(), error })?;
+        Self::from_toml_str(&text, &name)
+    }
+
+    /// Checks every field's range (and the camera and board through their own checks).
+    ///
+    /// # Errors
+    /// [`ConfigError::Invalid`] for the first bad field, with source name `<config>`.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.validate_named("<config>")
+    }
+
+    /// [`ControllerConfig::validate`] with the name of the file the config came from.
+    ///
+    /// # Errors
+    /// [`ConfigError::Invalid`] for the first bad field.
+    pub fn validate_named(&self, source_name: &str) -> Result<(), ConfigError> {
+        self.check().map_err(|b| ConfigError::Invalid {
+            source_name: source_name.to_string(),
+            key: b.key,
+            value: b.value,
+            problem: b.problem,
+        })
+    }
+
+    fn check(&self) -> Result<(), Bad> {
+        let c = &self.control;
+        range("control.rate_hz", c.rate_hz, 5.0, 200.0)?;
+        let period = c.period_s();
+        range("control.dt_min_s", c.dt_min_s, 0.001, period)?;
+        range("control.dt_max_s", c.dt_max_s, period, 1.0)?;
+        range("control.integrator_limit_m_s", c.integrator_limit_m_s, 0.0, 1000.0)?;
+        range("control.output_limit_mps", c.output_limit_mps, 0.1, 50.0)?;
+
+        let d = &self.descent;
+        range("descent.v_max_mps", d.v_max_mps, 0.05, 5.0)?;
+        range("descent.v_min_mps", d.v_min_mps, 0.0, 1.0)?;
+        range("descent.alpha", d.alpha, 0.01, 20.0)?;
+
+        range("ramp.accel_mps2", self.ramp.accel_mps2, 0.01, 20.0)?;
+        range("ramp.deadband_mps", self.ramp.deadband_mps, 0.0, 2.0)?;
+
+        let g = &self.gains;
+        range("gains.kp", g.kp, 0.0, 100.0)?;
+        range("gains.ki", g.ki, 0.0, 100.0)?;
+        range("gains.kd", g.kd, 0.0, 100.0)?;
+        range("gains.beta_s", g.beta_s, 0.0, 60.0)?;
+
+        let e = &self.estimate;
+        range_usize("estimate.velocity_window_n", e.velocity_window_n, 1, 200)?;
+        range_usize("estimate.min_velocity_samples", e.min_velocity_samples, 1, e.velocity_window_n)?;
+        range("estimate.max_sample_dt_s", e.max_sample_dt_s, 0.002, 5.0)?;
+        range("estimate.min_sample_dt_s", e.min_sample_dt_s, 0.001, e.max_sample_dt_s)?;
+        if e.min_sample_dt_s >= e.max_sample_dt_s {
+            return Err(bad("estimate.min_sample_dt_s", e.min_sample_dt_s, "must be below estimate.max_sample_dt_s"));
+        }
+        range("estimate.outlier_gate_mps", e.outlier_gate_mps, 0.1, 100.0)?;
+        if !(1..=100).contains(&e.max_consecutive_rejections) {
+            return Err(bad("estimate.max_consecutive_rejections", e.max_consecutive_rejections, "must be within 1..=100"));
+        }
+        range("estimate.reset_timeout_s", e.reset_timeout_s, 0.1, 60.0)?;
+        range_usize("estimate.telemetry_history_len", e.telemetry_history_len, 10, 10_000)?;
+        range("estimate.max_telemetry_gap_s", e.max_telemetry_gap_s, 0.0, 1.0)?;
+        range("estimate.telemetry_timeout_s", e.telemetry_timeout_s, 0.01, 5.0)?;
+        range("estimate.future_tolerance_s", e.future_tolerance_s, 0.0, 1.0)?;
+
+        let m = &self.mission;
+        range("mission.search_climb_mps", m.search_climb_mps, 0.0, 3.0)?;
+        range("mission.search_height_m", m.search_height_m, 0.5, 50.0)?;
+        range("mission.predict_max_s", m.predict_max_s, 0.0, 60.0)?;
+        if m.predict_max_s > e.reset_timeout_s {
+            return Err(bad("mission.predict_max_s", m.predict_max_s, "must not exceed estimate.reset_timeout_s"));
+        }
+        range("mission.explore_timeout_s", m.explore_timeout_s, 1.0, 3600.0)?;
+        range("mission.lost_timeout_s", m.lost_timeout_s, 0.05, 10.0)?;
+        range("mission.align_radius_min_m", m.align_radius_min_m, 0.01, 5.0)?;
+        range("mission.align_radius_per_m", m.align_radius_per_m, 0.0, 1.0)?;
+        range("mission.align_dwell_s", m.align_dwell_s, 0.0, 10.0)?;
+        range("mission.land_abort_factor", m.land_abort_factor, 1.0, 100.0)?;
+        range("mission.land_abort_dwell_s", m.land_abort_dwell_s, 0.0, 10.0)?;
+        range("mission.land_lost_timeout_s", m.land_lost_timeout_s, 0.05, 10.0)?;
+        range("mission.commit_height_m", m.commit_height_m, 0.0, 5.0)?;
+        range("mission.touchdown_height_m", m.touchdown_height_m, 0.0, 5.0)?;
+        if m.touchdown_height_m >= m.commit_height_m && m.commit_height_m > 0.0 {
+            return Err(bad("mission.touchdown_height_m", m.touchdown_height_m, "must be below mission.commit_height_m"));
+        }
+        range("mission.touchdown_speed_mps", m.touchdown_speed_mps, 0.01, 2.0)?;
+        range("mission.touchdown_dwell_s", m.touchdown_dwell_s, 0.0, 5.0)?;
+        range("mission.feedforward_gain", m.feedforward_gain, 0.0, 1.0)?;
+        range("mission.yaw_gain_per_s", m.yaw_gain_per_s, 0.0, 10.0)?;
+
+        let l = &self.limits;
+        range("limits.max_horizontal_speed_mps", l.max_horizontal_speed_mps, 0.1, 30.0)?;
+        range("limits.max_up_speed_mps", l.max_up_speed_mps, 0.1, 10.0)?;
+        range("limits.max_down_speed_mps", l.max_down_speed_mps, 0.1, 10.0)?;
+        range("limits.max_yaw_rate_radps", l.max_yaw_rate_radps, 0.01, 10.0)?;
+
+        range("range.offset_m", self.range.offset_m, 0.0, 5.0)?;
+        range("range.timeout_s", self.range.timeout_s, 0.01, 5.0)?;
+        range("range.max_m", self.range.max_m, 1.0, 1000.0)?;
+
+        self.camera.validate().map_err(|p| bad("camera", "(section)", p))?;
+        for (i, o) in self.mount.offset_body_m.iter().enumerate() {
+            range(&format!("mount.offset_body_m[{i}]"), *o, -2.0, 2.0)?;
+        }
+        range("mount.yaw_deg", self.mount.yaw_deg, -360.0, 360.0)?;
+        self.board.validate().map_err(|p| bad("board", "(section)", p))?;
+        Ok(())
+    }
+}
+
+/// 1-based line and column of a byte offset.
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let offset = offset.min(text.len());
+    let before = &text.as_bytes()[..offset];
+    let line = before.iter().filter(|&&b| b == b'\n').count() + 1;
+    let col = offset - before.iter().rposition(|&b| b == b'\n').map_or(0, |p| p + 1) + 1;
+    (line, col)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_validates_and_round_trips() {
+        let c = ControllerConfig::default();
+        c.validate().unwrap();
+        let text = toml::to_string_pretty(&c).unwrap();
+        let back = ControllerConfig::from_toml_str(&text, "round.toml").unwrap();
+        assert_eq!(back, c);
+    }
+
+    #[test]
+    fn defaults_are_the_briefs() {
+        let c = ControllerConfig::default();
+        assert_eq!(c.control.period_s(), 0.05);
+        assert_eq!((c.gains.kp, c.gains.ki, c.gains.kd, c.gains.beta_s), (1.565, 0.121, 0.245, 2.15));
+        assert_eq!((c.descent.v_max_mps, c.descent.v_min_mps, c.descent.alpha), (1.5, 0.1, 2.0));
+        assert_eq!(c.limits.max_yaw_rate_radps, 0.785);
+        assert_eq!(c.range.offset_m, 0.15);
+    }
+
+    #[test]
+    fn partial_file_fills_defaults() {
+        let c = ControllerConfig::from_toml_str("[descent]\nalpha = 1.2\n", "p.toml").unwrap();
+        assert_eq!(c.descent.alpha, 1.2);
+        assert_eq!(c.descent.v_max_mps, 1.5);
+        assert_eq!(c.mission, MissionConfig::default());
+    }
+
+    #[test]
+    fn bad_value_names_file_and_key() {
+        let e = ControllerConfig::from_toml_str("[descent]\nv_min_mps = -0.1\n", "drone.toml").unwrap_err();
+        let msg = e.to_string();
+        assert!(matches!(e, ConfigError::Invalid { ref key, .. } if key == "descent.v_min_mps"), "{msg}");
+        assert!(msg.contains("drone.toml") && msg.contains("descent.v_min_mps") && msg.contains("-0.1"), "{msg}");
+    }
+
+    #[test]
+    fn cross_field_rules() {
+        let e = ControllerConfig::from_toml_str("[mission]\npredict_max_s = 10.0\n", "x.toml").unwrap_err();
+        assert!(e.to_string().contains("mission.predict_max_s"), "{e}");
+        let e = ControllerConfig::from_toml_str("[estimate]\nmin_sample_dt_s = 0.6\n", "x.toml").unwrap_err();
+        assert!(e.to_string().contains("estimate.min_sample_dt_s"), "{e}");
+        let e = ControllerConfig::from_toml_str("[mission]\ntouchdown_height_m = 0.3\n", "x.toml").unwrap_err();
+        assert!(e.to_string().contains("mission.touchdown_height_m"), "{e}");
+        let e = ControllerConfig::from_toml_str("[control]\nrate_hz = 1000.0\n", "x.toml").unwrap_err();
+        assert!(e.to_string().contains("control.rate_hz"), "{e}");
+    }
+
+    #[test]
+    fn nan_is_rejected() {
+        let e = ControllerConfig::from_toml_str("[gains]\nkp = nan\n", "x.toml").unwrap_err();
+        assert!(e.to_string().contains("gains.kp"), "{e}");
+    }
+
+    #[test]
+    fn board_and_camera_errors_name_the_section() {
+        let mut c = ControllerConfig::default();
+        c.board.tags[1].center_m = [-0.1, 0.0];
+        let e = c.validate_named("b.toml").unwrap_err().to_string();
+        assert!(e.contains("b.toml") && e.contains("board") && e.contains("overlaps"), "{e}");
+        let mut c = ControllerConfig::default();
+        c.camera.fx = 0.0;
+        assert!(c.validate().unwrap_err().to_string().contains("camera"));
+    }
+
+    #[test]
+    fn unknown_key_rejected_with_line() {
+        let text = "[mission]\nlost_timeout_s = 0.5\nlost_timout_s = 0.4\n";
+        let e = ControllerConfig::from_toml_str(text, "typo.toml").unwrap_err();
+        let msg = e.to_string();
+        assert!(matches!(e, ConfigError::Parse { line: 3, .. }), "{msg}");
+        assert!(msg.starts_with("typo.toml:3:") && msg.contains("lost_timout_s"), "{msg}");
+        let e = ControllerConfig::from_toml_str("[nope]\n", "typo.toml").unwrap_err();
+        assert!(e.to_string().contains("nope"), "{e}");
+    }
+
+    #[test]
+    fn toml_syntax_error_names_file_and_line() {
+        let e = ControllerConfig::from_toml_str("[ramp]\naccel_mps2 = 2.0\ndeadband_mps = = 1\n", "broken.toml").unwrap_err();
+        let msg = e.to_string();
+        assert!(matches!(e, ConfigError::Parse { line: 3, .. }), "{msg}");
+        assert!(msg.starts_with("broken.toml:3:"), "{msg}");
+    }
+
+    #[test]
+    fn load_names_missing_file() {
+        let e = ControllerConfig::load(Path::new("/nonexistent/boatland.toml")).unwrap_err();
+        assert!(matches!(e, ConfigError::Read { .. }));
+        assert!(e.to_string().contains("/nonexistent/boatland.toml"));
+        let _: &dyn std::error::Error = &e;
+    }
+
+    #[test]
+    fn align_radius_is_height_dependent() {
+        let m = MissionConfig::default();
+        assert_eq!(m.align_radius_m(None), 0.08);
+        assert_eq!(m.align_radius_m(Some(1.0)), 0.08);
+        assert!((m.align_radius_m(Some(6.0)) - 0.3).abs() < 1e-12);
+        assert_eq!(m.align_radius_m(Some(f64::NAN)), 0.08);
+    }
 }

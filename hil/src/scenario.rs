@@ -1,1 +1,312 @@
-//! (being written)
+//! Named scenario suites: TOML files under `config/suites/`, the same for `eval`, the
+//! benchmarks and the tests.
+//!
+//! A suite file has suite-wide defaults and a list of scenarios; each scenario's `world` and
+//! `controller` tables are deep-merged over the suite's, which are merged over the defaults
+//! (the realism floor for the world, the embedded defaults for the controller):
+//!
+//! ```toml
+//! name = "paper-table"
+//! runs = 10                 # episodes per scenario (each with its own seed)
+//! time_limit_s = 60
+//! markers = ["dual", "single"]   # every scenario once per marker board
+//! [world.start]
+//! height_above_deck_m = 4.0
+//! [[scenario]]
+//! name = "linear-0.2"
+//! [scenario.world.boat.motion]
+//! kind = "linear"
+//! speed_mps = 0.2
+//! ```
+
+use std::path::Path;
+
+use boatland::config::ControllerConfig;
+use boatland::vision::board::BoardLayout;
+use serde::{Deserialize, Serialize};
+
+use crate::world::WorldConfig;
+
+/// The suites shipped in `config/suites/`, embedded so that `boatland-sim eval --suite NAME`
+/// works from any directory.
+pub const BUILTIN_SUITES: &[(&str, &str)] = &[
+    ("paper-table", include_str!("../../config/suites/paper-table.toml")),
+    ("descent", include_str!("../../config/suites/descent.toml")),
+    ("fast-boat", include_str!("../../config/suites/fast-boat.toml")),
+];
+
+/// Which marker board is on the deck (and in the controller's config).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Marker {
+    /// The paper's dual marker: 16 cm + 5.5 cm tags, 1 cm apart.
+    Dual,
+    /// The 16 cm tag alone.
+    Single,
+}
+
+impl Marker {
+    pub fn layout(self) -> BoardLayout {
+        match self {
+            Marker::Dual => BoardLayout::dual(),
+            Marker::Single => BoardLayout::single(),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Marker::Dual => "dual",
+            Marker::Single => "single",
+        }
+    }
+}
+
+/// Who flies the landing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Pilot {
+    /// The boatland controller core (the paper's method).
+    Controller,
+    /// PX4's AUTO.LAND as the paper's baseline: hold horizontal position (zero velocity) and
+    /// descend at `MPC_LAND_SPEED` = 0.7 m/s until touchdown. It never looks at the target.
+    Autoland,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SuiteFile {
+    name: String,
+    #[serde(default)]
+    description: String,
+    #[serde(default = "default_runs")]
+    runs: u32,
+    #[serde(default = "default_time_limit")]
+    time_limit_s: f64,
+    #[serde(default)]
+    markers: Option<Vec<Marker>>,
+    #[serde(default)]
+    pilots: Option<Vec<Pilot>>,
+    #[serde(default)]
+    start_jitter_m: f64,
+    #[serde(default)]
+    world: Option<toml::Table>,
+    #[serde(default)]
+    controller: Option<toml::Table>,
+    #[serde(default)]
+    scenario: Vec<ScenarioFile>,
+}
+
+fn default_runs() -> u32 {
+    10
+}
+fn default_time_limit() -> f64 {
+    60.0
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ScenarioFile {
+    name: String,
+    #[serde(default)]
+    markers: Option<Vec<Marker>>,
+    #[serde(default)]
+    pilots: Option<Vec<Pilot>>,
+    #[serde(default)]
+    runs: Option<u32>,
+    #[serde(default)]
+    time_limit_s: Option<f64>,
+    #[serde(default)]
+    start_jitter_m: Option<f64>,
+    #[serde(default)]
+    world: Option<toml::Table>,
+    #[serde(default)]
+    controller: Option<toml::Table>,
+    /// The paper's figure for this row, per marker: a landing error in metres, or "fail".
+    #[serde(default)]
+    paper_error_m: Option<toml::Table>,
+}
+
+/// One fully resolved scenario: a row of the evaluation table.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    /// `name/marker` (plus `/autoland` for the baseline).
+    pub name: String,
+    pub marker: Marker,
+    pub pilot: Pilot,
+    pub runs: u32,
+    pub time_limit_s: f64,
+    /// Each run displaces the drone's start by a seeded random offset up to this radius, metres.
+    pub start_jitter_m: f64,
+    pub world: WorldConfig,
+    pub controller: ControllerConfig,
+    /// The paper's landing error for this row, metres; `Some(None)` when the paper failed it.
+    pub paper_error_m: Option<Option<f64>>,
+}
+
+/// A suite of scenarios.
+#[derive(Debug, Clone)]
+pub struct Suite {
+    pub name: String,
+    pub description: String,
+    pub scenarios: Vec<Scenario>,
+}
+
+/// What went wrong reading a suite; always names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum SuiteError {
+    #[error("unknown suite '{0}' (built-in suites: {1})")]
+    Unknown(String, String),
+    #[error("{file}: {source}")]
+    Io { file: String, source: std::io::Error },
+    #[error("{file}: {message}")]
+    Invalid { file: String, message: String },
+}
+
+/// Deep merge: tables merge key by key, anything else in `over` replaces `base`.
+pub fn merge(base: &mut toml::Table, over: &toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            _ => {
+                base.insert(k.clone(), v.clone());
+            }
+        }
+    }
+}
+
+impl Suite {
+    /// A built-in suite by name.
+    ///
+    /// # Errors
+    /// [`SuiteError::Unknown`] for a name that is not built in, or a parse error of the file.
+    pub fn builtin(name: &str) -> Result<Suite, SuiteError> {
+        let (_, text) = BUILTIN_SUITES.iter().find(|(n, _)| *n == name).ok_or_else(|| {
+            SuiteError::Unknown(name.into(), BUILTIN_SUITES.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", "))
+        })?;
+        Suite::parse(text, &format!("config/suites/{name}.toml"))
+    }
+
+    /// A suite from a file.
+    ///
+    /// # Errors
+    /// The file cannot be read or is not a valid suite.
+    pub fn load(path: &Path) -> Result<Suite, SuiteError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| SuiteError::Io { file: file.clone(), source })?;
+        Suite::parse(&text, &file)
+    }
+
+    /// A suite from TOML text; `file` names it in errors.
+    ///
+    /// # Errors
+    /// [`SuiteError::Invalid`] naming the file, the scenario and the key.
+    pub fn parse(text: &str, file: &str) -> Result<Suite, SuiteError> {
+        let invalid = |message: String| SuiteError::Invalid { file: file.to_string(), message };
+        let raw: SuiteFile = toml::from_str(text).map_err(|e| invalid(e.to_string()))?;
+        if raw.scenario.is_empty() {
+            return Err(invalid("the suite has no [[scenario]]".into()));
+        }
+        let world_defaults = toml::Table::try_from(WorldConfig::default()).map_err(|e| invalid(e.to_string()))?;
+        let controller_defaults =
+            toml::Table::try_from(ControllerConfig::default()).map_err(|e| invalid(e.to_string()))?;
+        let mut scenarios = Vec::new();
+        for (index, s) in raw.scenario.iter().enumerate() {
+            let at = |m: String| invalid(format!("scenario[{index}] '{}': {m}", s.name));
+            let mut world = world_defaults.clone();
+            let mut controller = controller_defaults.clone();
+            for t in [&raw.world, &s.world].into_iter().flatten() {
+                merge(&mut world, t);
+            }
+            for t in [&raw.controller, &s.controller].into_iter().flatten() {
+                merge(&mut controller, t);
+            }
+            let world: WorldConfig = toml::Value::Table(world).try_into().map_err(|e| at(format!("world: {e}")))?;
+            world.validate().map_err(|e| at(format!("world.{e}")))?;
+            let controller: ControllerConfig =
+                toml::Value::Table(controller).try_into().map_err(|e| at(format!("controller: {e}")))?;
+            let runs = s.runs.unwrap_or(raw.runs);
+            let time_limit_s = s.time_limit_s.unwrap_or(raw.time_limit_s);
+            let start_jitter_m = s.start_jitter_m.unwrap_or(raw.start_jitter_m);
+            if runs == 0 || runs > 100_000 {
+                return Err(at(format!("runs = {runs} must be within 1..=100000")));
+            }
+            if !(time_limit_s.is_finite() && time_limit_s > 0.0 && time_limit_s <= 3600.0) {
+                return Err(at(format!("time_limit_s = {time_limit_s} must be within (0, 3600]")));
+            }
+            if !(start_jitter_m.is_finite() && (0.0..=50.0).contains(&start_jitter_m)) {
+                return Err(at(format!("start_jitter_m = {start_jitter_m} must be within 0..50")));
+            }
+            let markers = s.markers.clone().or_else(|| raw.markers.clone()).unwrap_or(vec![Marker::Dual]);
+            let pilots = s.pilots.clone().or_else(|| raw.pilots.clone()).unwrap_or(vec![Pilot::Controller]);
+            for &pilot in &pilots {
+                for &marker in &markers {
+                    let mut controller = controller.clone();
+                    controller.board = marker.layout();
+                    controller.validate().map_err(|e| at(format!("controller: {e}")))?;
+                    let mut name = s.name.clone();
+                    if markers.len() > 1 {
+                        name = format!("{name}/{}", marker.name());
+                    }
+                    if pilot == Pilot::Autoland {
+                        name = format!("{name}/autoland");
+                    }
+                    let paper_error_m = match s.paper_error_m.as_ref().and_then(|t| t.get(marker.name())) {
+                        None => None,
+                        Some(toml::Value::Float(v)) => Some(Some(*v)),
+                        Some(toml::Value::String(v)) if v == "fail" => Some(None),
+                        Some(other) => {
+                            return Err(at(format!("paper_error_m.{} = {other} must be metres or \"fail\"", marker.name())))
+                        }
+                    };
+                    scenarios.push(Scenario {
+                        paper_error_m,
+                        name,
+                        marker,
+                        pilot,
+                        runs,
+                        time_limit_s,
+                        start_jitter_m,
+                        world: world.clone(),
+                        controller,
+                    });
+                }
+            }
+        }
+        Ok(Suite { name: raw.name, description: raw.description, scenarios })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtin_suites_parse() {
+        for (name, _) in BUILTIN_SUITES {
+            let s = Suite::builtin(name).unwrap_or_else(|e| panic!("{e}"));
+            assert!(!s.scenarios.is_empty());
+        }
+        let table = Suite::builtin("paper-table").unwrap();
+        assert_eq!(table.scenarios.len(), 16, "8 motions x 2 markers");
+        assert!(table.scenarios.iter().any(|s| s.name == "static/single" && s.marker == Marker::Single));
+    }
+
+    #[test]
+    fn errors_name_the_file_scenario_and_key() {
+        let text = "name = \"x\"\n[[scenario]]\nname = \"a\"\n[scenario.world.boat]\nno_such_key = 1\n";
+        let e = Suite::parse(text, "my.toml").unwrap_err().to_string();
+        assert!(e.contains("my.toml") && e.contains("'a'") && e.contains("no_such_key"), "{e}");
+        let e = Suite::parse("name = \"x\"\n", "my.toml").unwrap_err().to_string();
+        assert!(e.contains("no [[scenario]]"), "{e}");
+        assert!(matches!(Suite::builtin("nope"), Err(SuiteError::Unknown(..))));
+    }
+
+    #[test]
+    fn merge_is_deep() {
+        let mut a: toml::Table = toml::from_str("[x]\na = 1\nb = 2\n").unwrap();
+        let b: toml::Table = toml::from_str("[x]\nb = 3\n").unwrap();
+        merge(&mut a, &b);
+        assert_eq!(a["x"]["a"].as_integer(), Some(1));
+        assert_eq!(a["x"]["b"].as_integer(), Some(3));
+    }
+}

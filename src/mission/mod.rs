@@ -1,1 +1,424 @@
-//! (being written)
+//! The landing mission: Idle → Explore → Align → Land → Touchdown (+ Abort), as an explicit
+//! phase enum with entry handling and named, documented rules (the PX4 flight-task style).
+//!
+//! The paper's flow chart is not in its text; these are our rules. Every transition is one of
+//! the [`Reason`]s below, recorded with its time in a [`Transition`]. At most one transition
+//! happens per tick; rules are checked in the order listed, the first that holds wins. "For a
+//! dwell" means the condition held on every tick from its first tick until now, with
+//! `now - first >= dwell` (so a dwell of 0.5 s is met at 0.5 s, not at 0.499999 s).
+//!
+//! Any phase:
+//! - [`Reason::AbortCommand`]: `MissionCommand::Abort` → Abort (from any phase but Abort).
+//! - [`Reason::StartCommand`] / [`Reason::StartTargetInView`]: `MissionCommand::Start` in Idle,
+//!   Abort or Touchdown → Explore, or straight to Align when the target is valid. Start in an
+//!   active phase is ignored.
+//! - [`Reason::TimeWentBackwards`]: the tick's time is earlier than the previous tick's (a clock
+//!   fault; the estimator has been reset) → Explore from Explore, Align or Land (Explore
+//!   restarts its timer).
+//!
+//! Explore (no target: climb to `search_height_m` and hold, or chase the prediction):
+//! - [`Reason::TargetFound`]: target valid (age < `lost_timeout_s`) → Align.
+//! - [`Reason::ExploreTimeout`]: `explore_timeout_s` in Explore → Abort (target not found).
+//!
+//! Align (ramp + PID at constant height):
+//! - [`Reason::TargetLost`]: target age >= `lost_timeout_s` (or no target) → Explore.
+//! - [`Reason::Aligned`]: the height is known and the horizontal error < the alignment radius
+//!   `max(align_radius_min_m, align_radius_per_m * h)` for `align_dwell_s` → Land.
+//!
+//! Land (tanh descent + PID):
+//! - [`Reason::AutopilotLanded`]: the autopilot reports landed → Touchdown.
+//! - [`Reason::TouchdownDetected`]: h < `touchdown_height_m` and |v_z| < `touchdown_speed_mps`
+//!   for `touchdown_dwell_s` → Touchdown.
+//! - Above the commit height (h > `commit_height_m`, or h unknown) only:
+//!   - [`Reason::LandTargetLost`]: target age >= `land_lost_timeout_s` → Align (which holds the
+//!     altitude; its own `TargetLost` rule then takes it to Explore).
+//!   - [`Reason::ErrorGrew`]: error > `land_abort_factor` × the alignment radius for
+//!     `land_abort_dwell_s` → Align.
+//!
+//! Touchdown and Abort stay until Start. Never does: I/O, clocks, computing velocities (that is
+//! [`guidance`]).
+
+pub mod guidance;
+
+use serde::Serialize;
+
+use crate::config::MissionConfig;
+use crate::types::MissionCommand;
+
+pub use guidance::Guidance;
+
+/// The mission's phase.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    /// Not running: zero setpoint, `active = false`.
+    #[default]
+    Idle,
+    /// Searching: climb to regain the view, or chase the predicted target.
+    Explore,
+    /// Tracking horizontally at constant height (ramp + PID), estimating the boat's velocity.
+    Align,
+    /// Descending on the tanh profile while tracking.
+    Land,
+    /// On the deck: zero setpoint, disarm requested.
+    Touchdown,
+    /// Stopped by a command or a failure: zero setpoint, `active = false` (the daemon hands the
+    /// vehicle back to the autopilot's own hold).
+    Abort,
+}
+
+impl Phase {
+    /// Phases in which the core flies the vehicle.
+    pub fn is_flying(self) -> bool {
+        matches!(self, Phase::Explore | Phase::Align | Phase::Land)
+    }
+}
+
+/// Why a transition happened (the named rules of the module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Reason {
+    /// `MissionCommand::Start` without a valid target.
+    StartCommand,
+    /// `MissionCommand::Start` with the target already in view.
+    StartTargetInView,
+    /// `MissionCommand::Abort`.
+    AbortCommand,
+    /// Explore saw the target.
+    TargetFound,
+    /// Explore did not find the target within `explore_timeout_s`.
+    ExploreTimeout,
+    /// Align lost the target for `lost_timeout_s`.
+    TargetLost,
+    /// Align held the error inside the alignment radius for `align_dwell_s`.
+    Aligned,
+    /// Land lost the target for `land_lost_timeout_s` above the commit height.
+    LandTargetLost,
+    /// Land's error stayed beyond `land_abort_factor` radii for `land_abort_dwell_s` above the
+    /// commit height.
+    ErrorGrew,
+    /// The autopilot reported landed.
+    AutopilotLanded,
+    /// Low and still for `touchdown_dwell_s`.
+    TouchdownDetected,
+    /// The tick's time went backwards.
+    TimeWentBackwards,
+}
+
+/// One phase change.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Transition {
+    /// The tick's time, s.
+    pub time_s: f64,
+    /// The phase left.
+    pub from: Phase,
+    /// The phase entered.
+    pub to: Phase,
+    /// The rule that fired.
+    pub reason: Reason,
+}
+
+/// What the rules look at in one tick (built by the core from the estimate).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Situation {
+    /// The tick's time, s.
+    pub now_s: f64,
+    /// Time since the target was last observed, s (None: no target at all).
+    pub target_age_s: Option<f64>,
+    /// Horizontal error (norm of the predicted target's level x, y), m.
+    pub horizontal_error_m: Option<f64>,
+    /// Height above the deck, m.
+    pub height_m: Option<f64>,
+    /// The drone's vertical speed (NED, positive down), m/s, when fresh.
+    pub vertical_speed_mps: Option<f64>,
+    /// The autopilot's landed flag.
+    pub landed: Option<bool>,
+    /// A command this tick.
+    pub command: Option<MissionCommand>,
+    /// The tick's time is earlier than the previous tick's.
+    pub time_went_backwards: bool,
+}
+
+/// The phase state machine (see the module doc for its rules).
+#[derive(Debug, Clone)]
+pub struct Mission {
+    cfg: MissionConfig,
+    phase: Phase,
+    entered_s: f64,
+    aligned_since_s: Option<f64>,
+    diverged_since_s: Option<f64>,
+    still_since_s: Option<f64>,
+    last: Option<Transition>,
+}
+
+/// Keeps `since` while `cond` holds (starting it now if needed), clears it otherwise; true when
+/// it has held for `dwell`.
+fn dwell(since: &mut Option<f64>, cond: bool, now: f64, dwell_s: f64) -> bool {
+    if !cond {
+        *since = None;
+        return false;
+    }
+    let start = *since.get_or_insert(now);
+    now - start >= dwell_s
+}
+
+impl Mission {
+    /// A mission in Idle.
+    pub fn new(cfg: MissionConfig) -> Self {
+        Self { cfg, phase: Phase::Idle, entered_s: 0.0, aligned_since_s: None, diverged_since_s: None, still_since_s: None, last: None }
+    }
+
+    /// The current phase.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// Time since the current phase was entered, s (>= 0).
+    pub fn time_in_phase_s(&self, now_s: f64) -> f64 {
+        let t = now_s - self.entered_s;
+        if t.is_finite() {
+            t.max(0.0)
+        } else {
+            0.0
+        }
+    }
+
+    /// The last transition, if any.
+    pub fn last_transition(&self) -> Option<Transition> {
+        self.last
+    }
+
+    fn target_valid(&self, s: &Situation) -> bool {
+        s.target_age_s.is_some_and(|a| a < self.cfg.lost_timeout_s)
+    }
+
+    /// Applies the rules for one tick; returns the transition that happened, if any.
+    pub fn step(&mut self, s: &Situation) -> Option<Transition> {
+        let next = self.rule(s);
+        next.map(|(to, reason)| self.enter(to, reason, s.now_s))
+    }
+
+    fn rule(&mut self, s: &Situation) -> Option<(Phase, Reason)> {
+        let c = self.cfg;
+        let now = s.now_s;
+        match s.command {
+            Some(MissionCommand::Abort) if self.phase != Phase::Abort => return Some((Phase::Abort, Reason::AbortCommand)),
+            Some(MissionCommand::Start) if !self.phase.is_flying() => {
+                return Some(if self.target_valid(s) {
+                    (Phase::Align, Reason::StartTargetInView)
+                } else {
+                    (Phase::Explore, Reason::StartCommand)
+                });
+            }
+            _ => {}
+        }
+        if s.time_went_backwards && matches!(self.phase, Phase::Align | Phase::Land | Phase::Explore) {
+            return Some((Phase::Explore, Reason::TimeWentBackwards));
+        }
+        let h = s.height_m.filter(|h| h.is_finite());
+        let radius = c.align_radius_m(h);
+        let age = s.target_age_s.filter(|a| a.is_finite());
+        match self.phase {
+            Phase::Idle | Phase::Touchdown | Phase::Abort => None,
+            Phase::Explore => {
+                if self.target_valid(s) {
+                    Some((Phase::Align, Reason::TargetFound))
+                } else if self.time_in_phase_s(now) >= c.explore_timeout_s {
+                    Some((Phase::Abort, Reason::ExploreTimeout))
+                } else {
+                    None
+                }
+            }
+            Phase::Align => {
+                if !age.is_some_and(|a| a < c.lost_timeout_s) {
+                    return Some((Phase::Explore, Reason::TargetLost));
+                }
+                let inside = h.is_some() && s.horizontal_error_m.is_some_and(|e| e < radius);
+                dwell(&mut self.aligned_since_s, inside, now, c.align_dwell_s).then_some((Phase::Land, Reason::Aligned))
+            }
+            Phase::Land => {
+                if s.landed == Some(true) {
+                    return Some((Phase::Touchdown, Reason::AutopilotLanded));
+                }
+                let low_and_still = h.is_some_and(|h| h < c.touchdown_height_m)
+                    && s.vertical_speed_mps.is_some_and(|v| v.abs() < c.touchdown_speed_mps);
+                if dwell(&mut self.still_since_s, low_and_still, now, c.touchdown_dwell_s) {
+                    return Some((Phase::Touchdown, Reason::TouchdownDetected));
+                }
+                let above_commit = h.is_none_or(|h| h > c.commit_height_m);
+                if above_commit && !age.is_some_and(|a| a < c.land_lost_timeout_s) {
+                    return Some((Phase::Align, Reason::LandTargetLost));
+                }
+                let diverged = above_commit && s.horizontal_error_m.is_some_and(|e| e > c.land_abort_factor * radius);
+                dwell(&mut self.diverged_since_s, diverged, now, c.land_abort_dwell_s).then_some((Phase::Align, Reason::ErrorGrew))
+            }
+        }
+    }
+
+    /// Exit of the old phase and entry of the new one: the timers of the rules restart.
+    fn enter(&mut self, to: Phase, reason: Reason, now_s: f64) -> Transition {
+        let t = Transition { time_s: now_s, from: self.phase, to, reason };
+        self.phase = to;
+        self.entered_s = now_s;
+        self.aligned_since_s = None;
+        self.diverged_since_s = None;
+        self.still_since_s = None;
+        self.last = Some(t);
+        t
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sit(now: f64) -> Situation {
+        Situation { now_s: now, target_age_s: Some(0.05), horizontal_error_m: Some(1.0), height_m: Some(3.0), ..Default::default() }
+    }
+
+    fn started(phase: Phase, at: f64) -> Mission {
+        let mut m = Mission::new(MissionConfig::default());
+        let reason = Reason::StartCommand;
+        m.enter(phase, reason, at);
+        m
+    }
+
+    #[test]
+    fn start_goes_to_explore_or_align() {
+        let mut m = Mission::new(MissionConfig::default());
+        assert_eq!(m.step(&Situation { command: None, ..sit(0.0) }), None);
+        let t = m.step(&Situation { command: Some(MissionCommand::Start), target_age_s: None, ..sit(1.0) }).unwrap();
+        assert_eq!((t.from, t.to, t.reason, t.time_s), (Phase::Idle, Phase::Explore, Reason::StartCommand, 1.0));
+        let mut m = Mission::new(MissionConfig::default());
+        let t = m.step(&Situation { command: Some(MissionCommand::Start), ..sit(1.0) }).unwrap();
+        assert_eq!((t.to, t.reason), (Phase::Align, Reason::StartTargetInView));
+        // Start while flying is ignored; Abort from anywhere.
+        assert_eq!(m.step(&Situation { command: Some(MissionCommand::Start), horizontal_error_m: Some(5.0), ..sit(1.1) }), None);
+        let t = m.step(&Situation { command: Some(MissionCommand::Abort), ..sit(1.2) }).unwrap();
+        assert_eq!((t.to, t.reason), (Phase::Abort, Reason::AbortCommand));
+        assert_eq!(m.step(&Situation { command: Some(MissionCommand::Abort), ..sit(1.3) }), None);
+        assert_eq!(m.step(&sit(100.0)), None);
+        let t = m.step(&Situation { command: Some(MissionCommand::Start), target_age_s: None, ..sit(101.0) }).unwrap();
+        assert_eq!((t.from, t.to), (Phase::Abort, Phase::Explore));
+    }
+
+    #[test]
+    fn explore_finds_target_at_lost_timeout_edge() {
+        let mut m = started(Phase::Explore, 10.0);
+        assert_eq!(m.step(&Situation { target_age_s: Some(0.5), ..sit(11.0) }), None);
+        let t = m.step(&Situation { target_age_s: Some(0.499_999), ..sit(11.05) }).unwrap();
+        assert_eq!((t.to, t.reason), (Phase::Align, Reason::TargetFound));
+    }
+
+    #[test]
+    fn explore_timeout() {
+        let mut m = started(Phase::Explore, 10.0);
+        assert_eq!(m.step(&Situation { target_age_s: None, ..sit(69.999_999) }), None);
+        let t = m.step(&Situation { target_age_s: None, ..sit(70.0) }).unwrap();
+        assert_eq!((t.from, t.to, t.reason), (Phase::Explore, Phase::Abort, Reason::ExploreTimeout));
+    }
+
+    #[test]
+    fn align_lost_timeout() {
+        let mut m = started(Phase::Align, 10.0);
+        assert_eq!(m.step(&Situation { target_age_s: Some(0.499_999), ..sit(10.5) }), None);
+        let t = m.step(&Situation { target_age_s: Some(0.5), ..sit(10.55) }).unwrap();
+        assert_eq!((t.to, t.reason), (Phase::Explore, Reason::TargetLost));
+        let mut m = started(Phase::Align, 10.0);
+        let t = m.step(&Situation { target_age_s: None, ..sit(10.05) }).unwrap();
+        assert_eq!(t.reason, Reason::TargetLost);
+    }
+
+    #[test]
+    fn align_dwell_and_radius() {
+        // h = 3 m: radius = max(0.08, 0.15) = 0.15 m.
+        let mut m = started(Phase::Align, 10.0);
+        let inside = |t: f64| Situation { horizontal_error_m: Some(0.149_999), ..sit(t) };
+        assert_eq!(m.step(&inside(11.0)), None);
+        assert_eq!(m.step(&inside(11.25)), None);
+        assert_eq!(m.step(&inside(11.499_999)), None);
+        let t = m.step(&inside(11.5)).unwrap();
+        assert_eq!((t.to, t.reason), (Phase::Land, Reason::Aligned));
+        // Exactly at the radius is not inside; leaving it restarts the dwell.
+        let mut m = started(Phase::Align, 10.0);
+        assert_eq!(m.step(&inside(11.0)), None);
+        let radius = MissionConfig::default().align_radius_m(Some(3.0));
+        assert_eq!(m.step(&Situation { horizontal_error_m: Some(radius), ..sit(11.2) }), None);
+        assert_eq!(m.step(&inside(11.3)), None);
+        assert_eq!(m.step(&inside(11.6)), None);
+        assert!(m.step(&inside(11.85)).is_some());
+        // Low down the radius is the 8 cm minimum; without a height there is no landing.
+        let mut m = started(Phase::Align, 10.0);
+        let low = |t: f64, e: f64| Situation { horizontal_error_m: Some(e), height_m: Some(1.0), ..sit(t) };
+        assert_eq!(m.step(&low(11.0, 0.081)), None);
+        assert_eq!(m.step(&low(12.0, 0.081)), None);
+        assert_eq!(m.step(&Situation { height_m: None, ..low(12.1, 0.01) }), None);
+        assert_eq!(m.step(&Situation { height_m: None, ..low(13.0, 0.01) }), None);
+        assert_eq!(m.step(&low(13.5, 0.079)), None);
+        assert!(m.step(&low(14.0, 0.079)).is_some());
+    }
+
+    #[test]
+    fn land_error_grew_dwell() {
+        // h = 3: abort radius 3 x 0.15 = 0.45 m, for 0.3 s.
+        let mut m = started(Phase::Land, 10.0);
+        let far = |t: f64| Situation { horizontal_error_m: Some(0.450_001), ..sit(t) };
+        let at_edge = 3.0 * MissionConfig::default().align_radius_m(Some(3.0));
+        assert_eq!(m.step(&Situation { horizontal_error_m: Some(at_edge), ..sit(10.0) }), None);
+        assert_eq!(m.step(&far(10.5)), None);
+        assert_eq!(m.step(&far(10.799_999)), None);
+        let t = m.step(&far(10.8)).unwrap();
+        assert_eq!((t.to, t.reason), (Phase::Align, Reason::ErrorGrew));
+    }
+
+    #[test]
+    fn land_lost_and_commit_height() {
+        let mut m = started(Phase::Land, 10.0);
+        assert_eq!(m.step(&Situation { target_age_s: Some(0.399_999), ..sit(10.4) }), None);
+        let t = m.step(&Situation { target_age_s: Some(0.4), ..sit(10.45) }).unwrap();
+        assert_eq!((t.to, t.reason), (Phase::Align, Reason::LandTargetLost));
+        // At the commit height (0.3 m) no abort any more, lost or far.
+        let mut m = started(Phase::Land, 10.0);
+        let committed = |t: f64| Situation { target_age_s: Some(2.0), horizontal_error_m: Some(5.0), height_m: Some(0.3), ..sit(t) };
+        assert_eq!(m.step(&committed(10.5)), None);
+        assert_eq!(m.step(&committed(11.5)), None);
+        let t = m.step(&Situation { height_m: Some(0.300_001), ..committed(11.6) }).unwrap();
+        assert_eq!(t.reason, Reason::LandTargetLost);
+        // Unknown height counts as above the commit height.
+        let mut m = started(Phase::Land, 10.0);
+        assert!(m.step(&Situation { height_m: None, ..committed(10.5) }).is_some());
+    }
+
+    #[test]
+    fn touchdown_rules() {
+        let mut m = started(Phase::Land, 10.0);
+        let t = m.step(&Situation { landed: Some(true), ..sit(11.0) }).unwrap();
+        assert_eq!((t.to, t.reason), (Phase::Touchdown, Reason::AutopilotLanded));
+        let mut m = started(Phase::Land, 10.0);
+        let low = |t: f64, h: f64, v: f64| Situation { height_m: Some(h), vertical_speed_mps: Some(v), landed: Some(false), ..sit(t) };
+        assert_eq!(m.step(&low(11.0, 0.049, 0.19)), None);
+        assert_eq!(m.step(&low(11.299_999, 0.049, -0.19)), None);
+        let t = m.step(&low(11.3, 0.049, 0.0)).unwrap();
+        assert_eq!((t.to, t.reason), (Phase::Touchdown, Reason::TouchdownDetected));
+        // At the thresholds themselves it is not touchdown.
+        let mut m = started(Phase::Land, 10.0);
+        assert_eq!(m.step(&low(11.0, 0.05, 0.0)), None);
+        assert_eq!(m.step(&low(12.0, 0.05, 0.0)), None);
+        assert_eq!(m.step(&low(12.1, 0.0, 0.2)), None);
+        assert_eq!(m.step(&low(13.0, 0.0, 0.2)), None);
+        // Touchdown stays until Start.
+        let mut m = started(Phase::Touchdown, 10.0);
+        assert_eq!(m.step(&low(20.0, 3.0, 1.0)), None);
+        assert_eq!(m.phase(), Phase::Touchdown);
+    }
+
+    #[test]
+    fn time_backwards_restarts_explore() {
+        let mut m = started(Phase::Land, 10.0);
+        let t = m.step(&Situation { time_went_backwards: true, ..sit(5.0) }).unwrap();
+        assert_eq!((t.to, t.reason), (Phase::Explore, Reason::TimeWentBackwards));
+        assert_eq!(m.time_in_phase_s(5.0), 0.0);
+        let mut m = Mission::new(MissionConfig::default());
+        assert_eq!(m.step(&Situation { time_went_backwards: true, ..sit(5.0) }), None);
+    }
+}

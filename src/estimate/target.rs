@@ -1,0 +1,733 @@
+//! The target estimator: where the landing target is relative to the drone, how fast the boat
+//! moves, and how high the drone is above the deck.
+//!
+//! Pipeline per observation (paper section II.D, plus what the realism floor needs):
+//! 1. The attitude at the frame's *capture* time, interpolated in the attitude history (frames
+//!    arrive 40+ ms late; the attitude is noisy 50 Hz telemetry).
+//! 2. Camera → level frame (paper eq. 9, yaw 0): `P_body = R_body_cam P_cam + mount_offset`,
+//!    `P_level = R_level_body(roll, pitch) P_body`. A [`TargetObservation::Level`] is used as is.
+//! 3. The relative position (target minus drone) is stored rotated by the capture-time yaw into
+//!    a heading-free, NED-aligned frame, so the estimate stays right while the drone yaws; it is
+//!    turned back into the level frame with the current yaw for control.
+//! 4. Boat velocity (paper eq. 10): the mean of the last n per-frame velocities `Δp/Ts` (Ts
+//!    measured per frame), each made a ground velocity by adding the drone's own mean velocity
+//!    over the interval. Gates: Ts outside `[min_sample_dt_s, max_sample_dt_s]` gives no sample
+//!    (a too-long gap restarts the differencing); a sample further than `outlier_gate_mps` from the
+//!    window mean (once the window holds >= n/2 samples) is rejected and counted; after
+//!    `max_consecutive_rejections` in a row the window restarts from the last sample.
+//! 5. Prediction to the tick's time (our addition, latency compensation): `r(now) = r(t_c) +
+//!    (v_boat - v_drone)·(now - t_c)`, with v_boat = 0 while the velocity is not valid.
+//!
+//! Everything resets when no observation was accepted for `reset_timeout_s`.
+
+use std::collections::VecDeque;
+
+use nalgebra::{Matrix3, Vector3};
+use serde::Serialize;
+
+use super::history::History;
+use crate::config::ControllerConfig;
+use crate::geometry::{rot_level_body, rot_z, wrap_pi};
+use crate::types::{Attitude, Inputs, MarkerUse, TargetObservation, Timed};
+
+/// Drone velocities faster than this (m/s) are telemetry garbage and dropped.
+pub const MAX_PLAUSIBLE_SPEED_MPS: f64 = 100.0;
+/// Targets further than this from the camera (m) are detector garbage and dropped.
+pub const MAX_TARGET_DISTANCE_M: f64 = 200.0;
+/// Targets closer to the image plane than this (m, camera z) are behind or inside the lens.
+pub const MIN_TARGET_DEPTH_M: f64 = 0.01;
+
+/// Where the height above the deck came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum HeightSource {
+    /// No height: range stale and no fresh target.
+    #[default]
+    None,
+    /// The range sensor, tilt-corrected.
+    Range,
+    /// The camera's vertical distance to the target (range stale).
+    Camera,
+}
+
+/// The estimator's counters, for logs and tests.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct EstimatorCounters {
+    /// Observations used as the target's position.
+    pub observations_accepted: u64,
+    /// Observations dropped: non-finite or implausible, from the future, older than the last one,
+    /// or without an attitude at their capture time.
+    pub observations_dropped: u64,
+    /// Velocity samples accepted into the window.
+    pub velocity_accepted: u64,
+    /// Velocity samples rejected by the outlier gate.
+    pub velocity_rejected: u64,
+    /// Frames that gave no velocity sample (Ts gate, or no drone velocity).
+    pub velocity_skipped: u64,
+    /// Window restarts after consecutive rejections.
+    pub window_resets: u64,
+    /// Full resets after `reset_timeout_s` without an observation.
+    pub timeout_resets: u64,
+    /// Telemetry samples (attitude, velocity, range) dropped as invalid or out of order.
+    pub telemetry_dropped: u64,
+    /// Rejections in a row so far.
+    pub consecutive_rejections: u32,
+    /// Samples in the velocity window now.
+    pub window_len: usize,
+}
+
+/// The estimator's view at one tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TargetEstimate {
+    /// The target was observed less than `mission.lost_timeout_s` ago.
+    pub target_valid: bool,
+    /// The boat-velocity window holds at least `min_velocity_samples`.
+    pub velocity_valid: bool,
+    /// Time since the last accepted observation's capture, s (>= 0).
+    pub target_age_s: Option<f64>,
+    /// Target minus drone in the level frame, predicted to the tick's time, m. Present until the
+    /// estimator resets, also when not `target_valid`.
+    pub relative_level_m: Option<Vector3<f64>>,
+    /// The same in the heading-free NED-aligned frame, m.
+    pub relative_ned_m: Option<Vector3<f64>>,
+    /// Boat ground velocity in NED, m/s (only when `velocity_valid`).
+    pub boat_velocity_ned_mps: Option<Vector3<f64>>,
+    /// Boat ground velocity in the level frame (current yaw), m/s (only when `velocity_valid`).
+    pub boat_velocity_level_mps: Option<Vector3<f64>>,
+    /// The board's x axis relative to the drone's heading, rad in (-pi, pi], positive clockwise
+    /// seen from above (only from a camera observation younger than the lost timeout).
+    pub board_yaw_rel_rad: Option<f64>,
+    /// Which tags carried the last observation (None when the target is not valid).
+    pub marker: MarkerUse,
+    /// Height above the deck, m (>= 0).
+    pub height_m: Option<f64>,
+    /// Where `height_m` came from.
+    pub height_source: HeightSource,
+    /// The drone's latest velocity in NED, m/s, when fresh.
+    pub drone_velocity_ned_mps: Option<Vector3<f64>>,
+    /// The drone's current yaw, rad (0 without attitude).
+    pub yaw_rad: f64,
+    /// Last innovation: observed minus predicted relative position at the observation's capture
+    /// time, NED-aligned, m.
+    pub innovation_ned_m: Option<Vector3<f64>>,
+    /// Counters.
+    pub counters: EstimatorCounters,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Fix {
+    time_s: f64,
+    rel_ned: Vector3<f64>,
+    marker: MarkerUse,
+    board_yaw_ned: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct RangeSample {
+    time_s: f64,
+    range_m: f64,
+    tilt_cos: f64,
+}
+
+/// The estimator (see the module doc).
+#[derive(Debug, Clone)]
+pub struct TargetEstimator {
+    cfg: crate::config::EstimateConfig,
+    lost_timeout_s: f64,
+    range_cfg: crate::config::RangeConfig,
+    r_body_cam: Matrix3<f64>,
+    mount_offset: Vector3<f64>,
+    attitude: History<Attitude>,
+    velocity: History<Vector3<f64>>,
+    range: Option<RangeSample>,
+    fix: Option<Fix>,
+    vel_ref: Option<(f64, Vector3<f64>)>,
+    window: VecDeque<Vector3<f64>>,
+    innovation: Option<Vector3<f64>>,
+    counters: EstimatorCounters,
+}
+
+fn finite3(v: &Vector3<f64>) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+impl TargetEstimator {
+    /// A fresh estimator for this configuration.
+    pub fn new(config: &ControllerConfig) -> Self {
+        let e = config.estimate;
+        Self {
+            cfg: e,
+            lost_timeout_s: config.mission.lost_timeout_s,
+            range_cfg: config.range,
+            r_body_cam: config.mount.rotation_body_cam(),
+            mount_offset: config.mount.offset(),
+            attitude: History::new(e.telemetry_history_len),
+            velocity: History::new(e.telemetry_history_len),
+            range: None,
+            fix: None,
+            vel_ref: None,
+            window: VecDeque::with_capacity(e.velocity_window_n),
+            innovation: None,
+            counters: EstimatorCounters::default(),
+        }
+    }
+
+    /// Forgets the target and the boat velocity (keeps the telemetry histories).
+    pub fn reset_target(&mut self) {
+        self.fix = None;
+        self.vel_ref = None;
+        self.window.clear();
+        self.innovation = None;
+        self.counters.consecutive_rejections = 0;
+        self.counters.window_len = 0;
+    }
+
+    /// Forgets everything but the counters (used when time went backwards: the histories no
+    /// longer describe the past).
+    pub fn reset_all(&mut self) {
+        self.reset_target();
+        self.attitude.clear();
+        self.velocity.clear();
+        self.range = None;
+    }
+
+    /// The counters so far.
+    pub fn counters(&self) -> EstimatorCounters {
+        self.counters
+    }
+
+    /// Takes in one tick's samples and observations (see [`Inputs`]).
+    pub fn update(&mut self, inputs: &Inputs<'_>) {
+        let now = inputs.now_s;
+        if !now.is_finite() {
+            return;
+        }
+        let horizon = now + self.cfg.future_tolerance_s;
+        for a in inputs.attitude {
+            let v = &a.value;
+            let ok = a.time_s <= horizon
+                && v.roll_rad.is_finite()
+                && v.pitch_rad.is_finite()
+                && v.yaw_rad.is_finite()
+                && v.roll_rad.abs() <= std::f64::consts::PI
+                && v.pitch_rad.abs() <= std::f64::consts::FRAC_PI_2;
+            let fin = |x: f64| if x.is_finite() { x } else { 0.0 };
+            let clean = Attitude {
+                yaw_rad: wrap_pi(v.yaw_rad),
+                roll_rate_radps: fin(v.roll_rate_radps),
+                pitch_rate_radps: fin(v.pitch_rate_radps),
+                yaw_rate_radps: fin(v.yaw_rate_radps),
+                ..*v
+            };
+            if !(ok && self.attitude.push(Timed::new(a.time_s, clean))) {
+                self.counters.telemetry_dropped += 1;
+            }
+        }
+        for s in inputs.velocity_ned_mps {
+            let ok = s.time_s <= horizon && finite3(&s.value) && s.value.norm() <= MAX_PLAUSIBLE_SPEED_MPS;
+            if !(ok && self.velocity.push(*s)) {
+                self.counters.telemetry_dropped += 1;
+            }
+        }
+        for r in inputs.range_m {
+            let newer = self.range.is_none_or(|old| r.time_s > old.time_s);
+            let ok = r.time_s.is_finite()
+                && r.time_s <= horizon
+                && r.value.is_finite()
+                && r.value >= 0.0
+                && r.value <= self.range_cfg.max_m
+                && newer;
+            if !ok {
+                self.counters.telemetry_dropped += 1;
+                continue;
+            }
+            let tilt_cos = match self.attitude.at(r.time_s, self.cfg.max_telemetry_gap_s).or(self.attitude.latest().map(|a| a.value)) {
+                Some(a) => (a.roll_rad.cos() * a.pitch_rad.cos()).max(0.0),
+                None => 1.0,
+            };
+            self.range = Some(RangeSample { time_s: r.time_s, range_m: r.value, tilt_cos });
+        }
+        if let Some(fix) = self.fix {
+            if now - fix.time_s >= self.cfg.reset_timeout_s {
+                self.reset_target();
+                self.counters.timeout_resets += 1;
+            }
+        }
+        for obs in inputs.observations {
+            self.observe(obs, now);
+        }
+        self.counters.window_len = self.window.len();
+    }
+
+    fn observe(&mut self, obs: &TargetObservation, now: f64) {
+        let tc = obs.capture_time_s();
+        let fresh_enough = tc.is_finite() && tc <= now + self.cfg.future_tolerance_s && now - tc < self.cfg.reset_timeout_s;
+        let in_order = self.fix.is_none_or(|f| tc > f.time_s);
+        let att = if fresh_enough && in_order { self.attitude.at(tc, self.cfg.max_telemetry_gap_s) } else { None };
+        let Some(att) = att else {
+            self.counters.observations_dropped += 1;
+            return;
+        };
+        let measured = match obs {
+            TargetObservation::Camera(b) => {
+                let p = b.position_cam_m;
+                let ok = finite3(&p)
+                    && p.z >= MIN_TARGET_DEPTH_M
+                    && p.norm() <= MAX_TARGET_DISTANCE_M
+                    && b.rotation_cam_board.iter().all(|x| x.is_finite());
+                if ok {
+                    let r_lb = rot_level_body(att.roll_rad, att.pitch_rad);
+                    let p_level = r_lb * (self.r_body_cam * p + self.mount_offset);
+                    let x_board = r_lb * self.r_body_cam * b.rotation_cam_board * Vector3::x();
+                    let yaw_rel = (x_board.x.hypot(x_board.y) > 1e-3).then(|| x_board.y.atan2(x_board.x));
+                    Some((p_level, b.markers, yaw_rel))
+                } else {
+                    None
+                }
+            }
+            TargetObservation::Level { position_level_m, .. } => {
+                let p = *position_level_m;
+                (finite3(&p) && p.norm() <= MAX_TARGET_DISTANCE_M).then_some((p, MarkerUse::External, None))
+            }
+        };
+        let Some((p_level, marker, yaw_rel)) = measured else {
+            self.counters.observations_dropped += 1;
+            return;
+        };
+        let rel_ned = rot_z(att.yaw_rad) * p_level;
+        if let Some(pred) = self.predict_ned(tc) {
+            self.innovation = Some(rel_ned - pred);
+        }
+        self.velocity_sample(tc, rel_ned);
+        self.fix = Some(Fix { time_s: tc, rel_ned, marker, board_yaw_ned: yaw_rel.map(|y| wrap_pi(y + att.yaw_rad)) });
+        self.counters.observations_accepted += 1;
+    }
+
+    fn window_mean(&self) -> Option<Vector3<f64>> {
+        if self.window.is_empty() {
+            return None;
+        }
+        Some(self.window.iter().sum::<Vector3<f64>>() / self.window.len() as f64)
+    }
+
+    fn velocity_valid(&self) -> bool {
+        self.window.len() >= self.cfg.min_velocity_samples.max(1)
+    }
+
+    fn velocity_sample(&mut self, tc: f64, rel_ned: Vector3<f64>) {
+        let Some((tr, pr)) = self.vel_ref else {
+            self.vel_ref = Some((tc, rel_ned));
+            return;
+        };
+        let ts = tc - tr;
+        if ts < self.cfg.min_sample_dt_s {
+            // Too close to the reference: keep the reference, difference over a longer Ts next time.
+            self.counters.velocity_skipped += 1;
+            return;
+        }
+        let drone_fresh = self.velocity.latest().is_some_and(|v| v.time_s >= tc - self.cfg.telemetry_timeout_s);
+        let v_drone = if drone_fresh { self.velocity.mean_over(tr, tc) } else { None };
+        let (true, Some(v_drone)) = (ts <= self.cfg.max_sample_dt_s, v_drone) else {
+            // A gap too long to difference across, or no drone velocity: restart from here.
+            self.counters.velocity_skipped += 1;
+            self.vel_ref = Some((tc, rel_ned));
+            return;
+        };
+        let v = (rel_ned - pr) / ts + v_drone;
+        if !finite3(&v) {
+            self.counters.velocity_skipped += 1;
+            self.vel_ref = Some((tc, rel_ned));
+            return;
+        }
+        let n = self.cfg.velocity_window_n.max(1);
+        if let Some(mean) = self.window_mean() {
+            if self.window.len() * 2 >= n && (v - mean).norm() > self.cfg.outlier_gate_mps {
+                self.counters.velocity_rejected += 1;
+                self.counters.consecutive_rejections += 1;
+                if self.counters.consecutive_rejections >= self.cfg.max_consecutive_rejections {
+                    // The boat really changed speed: restart the window from this sample.
+                    self.window.clear();
+                    self.window.push_back(v);
+                    self.counters.window_resets += 1;
+                    self.counters.consecutive_rejections = 0;
+                    self.vel_ref = Some((tc, rel_ned));
+                }
+                // Otherwise keep the reference: this frame may be the outlier.
+                return;
+            }
+        }
+        self.counters.consecutive_rejections = 0;
+        if self.window.len() >= n {
+            self.window.pop_front();
+        }
+        self.window.push_back(v);
+        self.counters.velocity_accepted += 1;
+        self.vel_ref = Some((tc, rel_ned));
+    }
+
+    /// The relative position (NED-aligned) predicted to `t_s` from the last fix.
+    fn predict_ned(&self, t_s: f64) -> Option<Vector3<f64>> {
+        let fix = self.fix?;
+        let dt = (t_s - fix.time_s).clamp(0.0, self.cfg.reset_timeout_s);
+        let v_boat = if self.velocity_valid() { self.window_mean().unwrap_or_default() } else { Vector3::zeros() };
+        let v_drone = self.velocity.mean_over(fix.time_s, t_s).unwrap_or_default();
+        let p = fix.rel_ned + (v_boat - v_drone) * dt;
+        finite3(&p).then_some(p)
+    }
+
+    /// The estimate at the tick's time `now_s` (call after [`TargetEstimator::update`]).
+    pub fn estimate(&self, now_s: f64) -> TargetEstimate {
+        let yaw = self.attitude.at(now_s, f64::INFINITY).map_or(0.0, |a| a.yaw_rad);
+        let to_level = rot_z(-yaw);
+        let age = self.fix.map(|f| (now_s - f.time_s).max(0.0)).filter(|a| a.is_finite());
+        let target_valid = age.is_some_and(|a| a < self.lost_timeout_s);
+        let relative_ned = if now_s.is_finite() { self.predict_ned(now_s) } else { None };
+        let relative_level = relative_ned.map(|r| to_level * r);
+        let velocity_valid = self.velocity_valid();
+        let boat_ned = if velocity_valid { self.window_mean().filter(finite3) } else { None };
+        let board_yaw_rel = match self.fix {
+            Some(f) if target_valid => f.board_yaw_ned.map(|y| wrap_pi(y - yaw)),
+            _ => None,
+        };
+        let drone_velocity = self
+            .velocity
+            .latest()
+            .filter(|v| now_s - v.time_s < self.cfg.telemetry_timeout_s)
+            .map(|v| v.value);
+        let (height_m, height_source) = match self.range {
+            Some(r) if (now_s - r.time_s) < self.range_cfg.timeout_s => {
+                (Some((r.range_m * r.tilt_cos - self.range_cfg.offset_m).max(0.0)), HeightSource::Range)
+            }
+            _ => match relative_level {
+                Some(p) if target_valid && p.z.is_finite() => (Some((p.z - self.range_cfg.offset_m).max(0.0)), HeightSource::Camera),
+                _ => (None, HeightSource::None),
+            },
+        };
+        let mut counters = self.counters;
+        counters.window_len = self.window.len();
+        TargetEstimate {
+            target_valid,
+            velocity_valid,
+            target_age_s: age,
+            relative_level_m: relative_level,
+            relative_ned_m: relative_ned,
+            boat_velocity_ned_mps: boat_ned,
+            boat_velocity_level_mps: boat_ned.map(|v| to_level * v),
+            board_yaw_rel_rad: board_yaw_rel,
+            marker: if target_valid { self.fix.map_or(MarkerUse::None, |f| f.marker) } else { MarkerUse::None },
+            height_m: height_m.filter(|h| h.is_finite()),
+            height_source: if height_m.is_some_and(|h| h.is_finite()) { height_source } else { HeightSource::None },
+            drone_velocity_ned_mps: drone_velocity,
+            yaw_rad: yaw,
+            innovation_ned_m: self.innovation,
+            counters,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::types::BoardObservation;
+
+    fn cfg_no_mount() -> ControllerConfig {
+        let mut c = ControllerConfig::default();
+        c.mount.offset_body_m = [0.0; 3];
+        c
+    }
+
+    fn att(t: f64, roll: f64, pitch: f64, yaw: f64) -> Timed<Attitude> {
+        Timed::new(t, Attitude { roll_rad: roll, pitch_rad: pitch, yaw_rad: yaw, ..Default::default() })
+    }
+
+    fn cam(t: f64, p: Vector3<f64>) -> TargetObservation {
+        TargetObservation::Camera(BoardObservation {
+            capture_time_s: t,
+            position_cam_m: p,
+            rotation_cam_board: Matrix3::identity(),
+            markers: MarkerUse::Large,
+            reprojection_rms_px: 0.3,
+        })
+    }
+
+    fn level(t: f64, x: f64, y: f64, z: f64) -> TargetObservation {
+        TargetObservation::Level { capture_time_s: t, position_level_m: Vector3::new(x, y, z) }
+    }
+
+    struct Feed<'a> {
+        now: f64,
+        att: &'a [Timed<Attitude>],
+        vel: &'a [Timed<Vector3<f64>>],
+        range: &'a [Timed<f64>],
+        obs: &'a [TargetObservation],
+    }
+
+    fn feed(e: &mut TargetEstimator, f: Feed<'_>) -> TargetEstimate {
+        let inputs = Inputs {
+            now_s: f.now,
+            attitude: f.att,
+            velocity_ned_mps: f.vel,
+            range_m: f.range,
+            landed: None,
+            observations: f.obs,
+            command: None,
+        };
+        e.update(&inputs);
+        e.estimate(f.now)
+    }
+
+    fn close(a: Vector3<f64>, b: Vector3<f64>, tol: f64) {
+        assert!((a - b).abs().max() < tol, "{a:?} != {b:?}");
+    }
+
+    #[test]
+    fn level_frame_transform_with_known_pitch_and_roll() {
+        let mut e = TargetEstimator::new(&cfg_no_mount());
+        // Pitch up 10 degrees, target straight down the optical axis 5 m away: the optical axis
+        // tilts forward, so the target is ahead: (5 sin 10°, 0, 5 cos 10°).
+        let p = 10f64.to_radians();
+        let est = feed(&mut e, Feed { now: 1.0, att: &[att(0.99, 0.0, p, 0.0)], vel: &[], range: &[], obs: &[cam(0.99, Vector3::new(0.0, 0.0, 5.0))] });
+        close(est.relative_level_m.unwrap(), Vector3::new(0.868_240_888_3, 0.0, 4.924_038_765_1), 1e-9);
+
+        // Roll right 0.2 rad: the optical axis tilts left: (0, -5 sin 0.2, 5 cos 0.2).
+        let mut e = TargetEstimator::new(&cfg_no_mount());
+        let est = feed(&mut e, Feed { now: 1.0, att: &[att(0.99, 0.2, 0.0, 0.0)], vel: &[], range: &[], obs: &[cam(0.99, Vector3::new(0.0, 0.0, 5.0))] });
+        close(est.relative_level_m.unwrap(), Vector3::new(0.0, -0.993_346_653_3, 4.900_332_889_2), 1e-9);
+    }
+
+    #[test]
+    fn mount_offset_and_axes() {
+        // Default mount: camera x = body y, camera y = -body x, offset (0.02, 0, 0.03).
+        let mut e = TargetEstimator::new(&ControllerConfig::default());
+        let est = feed(&mut e, Feed { now: 1.0, att: &[att(0.99, 0.0, 0.0, 0.0)], vel: &[], range: &[], obs: &[cam(0.99, Vector3::new(0.1, 0.2, 3.0))] });
+        close(est.relative_level_m.unwrap(), Vector3::new(-0.18, 0.1, 3.03), 1e-12);
+    }
+
+    #[test]
+    fn attitude_interpolated_at_capture_time() {
+        let mut e = TargetEstimator::new(&cfg_no_mount());
+        // Samples at 1.00 (pitch 0) and 1.02 (pitch 0.2); a frame captured at 1.01 arriving at
+        // 1.05 is rotated with pitch 0.1, not with the newest 0.2.
+        let a = [att(1.0, 0.0, 0.0, 0.0), att(1.02, 0.0, 0.2, 0.0)];
+        let est = feed(&mut e, Feed { now: 1.05, att: &a, vel: &[], range: &[], obs: &[cam(1.01, Vector3::new(0.0, 0.0, 5.0))] });
+        close(est.relative_level_m.unwrap(), Vector3::new(5.0 * 0.1f64.sin(), 0.0, 5.0 * 0.1f64.cos()), 1e-9);
+        // A frame captured where no attitude is known is dropped.
+        let est = feed(&mut e, Feed { now: 1.6, att: &[], vel: &[], range: &[], obs: &[cam(1.5, Vector3::new(0.0, 0.0, 5.0))] });
+        assert_eq!(est.counters.observations_dropped, 1);
+    }
+
+    #[test]
+    fn relative_position_is_heading_free() {
+        let mut e = TargetEstimator::new(&cfg_no_mount());
+        // Seen 2 m ahead while heading north; the drone then yaws 90° right (east) without moving:
+        // the target (north of the drone) is now on the left.
+        feed(&mut e, Feed { now: 1.0, att: &[att(0.98, 0.0, 0.0, 0.0)], vel: &[], range: &[], obs: &[level(0.98, 2.0, 0.0, 3.0)] });
+        let yaw = std::f64::consts::FRAC_PI_2;
+        let est = feed(&mut e, Feed { now: 1.1, att: &[att(1.09, 0.0, 0.0, yaw)], vel: &[], range: &[], obs: &[] });
+        close(est.relative_level_m.unwrap(), Vector3::new(0.0, -2.0, 3.0), 1e-9);
+        close(est.relative_ned_m.unwrap(), Vector3::new(2.0, 0.0, 3.0), 1e-9);
+    }
+
+    /// Feeds level observations at `(t, x)` with a stationary level drone; returns the estimate.
+    fn run_track(e: &mut TargetEstimator, frames: &[(f64, f64)], v_drone: f64) -> TargetEstimate {
+        let mut last = None;
+        for &(t, x) in frames {
+            let a = [att(t, 0.0, 0.0, 0.0)];
+            let v = [Timed::new(t, Vector3::new(v_drone, 0.0, 0.0))];
+            last = Some(feed(e, Feed { now: t + 0.001, att: &a, vel: &v, range: &[], obs: &[level(t, x, 0.0, 3.0)] }));
+        }
+        last.unwrap()
+    }
+
+    #[test]
+    fn boat_velocity_mean_with_uneven_dt() {
+        let mut e = TargetEstimator::new(&ControllerConfig::default());
+        // Ts = 0.03, 0.04, 0.03; Δx = 0.03, 0.06, 0.03 → samples 1.0, 1.5, 1.0 m/s. Drone still.
+        let est = run_track(&mut e, &[(1.0, 0.0), (1.03, 0.03), (1.07, 0.09), (1.10, 0.12)], 0.0);
+        assert_eq!(est.counters.window_len, 3);
+        assert!(!est.velocity_valid); // needs 5
+        let est = run_track(&mut e, &[(1.15, 0.17), (1.20, 0.22)], 0.0); // 1.0, 1.0
+        assert!(est.velocity_valid);
+        let v = est.boat_velocity_ned_mps.unwrap();
+        assert!((v.x - 5.5 / 5.0).abs() < 1e-9, "{v:?}");
+    }
+
+    #[test]
+    fn drone_velocity_is_added() {
+        let mut e = TargetEstimator::new(&ControllerConfig::default());
+        // The drone flies north at 2 m/s and the target stays 1 m ahead: the boat does 2 m/s.
+        let frames: Vec<(f64, f64)> = (0..8).map(|i| (1.0 + i as f64 / 30.0, 1.0)).collect();
+        let est = run_track(&mut e, &frames, 2.0);
+        close(est.boat_velocity_ned_mps.unwrap(), Vector3::new(2.0, 0.0, 0.0), 1e-9);
+    }
+
+    #[test]
+    fn ts_gate_skips_and_restarts() {
+        let mut e = TargetEstimator::new(&ControllerConfig::default());
+        // 0.005 s after the reference: too short, skipped, the reference is kept, so the next
+        // frame differences over 0.04 s: (0.04)/0.04 = 1 m/s.
+        run_track(&mut e, &[(1.0, 0.0), (1.005, 0.5)], 0.0);
+        let est = run_track(&mut e, &[(1.04, 0.04)], 0.0);
+        assert_eq!(est.counters.velocity_skipped, 1);
+        assert_eq!(est.counters.window_len, 1);
+        assert!((e.window_mean().unwrap().x - 1.0).abs() < 1e-9);
+        // A 0.6 s gap: no sample, the differencing restarts from that frame.
+        let est = run_track(&mut e, &[(1.64, 5.0), (1.68, 5.04)], 0.0);
+        assert_eq!(est.counters.velocity_skipped, 2);
+        assert_eq!(est.counters.window_len, 2);
+        assert!((e.window_mean().unwrap().x - 1.0).abs() < 1e-9);
+    }
+
+    /// Frame interval of the steady tracks: 1/32 s, exact in binary so timeouts compare exactly.
+    const DT: f64 = 0.03125;
+
+    fn steady(e: &mut TargetEstimator, t0: f64, n: usize, speed: f64) -> (f64, f64) {
+        let frames: Vec<(f64, f64)> = (0..n).map(|i| (t0 + i as f64 * DT, speed * (t0 + i as f64 * DT))).collect();
+        run_track(e, &frames, 0.0);
+        *frames.last().unwrap()
+    }
+
+    #[test]
+    fn outlier_rejected_and_counted() {
+        let mut e = TargetEstimator::new(&ControllerConfig::default());
+        let (t, x) = steady(&mut e, 1.0, 9, 1.0); // 8 samples at 1 m/s (>= n/2 = 7.5)
+        // One frame 0.3 m off: (DT + 0.3)/DT = 10.6 m/s, 9.6 from the mean > 4: rejected.
+        let est = run_track(&mut e, &[(t + DT, x + DT + 0.3)], 0.0);
+        assert_eq!(est.counters.velocity_rejected, 1);
+        assert_eq!(est.counters.window_len, 8);
+        assert!((est.boat_velocity_ned_mps.unwrap().x - 1.0).abs() < 1e-9);
+        // The next good frame differences against the kept reference: 2 DT / 2 DT = 1 m/s.
+        let est = run_track(&mut e, &[(t + 2.0 * DT, x + 2.0 * DT)], 0.0);
+        assert_eq!(est.counters.window_len, 9);
+        assert_eq!(est.counters.consecutive_rejections, 0);
+        assert!((est.boat_velocity_ned_mps.unwrap().x - 1.0).abs() < 1e-9);
+        // A sample 3.9 m/s off the mean (inside the 4 m/s gate) is accepted.
+        let est = run_track(&mut e, &[(t + 3.0 * DT, x + 2.0 * DT + DT * 4.9)], 0.0);
+        assert_eq!(est.counters.velocity_rejected, 1);
+        assert_eq!(est.counters.window_len, 10);
+    }
+
+    #[test]
+    fn consecutive_rejections_reset_the_window() {
+        let mut e = TargetEstimator::new(&ControllerConfig::default());
+        let (t, x) = steady(&mut e, 1.0, 9, 1.0);
+        // The boat jumps to 7 m/s: rejected 4 times, the 5th rejection resets the window.
+        for k in 1..=4 {
+            let tk = t + DT * k as f64;
+            let est = run_track(&mut e, &[(tk, x + 7.0 * DT * k as f64)], 0.0);
+            assert_eq!(est.counters.consecutive_rejections, k);
+            assert_eq!(est.counters.window_resets, 0);
+        }
+        let est = run_track(&mut e, &[(t + 5.0 * DT, x + 7.0 * 5.0 * DT)], 0.0);
+        assert_eq!(est.counters.window_resets, 1);
+        assert_eq!(est.counters.velocity_rejected, 5);
+        assert_eq!(est.counters.window_len, 1);
+        assert!((e.window_mean().unwrap().x - 7.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn timeout_resets_everything() {
+        let mut e = TargetEstimator::new(&ControllerConfig::default());
+        let (t, _) = steady(&mut e, 1.0, 9, 1.0);
+        // Just before the 5 s reset timeout: still there (predicted), but not valid.
+        let est = feed(&mut e, Feed { now: t + 4.999_999, att: &[], vel: &[], range: &[], obs: &[] });
+        assert!(est.relative_level_m.is_some() && !est.target_valid && est.velocity_valid);
+        assert_eq!(est.counters.timeout_resets, 0);
+        let est = feed(&mut e, Feed { now: t + 5.0, att: &[], vel: &[], range: &[], obs: &[] });
+        assert!(est.relative_level_m.is_none() && !est.velocity_valid && est.target_age_s.is_none());
+        assert_eq!(est.counters.timeout_resets, 1);
+        assert_eq!(est.counters.window_len, 0);
+    }
+
+    #[test]
+    fn target_valid_until_lost_timeout() {
+        let mut e = TargetEstimator::new(&ControllerConfig::default());
+        feed(&mut e, Feed { now: 10.0, att: &[att(10.0, 0.0, 0.0, 0.0)], vel: &[], range: &[], obs: &[level(10.0, 1.0, 0.0, 3.0)] });
+        assert!(e.estimate(10.499_999).target_valid);
+        assert!(!e.estimate(10.5).target_valid);
+    }
+
+    #[test]
+    fn prediction_compensates_latency() {
+        let mut e = TargetEstimator::new(&ControllerConfig::default());
+        // Boat at 1 m/s north, drone still.
+        let (t, x) = steady(&mut e, 1.0, 9, 1.0);
+        let est = e.estimate(t + 0.1);
+        assert!((est.relative_level_m.unwrap().x - (x + 0.1)).abs() < 1e-9);
+        // Drone flying north at 3 m/s after the frame: the gap closes at 2 m/s.
+        feed(&mut e, Feed { now: t + 0.05, att: &[], vel: &[Timed::new(t + 0.01, Vector3::new(3.0, 0.0, 0.0))], range: &[], obs: &[] });
+        // Drone velocity over [t, t+0.1]: 0 → 3 linearly in 0.01 s, then 3: mean 2.85.
+        let est = e.estimate(t + 0.1);
+        assert!((est.relative_level_m.unwrap().x - (x + (1.0 - 2.85) * 0.1)).abs() < 1e-9, "{:?}", est.relative_level_m);
+        // Innovation of a frame that lands exactly on the prediction is zero.
+        let pred = e.estimate(t + 0.04).relative_ned_m.unwrap();
+        feed(&mut e, Feed { now: t + 0.06, att: &[att(t + 0.04, 0.0, 0.0, 0.0)], vel: &[], range: &[], obs: &[level(t + 0.04, pred.x, pred.y, pred.z)] });
+        assert!(e.estimate(t + 0.06).innovation_ned_m.unwrap().norm() < 1e-9);
+    }
+
+    #[test]
+    fn board_yaw_relative_to_heading() {
+        let mut e = TargetEstimator::new(&cfg_no_mount());
+        // Board x axis 30° right of the nose, board z towards the camera (camera -z).
+        let a = 30f64.to_radians();
+        let xb = Vector3::new(a.sin(), -a.cos(), 0.0); // body (cos a, sin a, 0) in camera axes
+        let zb = Vector3::new(0.0, 0.0, -1.0);
+        let r = Matrix3::from_columns(&[xb, zb.cross(&xb), zb]);
+        let obs = TargetObservation::Camera(BoardObservation {
+            capture_time_s: 1.0,
+            position_cam_m: Vector3::new(0.0, 0.0, 3.0),
+            rotation_cam_board: r,
+            markers: MarkerUse::Both,
+            reprojection_rms_px: 0.2,
+        });
+        let est = feed(&mut e, Feed { now: 1.05, att: &[att(1.0, 0.0, 0.0, 0.5)], vel: &[], range: &[], obs: &[obs] });
+        assert!((est.board_yaw_rel_rad.unwrap() - a).abs() < 1e-9);
+        assert_eq!(est.marker, MarkerUse::Both);
+        // The drone has since yawed 0.1 rad right: the board is 0.1 rad less to the right.
+        let est = feed(&mut e, Feed { now: 1.1, att: &[att(1.09, 0.0, 0.0, 0.6)], vel: &[], range: &[], obs: &[] });
+        assert!((est.board_yaw_rel_rad.unwrap() - (a - 0.1)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn height_from_range_then_camera_fallback() {
+        let mut e = TargetEstimator::new(&cfg_no_mount());
+        let est = feed(&mut e, Feed { now: 1.0, att: &[att(0.99, 0.0, 0.0, 0.0)], vel: &[], range: &[Timed::new(0.99, 2.15)], obs: &[] });
+        assert!((est.height_m.unwrap() - 2.0).abs() < 1e-12);
+        assert_eq!(est.height_source, HeightSource::Range);
+        // Tilted by roll 0.1 and pitch 0.2: h = 2.15 cos 0.1 cos 0.2 - 0.15.
+        let est = feed(&mut e, Feed { now: 1.1, att: &[att(1.09, 0.1, 0.2, 0.0)], vel: &[], range: &[Timed::new(1.09, 2.15)], obs: &[] });
+        assert!((est.height_m.unwrap() - (2.15 * 0.1f64.cos() * 0.2f64.cos() - 0.15)).abs() < 1e-12);
+        // On the deck, noise below the offset: clamped at 0. Negative readings are dropped.
+        let est = feed(&mut e, Feed { now: 1.2, att: &[att(1.19, 0.0, 0.0, 0.0)], vel: &[], range: &[Timed::new(1.19, 0.13), Timed::new(1.195, -1.0)], obs: &[] });
+        assert_eq!(est.height_m, Some(0.0));
+        assert_eq!(est.counters.telemetry_dropped, 1);
+        // Range stale (0.31 s > 0.3 s), target fresh: camera height = z - offset.
+        let est = feed(&mut e, Feed { now: 1.5, att: &[att(1.48, 0.0, 0.0, 0.0)], vel: &[], range: &[], obs: &[level(1.48, 0.0, 0.0, 3.15)] });
+        assert_eq!(est.height_source, HeightSource::Camera);
+        assert!((est.height_m.unwrap() - 3.0).abs() < 1e-12);
+        // Neither: no height.
+        let est = e.estimate(2.5);
+        assert_eq!((est.height_m, est.height_source), (None, HeightSource::None));
+    }
+
+    #[test]
+    fn drops_future_out_of_order_and_garbage() {
+        let mut e = TargetEstimator::new(&ControllerConfig::default());
+        let a = [att(1.0, 0.0, 0.0, 0.0)];
+        let obs = [
+            level(1.5, 1.0, 0.0, 3.0),       // from the future
+            level(f64::NAN, 1.0, 0.0, 3.0),  // no time
+            level(1.0, f64::INFINITY, 0.0, 3.0),
+            level(1.0, 1e300, 0.0, 3.0),
+            cam(1.0, Vector3::new(0.0, 0.0, -1.0)), // behind the camera
+            level(1.0, 1.0, 0.0, 3.0),       // good
+            level(0.99, 1.0, 0.0, 3.0),      // older than the last
+        ];
+        let est = feed(&mut e, Feed { now: 1.01, att: &a, vel: &[], range: &[], obs: &obs });
+        assert_eq!(est.counters.observations_accepted, 1);
+        assert_eq!(est.counters.observations_dropped, 6);
+        let bad_att = [Timed::new(1.1, Attitude { roll_rad: f64::NAN, ..Default::default() }), att(1e300, 0.0, 0.0, 0.0)];
+        let est = feed(&mut e, Feed { now: 1.2, att: &bad_att, vel: &[Timed::new(1.1, Vector3::new(1e300, 0.0, 0.0))], range: &[], obs: &[] });
+        assert_eq!(est.counters.telemetry_dropped, 3);
+    }
+}

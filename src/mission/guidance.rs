@@ -1,0 +1,156 @@
+//! The setpoint law of each phase: which controllers run and how their outputs combine.
+//!
+//! - Idle, Touchdown, Abort: zero.
+//! - Explore: climb at `search_climb_mps` until `search_height_m` (no climb without a height),
+//!   and hold horizontally; but while the last observation is younger than `predict_max_s` and
+//!   the boat velocity is valid, fly towards the predicted target: feed-forward + PID.
+//! - Align: `ramp(feed-forward + PID(e))` while t_align < beta (the paper's ramp, applied to the
+//!   sum), pass-through after; v_z = 0 (constant height). While the ramp holds the command back
+//!   towards the error, the PID does not integrate on that axis (`control.ramp_holds_integrator`).
+//! - Land: feed-forward + PID(e), no ramp; v_z from the tanh descent (0 without a height).
+//! - Yaw (Align, Land): `yaw_gain_per_s` × the board's yaw relative to the heading; 0 without a
+//!   fresh board pose.
+//!
+//! The boat-velocity feed-forward (`feedforward_gain` × boat velocity in the level frame) is our
+//! addition beyond the paper, whose integrator alone has to learn the boat's speed. Limits are
+//! applied afterwards by the core's `sanitize`.
+
+use super::{Phase, Transition};
+use crate::config::{ControllerConfig, MissionConfig, RampConfig};
+use crate::control::{Gains, HorizontalPid, PidLimits, Ramp, RampParams, TanhDescent};
+use crate::estimate::TargetEstimate;
+use crate::types::Setpoint;
+
+/// What the setpoint law needs in one tick.
+#[derive(Debug, Clone, Copy)]
+pub struct GuidanceInput<'a> {
+    /// The phase after this tick's transition.
+    pub phase: Phase,
+    /// Time since the phase was entered, s.
+    pub time_in_phase_s: f64,
+    /// This tick's measured dt, s (0 when time did not advance).
+    pub dt_s: f64,
+    /// The estimate at this tick.
+    pub estimate: &'a TargetEstimate,
+    /// The scheduled gains (already sanitized).
+    pub gains: Gains,
+}
+
+/// The controllers of the mission and their composition (see the module doc).
+#[derive(Debug, Clone)]
+pub struct Guidance {
+    pid: HorizontalPid,
+    ramp: Ramp,
+    descent: TanhDescent,
+    ramp_cfg: RampConfig,
+    mission: MissionConfig,
+    dt_min_s: f64,
+    dt_max_s: f64,
+    ramp_holds_integrator: bool,
+}
+
+fn add(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
+    [a[0] + b[0], a[1] + b[1]]
+}
+
+impl Guidance {
+    /// Controllers configured from `cfg`, reset.
+    pub fn new(cfg: &ControllerConfig) -> Self {
+        Self {
+            pid: HorizontalPid::new(PidLimits::from(&cfg.control)),
+            ramp: Ramp::default(),
+            descent: TanhDescent::from(&cfg.descent),
+            ramp_cfg: cfg.ramp,
+            mission: cfg.mission,
+            dt_min_s: cfg.control.dt_min_s,
+            dt_max_s: cfg.control.dt_max_s,
+            ramp_holds_integrator: cfg.control.ramp_holds_integrator,
+        }
+    }
+
+    /// Resets every controller.
+    pub fn reset(&mut self) {
+        self.pid.reset();
+        self.ramp.start([0.0, 0.0]);
+    }
+
+    /// The PID (for status and tests).
+    pub fn pid(&self) -> &HorizontalPid {
+        &self.pid
+    }
+
+    /// Entry actions of a phase. `flying_mps` is the horizontal velocity commanded last tick
+    /// (level frame): Align's ramp starts from it so the command does not jump.
+    /// - Explore: the PID restarts (no derivative kick when a target reappears).
+    /// - Align: the ramp restarts from `flying_mps`; the PID keeps its integrator (coming back
+    ///   from Land it holds the boat-speed compensation).
+    /// - Land: nothing (tracking continues).
+    /// - Idle, Touchdown, Abort: everything resets.
+    pub fn on_enter(&mut self, t: &Transition, flying_mps: [f64; 2]) {
+        match t.to {
+            Phase::Explore => self.pid.reset(),
+            Phase::Align => self.ramp.start(flying_mps),
+            Phase::Land => {}
+            Phase::Idle | Phase::Touchdown | Phase::Abort => self.reset(),
+        }
+    }
+
+    /// The setpoint of this tick, before limits.
+    pub fn setpoint(&mut self, inp: &GuidanceInput<'_>) -> Setpoint {
+        let est = inp.estimate;
+        let m = &self.mission;
+        let ff = est.boat_velocity_level_mps.map_or([0.0; 2], |v| [v.x * m.feedforward_gain, v.y * m.feedforward_gain]);
+        let err = est.relative_level_m.map(|p| [p.x, p.y]);
+        let yaw_rate = match inp.phase {
+            Phase::Align | Phase::Land => est.board_yaw_rel_rad.map_or(0.0, |y| m.yaw_gain_per_s * y),
+            _ => 0.0,
+        };
+        let (horizontal, down) = match inp.phase {
+            Phase::Idle | Phase::Touchdown | Phase::Abort => ([0.0; 2], 0.0),
+            Phase::Explore => {
+                let predicting = est.velocity_valid && est.target_age_s.is_some_and(|a| a < m.predict_max_s);
+                let horizontal = match err {
+                    Some(e) if predicting => add(ff, self.pid.next(e, inp.dt_s, &inp.gains)),
+                    _ => {
+                        self.pid.reset();
+                        [0.0; 2]
+                    }
+                };
+                let down = match est.height_m {
+                    Some(h) if h < m.search_height_m => -m.search_climb_mps,
+                    _ => 0.0,
+                };
+                (horizontal, down)
+            }
+            Phase::Align => {
+                let v = match err {
+                    Some(e) => add(ff, self.pid.next(e, inp.dt_s, &inp.gains)),
+                    None => ff,
+                };
+                let dt = if inp.dt_s > 0.0 { inp.dt_s.clamp(self.dt_min_s, self.dt_max_s) } else { 0.0 };
+                let p = RampParams {
+                    t_s: inp.time_in_phase_s,
+                    beta_s: inp.gains.beta_s,
+                    accel_mps2: self.ramp_cfg.accel_mps2,
+                    deadband_mps: self.ramp_cfg.deadband_mps,
+                    dt_s: dt,
+                };
+                let out = self.ramp.next(v, &p);
+                if let (Some(e), true) = (err, self.ramp_holds_integrator) {
+                    // The ramp holds the command back towards the error: no integration there.
+                    let held = |k: usize| (v[k] - out[k]).abs() > self.ramp_cfg.deadband_mps && (v[k] - out[k]) * e[k] > 0.0;
+                    self.pid.hold_integrator([held(0), held(1)]);
+                }
+                (out, 0.0)
+            }
+            Phase::Land => {
+                let v = match err {
+                    Some(e) => add(ff, self.pid.next(e, inp.dt_s, &inp.gains)),
+                    None => ff,
+                };
+                (v, est.height_m.map_or(0.0, |h| self.descent.next(h)))
+            }
+        };
+        Setpoint { velocity_level_mps: [horizontal[0], horizontal[1], down], yaw_rate_radps: yaw_rate }
+    }
+}
