@@ -18,7 +18,7 @@ use crate::vision::board::BoardLayout;
 use crate::vision::camera::{CameraModel, CameraMount};
 
 /// Everything the controller core needs, in one file.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ControllerConfig {
     /// Tick rate and the horizontal PID's limits.
@@ -27,8 +27,11 @@ pub struct ControllerConfig {
     pub descent: DescentConfig,
     /// The Align-stage velocity ramp (paper eq. 8).
     pub ramp: RampConfig,
-    /// The constant gain schedule's gains (paper's best PSO result); a trained neural-network
-    /// schedule replaces them when one is loaded.
+    /// The constant gain schedule's gains; a trained neural-network schedule replaces them when
+    /// one is loaded. Default [`Gains::tuned_sim`] (kp 3.5, ki 3.0, kd 0.3, beta 2.15 s), tuned
+    /// with `boatland-sim eval` on the default world, whose PX4-like drone answers a velocity
+    /// step as slowly as PX4's SIH does; the paper's best PSO gains ([`Gains::paper`], kp 1.565,
+    /// ki 0.121, kd 0.245) were found for the paper's Gazebo drone and land 2–3 times wider here.
     pub gains: Gains,
     /// Target and boat-velocity estimation.
     pub estimate: EstimateConfig,
@@ -44,6 +47,24 @@ pub struct ControllerConfig {
     pub mount: CameraMount,
     /// The marker board on the deck.
     pub board: BoardLayout,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        Self {
+            control: Default::default(),
+            descent: Default::default(),
+            ramp: Default::default(),
+            gains: Gains::tuned_sim(),
+            estimate: Default::default(),
+            mission: Default::default(),
+            limits: Default::default(),
+            range: Default::default(),
+            camera: Default::default(),
+            mount: Default::default(),
+            board: Default::default(),
+        }
+    }
 }
 
 /// Tick rate and the horizontal PID's limits.
@@ -111,19 +132,19 @@ pub struct DescentConfig {
     /// `limits.max_down_speed_mps`). Raising it shortens the descent and raises the touchdown speed
     /// unless `alpha` is lowered too.
     pub v_max_mps: f64,
-    /// `v_min`, the descent speed at the deck, m/s (down). Range 0..=1, default 0.1. Keeps the
+    /// `v_min`, the descent speed at the deck, m/s (down). Range 0..=1, default 0.15. Keeps the
     /// drone sinking onto the deck instead of hovering a few cm above it; raising it hits the deck
     /// harder.
     pub v_min_mps: f64,
-    /// `alpha`, the tanh's slope, 1/m. Range 0.01..=20, default 2.0 (the braking knee is at
-    /// h = 3/alpha = 1.5 m). Raising it moves the knee lower: faster descent, later braking.
+    /// `alpha`, the tanh's slope, 1/m. Range 0.01..=20, default 3.2 (the braking knee is at
+    /// h = 3/alpha = 0.94 m). Raising it moves the knee lower: faster descent, later braking.
     /// Trained by PSO together with the descent gains.
     pub alpha: f64,
 }
 
 impl Default for DescentConfig {
     fn default() -> Self {
-        Self { v_max_mps: 1.5, v_min_mps: 0.1, alpha: 2.0 }
+        Self { v_max_mps: 1.5, v_min_mps: 0.15, alpha: 3.2 }
     }
 }
 
@@ -151,7 +172,7 @@ impl Default for RampConfig {
 #[serde(default, deny_unknown_fields)]
 pub struct EstimateConfig {
     /// n, the number of per-frame velocity samples averaged (paper eq. 10). Range 1..=200,
-    /// default 15 (0.5 s at 30 fps). Raising it smooths the boat velocity and slows its response
+    /// default 12 (0.4 s at 30 fps). Raising it smooths the boat velocity and slows its response
     /// to a real change of speed.
     pub velocity_window_n: usize,
     /// Samples the window needs before the boat velocity counts as valid (and is fed forward).
@@ -200,7 +221,7 @@ pub struct EstimateConfig {
 impl Default for EstimateConfig {
     fn default() -> Self {
         Self {
-            velocity_window_n: 15,
+            velocity_window_n: 12,
             min_velocity_samples: 5,
             min_sample_dt_s: 0.01,
             max_sample_dt_s: 0.5,
@@ -270,10 +291,19 @@ pub struct MissionConfig {
     /// addition beyond the paper (whose integrator alone carries the boat's speed): 0 flies the
     /// paper's controller, 1 feeds the full estimated boat velocity forward.
     pub feedforward_gain: f64,
-    /// Yaw-rate gain on the board's yaw relative to the heading, 1/s. Range 0..=10, default 1.0
+    /// Yaw-rate gain on the board's yaw relative to the heading, 1/s. Range 0..=10, default 0.7
     /// (0 disables yaw tracking). Keeps the board's axes under the camera on a turning boat;
     /// raising it turns faster and couples more pose noise into yaw.
     pub yaw_gain_per_s: f64,
+    /// Velocity-error feedback gain k_v, dimensionless. Range 0..=5, default 4.3 (tuned with the
+    /// gains, see [`Gains::tuned_sim`]). Our addition
+    /// beyond the paper: the horizontal command becomes `v_des + k_v (v_des - v_drone)`, with
+    /// `v_des` the tracking law's output and `v_drone` the autopilot's measured velocity. PX4's
+    /// velocity loop is slow against gusts (a 2 m/s step reaches 1.27 m/s after 1 s); this raises
+    /// its effective gain by (1 + k_v) without touching the autopilot's parameters. 0 flies the
+    /// paper's law; raising it rejects gusts harder; on the simulated drone the loop stays damped
+    /// up to 5, beyond which the link's latency makes it ring.
+    pub velocity_feedback_gain: f64,
 }
 
 impl Default for MissionConfig {
@@ -295,7 +325,8 @@ impl Default for MissionConfig {
             touchdown_speed_mps: 0.2,
             touchdown_dwell_s: 0.3,
             feedforward_gain: 1.0,
-            yaw_gain_per_s: 1.0,
+            yaw_gain_per_s: 0.7,
+            velocity_feedback_gain: 4.3,
         }
     }
 }
@@ -334,7 +365,8 @@ impl Default for LimitsConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RangeConfig {
-    /// The range reading when the drone sits on the deck, m. Range 0..=5, default 0.15. The
+    /// The range reading when the drone sits on the deck, m. Range 0..=5, default 0.07 (the
+    /// simulated Iris: gear 0.12 m, sensor 5 cm below the centre of mass; measure yours). The
     /// height above the deck is `range·cos(roll)·cos(pitch) - offset_m`, clamped at 0.
     pub offset_m: f64,
     /// A range sample older than this is stale, s. Range 0.01..=5, default 0.3 (6 samples at
@@ -347,7 +379,7 @@ pub struct RangeConfig {
 
 impl Default for RangeConfig {
     fn default() -> Self {
-        Self { offset_m: 0.15, timeout_s: 0.3, max_m: 40.0 }
+        Self { offset_m: 0.07, timeout_s: 0.3, max_m: 40.0 }
     }
 }
 
@@ -531,6 +563,7 @@ impl ControllerConfig {
         range("mission.touchdown_speed_mps", m.touchdown_speed_mps, 0.01, 2.0)?;
         range("mission.touchdown_dwell_s", m.touchdown_dwell_s, 0.0, 5.0)?;
         range("mission.feedforward_gain", m.feedforward_gain, 0.0, 1.0)?;
+        range("mission.velocity_feedback_gain", m.velocity_feedback_gain, 0.0, 5.0)?;
         range("mission.yaw_gain_per_s", m.yaw_gain_per_s, 0.0, 10.0)?;
 
         let l = &self.limits;
@@ -579,10 +612,13 @@ mod tests {
     fn defaults_are_the_briefs() {
         let c = ControllerConfig::default();
         assert_eq!(c.control.period_s(), 0.05);
-        assert_eq!((c.gains.kp, c.gains.ki, c.gains.kd, c.gains.beta_s), (1.565, 0.121, 0.245, 2.15));
-        assert_eq!((c.descent.v_max_mps, c.descent.v_min_mps, c.descent.alpha), (1.5, 0.1, 2.0));
+        assert_eq!(c.gains, Gains::tuned_sim());
+        // The constant schedule's own default stays the paper's best PSO gains.
+        assert_eq!(Gains::default(), Gains::paper());
+        assert_eq!((Gains::paper().kp, Gains::paper().ki, Gains::paper().kd, Gains::paper().beta_s), (1.565, 0.121, 0.245, 2.15));
+        assert_eq!((c.descent.v_max_mps, c.descent.v_min_mps, c.descent.alpha), (1.5, 0.15, 3.2));
         assert_eq!(c.limits.max_yaw_rate_radps, 0.785);
-        assert_eq!(c.range.offset_m, 0.15);
+        assert_eq!(c.range.offset_m, 0.07);
     }
 
     #[test]

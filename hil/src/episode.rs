@@ -38,6 +38,9 @@ pub const START_DELAY_S: f64 = 0.5;
 /// PX4's `MPC_LAND_SPEED` default, the AutoLand baseline's descent rate, m/s.
 pub const AUTOLAND_SPEED_MPS: f64 = 0.7;
 
+/// PX4's `MPC_XY_P` default: the position gain AUTO.LAND holds its horizontal position with, 1/s.
+pub const AUTOLAND_XY_P: f64 = 0.95;
+
 /// What one episode measured (the SPEC's definitions).
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct EpisodeResult {
@@ -192,6 +195,7 @@ pub fn run_episode(
 
     let mut phases: Vec<(Phase, f64)> = Vec::new();
     let mut land_entry_s: Option<f64> = None;
+    let mut hold_ned = Vector3::zeros();
     let mut started = false;
     let mut start_s = START_DELAY_S;
     let mut rates_at_start = (0.0, 0.0);
@@ -256,9 +260,17 @@ pub fn run_episode(
                         rates_at_start = world.rate_integrals();
                         phases.push((Phase::Land, t));
                         land_entry_s = Some(t);
+                        hold_ned = world.drone().position_ned_m;
                     }
                     if started {
-                        setpoint_line.push(t + telemetry_latency, (Vector3::new(0.0, 0.0, AUTOLAND_SPEED_MPS), 0.0));
+                        // PX4 AUTO.LAND: hold the horizontal position where the mode began
+                        // (MPC_XY_P = 0.95 on its own position estimate, taken here as the true
+                        // position: a baseline with perfect GPS) and descend at MPC_LAND_SPEED.
+                        let d = world.drone();
+                        let e = hold_ned - d.position_ned_m;
+                        let v_ned = Vector3::new(AUTOLAND_XY_P * e.x, AUTOLAND_XY_P * e.y, AUTOLAND_SPEED_MPS);
+                        let v_level = rot_z(-d.attitude.yaw_rad) * v_ned;
+                        setpoint_line.push(t + telemetry_latency, (v_level, 0.0));
                     }
                 }
                 Pilot::Controller => {
@@ -299,12 +311,7 @@ pub fn run_episode(
                         break;
                     }
                     let v = Vector3::from(out.setpoint.velocity_level_mps);
-                    if out.disarm_request {
-                        // Touchdown declared before the feet touched: PX4's land detector keeps
-                        // pushing down at the minimum descent rate until contact.
-                        let v_min = scenario.controller.descent.v_min_mps;
-                        setpoint_line.push(t + telemetry_latency, (Vector3::new(0.0, 0.0, v_min), 0.0));
-                    } else if out.active {
+                    if out.active {
                         setpoint_line.push(t + telemetry_latency, (v, out.setpoint.yaw_rate_radps));
                     }
                     if let Some(rec) = record.as_deref_mut() {

@@ -67,8 +67,9 @@ impl Marker {
 pub enum Pilot {
     /// The boatland controller core (the paper's method).
     Controller,
-    /// PX4's AUTO.LAND as the paper's baseline: hold horizontal position (zero velocity) and
-    /// descend at `MPC_LAND_SPEED` = 0.7 m/s until touchdown. It never looks at the target.
+    /// PX4's AUTO.LAND as the paper's baseline: hold the horizontal position where it began
+    /// (PX4's `MPC_XY_P` on a perfect position estimate) and descend at `MPC_LAND_SPEED` =
+    /// 0.7 m/s until touchdown. It never looks at the target.
     Autoland,
 }
 

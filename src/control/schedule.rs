@@ -30,11 +30,24 @@ pub struct Gains {
 
 impl Default for Gains {
     fn default() -> Self {
-        Self { kp: 1.565, ki: 0.121, kd: 0.245, beta_s: 2.15 }
+        Self::paper()
     }
 }
 
 impl Gains {
+    /// The paper's best PSO gains (Kp 1.565, Ki 0.121, Kd 0.245) with its best ramp (2.15 s).
+    pub fn paper() -> Self {
+        Self { kp: 1.565, ki: 0.121, kd: 0.245, beta_s: 2.15 }
+    }
+
+    /// Constant gains tuned for the simulated PX4-like drone of `boatland-hil` on the default
+    /// world (random search with `boatland-sim eval --suite paper-table`, validated on a second
+    /// seed): stiffer than the paper's because PX4's velocity loop (as in its SIH) is slower than
+    /// the paper's Gazebo drone. The controller config's default.
+    pub fn tuned_sim() -> Self {
+        Self { kp: 3.5, ki: 3.0, kd: 0.3, beta_s: 2.15 }
+    }
+
     /// Largest gain value [`Gains::sanitized`] lets through.
     pub const MAX_GAIN: f64 = 100.0;
     /// Largest beta [`Gains::sanitized`] lets through, s.

@@ -1,6 +1,7 @@
 //! The setpoint law of each phase: which controllers run and how their outputs combine.
 //!
-//! - Idle, Touchdown, Abort: zero.
+//! - Idle, Abort: zero.
+//! - Touchdown: as Land horizontally, v_z = v_min (press down until the autopilot disarms).
 //! - Explore: climb at `search_climb_mps` until `search_height_m` (no climb without a height),
 //!   and hold horizontally; but while the last observation is younger than `predict_max_s` and
 //!   the boat velocity is valid, fly towards the predicted target: feed-forward + PID.
@@ -14,6 +15,11 @@
 //! The boat-velocity feed-forward (`feedforward_gain` × boat velocity in the level frame) is our
 //! addition beyond the paper, whose integrator alone has to learn the boat's speed. Limits are
 //! applied afterwards by the core's `sanitize`.
+//!
+//! Velocity-error feedback (our addition, `velocity_feedback_gain` k_v): in Explore, Align and Land
+//! the horizontal command `v_des` becomes `v_des + k_v (v_des - v_drone)`,
+//! with the drone's measured velocity rotated into the level frame. It stiffens PX4's slow
+//! velocity loop against gusts; without a fresh velocity it is skipped.
 
 use super::{Phase, Transition};
 use crate::config::{ControllerConfig, MissionConfig, RampConfig};
@@ -85,13 +91,15 @@ impl Guidance {
     /// - Align: the ramp restarts from `flying_mps`; the PID keeps its integrator (coming back
     ///   from Land it holds the boat-speed compensation).
     /// - Land: nothing (tracking continues).
-    /// - Idle, Touchdown, Abort: everything resets.
+    /// - Idle, Abort: everything resets.
+    /// - Touchdown: nothing (it keeps tracking the deck until the disarm).
     pub fn on_enter(&mut self, t: &Transition, flying_mps: [f64; 2]) {
         match t.to {
             Phase::Explore => self.pid.reset(),
             Phase::Align => self.ramp.start(flying_mps),
             Phase::Land => {}
-            Phase::Idle | Phase::Touchdown | Phase::Abort => self.reset(),
+            Phase::Idle | Phase::Abort => self.reset(),
+            Phase::Touchdown => {}
         }
     }
 
@@ -106,7 +114,17 @@ impl Guidance {
             _ => 0.0,
         };
         let (horizontal, down) = match inp.phase {
-            Phase::Idle | Phase::Touchdown | Phase::Abort => ([0.0; 2], 0.0),
+            Phase::Idle | Phase::Abort => ([0.0; 2], 0.0),
+            Phase::Touchdown => {
+                // Until the autopilot disarms: keep riding the deck (feed-forward + PID, as in
+                // Land) and press down at the minimum descent rate. A zero horizontal setpoint
+                // here would drag the feet across a moving deck.
+                let v = match err {
+                    Some(e) => add(ff, self.pid.next(e, inp.dt_s, &inp.gains)),
+                    None => ff,
+                };
+                (v, self.descent.v_min_mps)
+            }
             Phase::Explore => {
                 let predicting = est.velocity_valid && est.target_age_s.is_some_and(|a| a < m.predict_max_s);
                 let horizontal = match err {
@@ -150,6 +168,16 @@ impl Guidance {
                 };
                 (v, est.height_m.map_or(0.0, |h| self.descent.next(h)))
             }
+        };
+        let horizontal = match (inp.phase, est.drone_velocity_ned_mps) {
+            (Phase::Explore | Phase::Align | Phase::Land | Phase::Touchdown, Some(v)) => {
+                // Velocity-error feedback (module doc): v_des + k_v (v_des - v_drone), level frame.
+                let (s, c) = est.yaw_rad.sin_cos();
+                let v_level = [c * v.x + s * v.y, -s * v.x + c * v.y];
+                let k = m.velocity_feedback_gain;
+                [horizontal[0] + k * (horizontal[0] - v_level[0]), horizontal[1] + k * (horizontal[1] - v_level[1])]
+            }
+            _ => horizontal,
         };
         Setpoint { velocity_level_mps: [horizontal[0], horizontal[1], down], yaw_rate_radps: yaw_rate }
     }

@@ -285,15 +285,17 @@ fn refine(
         r = r_new;
         t = t_new;
         current = c;
-        if norm < 1e-10 || gain < 1e-18 {
+        // Converged: the step moves the pose by less than 10 micrometres / microradians, or the
+        // cost fell by less than 0.1 % (the remaining change is far below the corner noise).
+        if norm < 1e-5 || gain <= 1e-3 * current {
             break;
         }
     }
-    // Re-orthonormalize against drift from repeated small rotations.
-    let svd = r.svd(true, true);
-    if let (Some(u), Some(vt)) = (svd.u, svd.v_t) {
-        r = u * vt;
-    }
+    // Re-orthonormalize against drift from repeated small rotations (Gram–Schmidt on the
+    // columns; the drift after a few exact Rodrigues steps is at rounding level).
+    let c0 = r.column(0).normalize();
+    let c1 = (r.column(1) - c0 * c0.dot(&r.column(1))).normalize();
+    r = Matrix3::from_columns(&[c0, c1, c0.cross(&c1)]);
     Some((r, t, (current / board.len() as f64).sqrt(), iterations))
 }
 
