@@ -89,6 +89,11 @@ pub struct ControlConfig {
     /// beyond the paper. Raising it lets the integrator alone carry a faster boat when the
     /// feed-forward is off, at the cost of longer overshoot after a target jump.
     pub integrator_limit_m_s: f64,
+    /// The PID integrates only while the horizontal error is within this radius, m. Range
+    /// 0..=100, default 0.5. Our addition (anti-windup): chasing a boat first seen at the edge of
+    /// the image would otherwise charge the integrator (Ki 3) with metres of error. Raising it
+    /// lets the integrator help from farther out.
+    pub integrator_zone_m: f64,
     /// Limit of the PID's horizontal output (norm of x and y, direction kept), m/s. Range
     /// 0.1..=50, default 12. Our addition beyond the paper. The boat-velocity feed-forward is
     /// added after it and the sum is clamped again to `limits.max_horizontal_speed_mps`; lowering
@@ -110,6 +115,7 @@ impl Default for ControlConfig {
             dt_min_s: 0.01,
             dt_max_s: 0.2,
             integrator_limit_m_s: 30.0,
+            integrator_zone_m: 0.5,
             output_limit_mps: 12.0,
             ramp_holds_integrator: true,
         }
@@ -304,6 +310,9 @@ pub struct MissionConfig {
     /// paper's law; raising it rejects gusts harder; on the simulated drone the loop stays damped
     /// up to 5, beyond which the link's latency makes it ring.
     pub velocity_feedback_gain: f64,
+    /// Radius of the velocity-error feedback's zone, m. Range 0..=100, default 2.0: the gain fades
+    /// from `velocity_feedback_gain` at zero error to 0 at this distance (see the guidance doc).
+    pub velocity_feedback_zone_m: f64,
 }
 
 impl Default for MissionConfig {
@@ -327,6 +336,7 @@ impl Default for MissionConfig {
             feedforward_gain: 1.0,
             yaw_gain_per_s: 0.7,
             velocity_feedback_gain: 4.3,
+            velocity_feedback_zone_m: 2.0,
         }
     }
 }
@@ -506,6 +516,7 @@ impl ControllerConfig {
         range("control.dt_min_s", c.dt_min_s, 0.001, period)?;
         range("control.dt_max_s", c.dt_max_s, period, 1.0)?;
         range("control.integrator_limit_m_s", c.integrator_limit_m_s, 0.0, 1000.0)?;
+        range("control.integrator_zone_m", c.integrator_zone_m, 0.0, 100.0)?;
         range("control.output_limit_mps", c.output_limit_mps, 0.1, 50.0)?;
 
         let d = &self.descent;
@@ -564,6 +575,7 @@ impl ControllerConfig {
         range("mission.touchdown_dwell_s", m.touchdown_dwell_s, 0.0, 5.0)?;
         range("mission.feedforward_gain", m.feedforward_gain, 0.0, 1.0)?;
         range("mission.velocity_feedback_gain", m.velocity_feedback_gain, 0.0, 5.0)?;
+        range("mission.velocity_feedback_zone_m", m.velocity_feedback_zone_m, 0.0, 100.0)?;
         range("mission.yaw_gain_per_s", m.yaw_gain_per_s, 0.0, 10.0)?;
 
         let l = &self.limits;

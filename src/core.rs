@@ -266,8 +266,22 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
     use std::sync::{Arc, Mutex};
 
+    /// The configuration the hand-computed values below assume: the paper's gains and descent
+    /// (v_max 1.5, v_min 0.1, alpha 2), a 0.15 m range offset, no velocity-error feedback (the
+    /// tests give no drone velocity and want the bare tracking law).
+    fn paper_config() -> ControllerConfig {
+        let mut c = ControllerConfig::default();
+        c.gains = Gains::paper();
+        c.descent.v_min_mps = 0.1;
+        c.descent.alpha = 2.0;
+        c.range.offset_m = 0.15;
+        c.mission.velocity_feedback_gain = 0.0;
+        c.mission.yaw_gain_per_s = 1.0;
+        c
+    }
+
     fn controller() -> Controller {
-        Controller::new(ControllerConfig::default(), Box::new(ConstantSchedule::default()))
+        Controller::new(paper_config(), Box::new(ConstantSchedule::default()))
     }
 
     /// One tick's worth of fresh, level telemetry with the target at `target` (level frame,
@@ -364,7 +378,7 @@ mod tests {
             if o.phase == Phase::Land {
                 landed_at = Some(now);
                 assert_eq!(o.transition.unwrap().reason, Reason::Aligned);
-                let v = TanhDescent::from(&ControllerConfig::default().descent).next(3.0);
+                let v = TanhDescent::from(&paper_config().descent).next(3.0);
                 assert!((o.setpoint.velocity_level_mps[2] - v.min(1.5)).abs() < 1e-12);
                 break;
             }
@@ -374,13 +388,16 @@ mod tests {
         assert!((t_land - 1.55).abs() < 1e-9, "{t_land}");
         let o = run(&mut c, Tick::new(t_land + 0.05, Some(1.15), Some([0.0, 0.0, 1.0])));
         assert!((o.setpoint.velocity_level_mps[2] - TanhDescent { v_max_mps: 1.5, v_min_mps: 0.1, alpha: 2.0 }.next(1.0)).abs() < 1e-12);
-        // The autopilot says landed: Touchdown, zero setpoint, disarm.
+        // The autopilot says landed: Touchdown, disarm requested; until the disarm the drone
+        // keeps riding the deck (tracking the target right below it) and presses down at v_min.
         let mut t = Tick::new(t_land + 0.1, Some(0.15), Some([0.0, 0.0, 0.15]));
         t.landed = Some(true);
         let o = run(&mut c, t);
         assert_eq!(o.phase, Phase::Touchdown);
         assert!(o.disarm_request && o.active);
-        assert_eq!(o.setpoint, Setpoint::default());
+        let [x, y, z] = o.setpoint.velocity_level_mps;
+        assert_eq!(z, 0.1);
+        assert!(x.hypot(y) < 0.05, "{:?}", o.setpoint);
         assert_eq!(o.status.last_transition.unwrap().reason, Reason::AutopilotLanded);
     }
 
@@ -418,7 +435,7 @@ mod tests {
     #[test]
     fn gains_scheduled_every_tick_from_height_and_speed() {
         let log = Arc::new(Mutex::new(Vec::new()));
-        let mut c = Controller::new(ControllerConfig::default(), Box::new(Recording(log.clone())));
+        let mut c = Controller::new(paper_config(), Box::new(Recording(log.clone())));
         let o = run(&mut c, Tick::new(1.0, Some(2.15), None));
         assert_eq!(o.status.gains.kp, 3.0);
         let o = run(&mut c, Tick::new(1.05, Some(8.15), None));

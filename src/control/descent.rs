@@ -43,7 +43,7 @@ mod tests {
     use super::*;
 
     fn check(h: f64, expected: f64) {
-        let d = TanhDescent::from(&DescentConfig::default());
+        let d = TanhDescent { v_max_mps: 1.5, v_min_mps: 0.1, alpha: 2.0 };
         let v = d.next(h);
         assert!((v - expected).abs() < 1e-6, "h = {h}: {v} != {expected}");
     }

@@ -9,7 +9,8 @@
 //!   derivative is 0, and on the first sample after a reset the derivative is 0 (no kick).
 //! - Anti-windup: `I_e` is clamped per axis to ±`integrator_limit_m_s`, and an axis's
 //!   integrator is not advanced while the output is saturated in the direction of that axis's
-//!   error (conditional integration).
+//!   error (conditional integration), nor while the error is farther than
+//!   `integrator_zone_m` (a pursuit or a first sighting at the image edge must not wind it up).
 //! - The output is limited to `output_limit_mps` as a vector norm of both axes, keeping its
 //!   direction.
 //!
@@ -29,6 +30,8 @@ pub struct PidLimits {
     pub integrator_limit_m_s: f64,
     /// Bound of the output's norm, m/s.
     pub output_limit_mps: f64,
+    /// The integrator advances only while the error's norm is below this, m.
+    pub integrator_zone_m: f64,
 }
 
 impl From<&ControlConfig> for PidLimits {
@@ -38,6 +41,7 @@ impl From<&ControlConfig> for PidLimits {
             dt_max_s: c.dt_max_s,
             integrator_limit_m_s: c.integrator_limit_m_s,
             output_limit_mps: c.output_limit_mps,
+            integrator_zone_m: c.integrator_zone_m,
         }
     }
 }
@@ -112,7 +116,9 @@ impl HorizontalPid {
                 _ => 0.0,
             };
             p_d[k] = kp * e + d;
-            i_candidate[k] = (self.integral_m_s[k] + e * t).clamp(-i_lim, i_lim);
+            let integrating = error_m[0].hypot(error_m[1]) < l.integrator_zone_m;
+            let step = if integrating { e * t } else { 0.0 };
+            i_candidate[k] = (self.integral_m_s[k] + step).clamp(-i_lim, i_lim);
         }
         // The paper's output, with the integrator advanced.
         let raw = [p_d[0] + ki * i_candidate[0], p_d[1] + ki * i_candidate[1]];
@@ -149,7 +155,7 @@ mod tests {
     use super::*;
 
     fn pid() -> HorizontalPid {
-        HorizontalPid::new(PidLimits { dt_min_s: 0.01, dt_max_s: 0.2, integrator_limit_m_s: 30.0, output_limit_mps: 12.0 })
+        HorizontalPid::new(PidLimits { dt_min_s: 0.01, dt_max_s: 0.2, integrator_limit_m_s: 30.0, output_limit_mps: 12.0, integrator_zone_m: f64::INFINITY })
     }
 
     fn close(a: [f64; 2], b: [f64; 2]) {
@@ -224,6 +230,21 @@ mod tests {
         p.next([1.0, 1.0], 0.05, &Gains::default());
         p.hold_integrator([true, false]);
         close(p.integral_m_s(), [0.05, 0.1]);
+    }
+
+    #[test]
+    fn integrates_only_inside_the_zone() {
+        let limits = PidLimits { dt_min_s: 0.01, dt_max_s: 0.2, integrator_limit_m_s: 30.0, output_limit_mps: 12.0, integrator_zone_m: 0.5 };
+        let gains = Gains { kp: 0.0, ki: 1.0, kd: 0.0, beta_s: 0.0 };
+        // Exactly at the zone's edge: no integration.
+        let mut pid = HorizontalPid::new(limits);
+        pid.next([0.3, 0.4], 0.05, &gains);
+        assert_eq!(pid.integral_m_s(), [0.0, 0.0]);
+        // Just inside: I_e += e T.
+        let mut pid = HorizontalPid::new(limits);
+        pid.next([0.3, 0.399_999], 0.05, &gains);
+        let i = pid.integral_m_s();
+        assert!((i[0] - 0.015).abs() < 1e-12 && (i[1] - 0.399_999 * 0.05).abs() < 1e-12, "{i:?}");
     }
 
     #[test]

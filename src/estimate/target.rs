@@ -433,6 +433,7 @@ mod tests {
     fn cfg_no_mount() -> ControllerConfig {
         let mut c = ControllerConfig::default();
         c.mount.offset_body_m = [0.0; 3];
+        c.range.offset_m = 0.15; // the hand-computed heights below assume it
         c
     }
 

@@ -16,10 +16,12 @@
 //! addition beyond the paper, whose integrator alone has to learn the boat's speed. Limits are
 //! applied afterwards by the core's `sanitize`.
 //!
-//! Velocity-error feedback (our addition, `velocity_feedback_gain` k_v): in Explore, Align and Land
-//! the horizontal command `v_des` becomes `v_des + k_v (v_des - v_drone)`,
-//! with the drone's measured velocity rotated into the level frame. It stiffens PX4's slow
-//! velocity loop against gusts; without a fresh velocity it is skipped.
+//! Velocity-error feedback (our addition, `velocity_feedback_gain` k_v): in Align, Land and
+//! Touchdown the horizontal command `v_des` becomes `v_des + k (v_des - v_drone)`, with the
+//! drone's measured velocity rotated into the level frame and k fading linearly from k_v at zero
+//! error to 0 at `velocity_feedback_zone_m`. It stiffens PX4's slow velocity loop against gusts
+//! while the drone holds over the target, and stays out of a pursuit, where it would only
+//! saturate the command; without a fresh velocity or a target it is skipped.
 
 use super::{Phase, Transition};
 use crate::config::{ControllerConfig, MissionConfig, RampConfig};
@@ -169,12 +171,15 @@ impl Guidance {
                 (v, est.height_m.map_or(0.0, |h| self.descent.next(h)))
             }
         };
-        let horizontal = match (inp.phase, est.drone_velocity_ned_mps) {
-            (Phase::Explore | Phase::Align | Phase::Land | Phase::Touchdown, Some(v)) => {
-                // Velocity-error feedback (module doc): v_des + k_v (v_des - v_drone), level frame.
+        let horizontal = match (inp.phase, est.drone_velocity_ned_mps, err) {
+            (Phase::Align | Phase::Land | Phase::Touchdown, Some(v), Some(e)) => {
+                // Velocity-error feedback (module doc): v_des + k (v_des - v_drone), level frame,
+                // with k fading from k_v at zero error to 0 at the feedback zone's edge.
+                let zone = m.velocity_feedback_zone_m;
+                let fade = if zone > 0.0 { (1.0 - e[0].hypot(e[1]) / zone).clamp(0.0, 1.0) } else { 0.0 };
+                let k = m.velocity_feedback_gain * fade;
                 let (s, c) = est.yaw_rad.sin_cos();
                 let v_level = [c * v.x + s * v.y, -s * v.x + c * v.y];
-                let k = m.velocity_feedback_gain;
                 [horizontal[0] + k * (horizontal[0] - v_level[0]), horizontal[1] + k * (horizontal[1] - v_level[1])]
             }
             _ => horizontal,
