@@ -20,6 +20,7 @@ pub mod control;
 pub mod core;
 pub mod estimate;
 pub mod geometry;
+pub mod link;
 pub mod mission;
 pub mod types;
 pub mod vision;
