@@ -385,11 +385,16 @@ pub struct RangeConfig {
     /// Readings above this are dropped as out of range, m. Range 1..=1000, default 40
     /// (LiDAR-Lite v3).
     pub max_m: f64,
+    /// Largest disagreement between the range height and the camera's height (the board's depth
+    /// below the drone) before the range reading is taken for the water beside the deck, m.
+    /// Range 0.05..=10, default 0.5 (the deck stands 1.25 m above the water). While the board is
+    /// in view and the two disagree by more, the camera's height is used.
+    pub max_camera_disagreement_m: f64,
 }
 
 impl Default for RangeConfig {
     fn default() -> Self {
-        Self { offset_m: 0.07, timeout_s: 0.3, max_m: 40.0 }
+        Self { offset_m: 0.07, timeout_s: 0.3, max_m: 40.0, max_camera_disagreement_m: 0.5 }
     }
 }
 
@@ -587,6 +592,7 @@ impl ControllerConfig {
         range("range.offset_m", self.range.offset_m, 0.0, 5.0)?;
         range("range.timeout_s", self.range.timeout_s, 0.01, 5.0)?;
         range("range.max_m", self.range.max_m, 1.0, 1000.0)?;
+        range("range.max_camera_disagreement_m", self.range.max_camera_disagreement_m, 0.05, 10.0)?;
 
         self.camera.validate().map_err(|p| bad("camera", "(section)", p))?;
         for (i, o) in self.mount.offset_body_m.iter().enumerate() {

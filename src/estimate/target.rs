@@ -394,14 +394,21 @@ impl TargetEstimator {
             .latest()
             .filter(|v| now_s - v.time_s < self.cfg.telemetry_timeout_s)
             .map(|v| v.value);
-        let (height_m, height_source) = match self.range {
-            Some(r) if (now_s - r.time_s) < self.range_cfg.timeout_s => {
-                (Some((r.range_m * r.tilt_cos - self.range_cfg.offset_m).max(0.0)), HeightSource::Range)
-            }
-            _ => match relative_level {
-                Some(p) if target_valid && p.z.is_finite() => (Some((p.z - self.range_cfg.offset_m).max(0.0)), HeightSource::Camera),
-                _ => (None, HeightSource::None),
-            },
+        let camera_h = match relative_level {
+            Some(p) if target_valid && p.z.is_finite() => Some((p.z - self.range_cfg.offset_m).max(0.0)),
+            _ => None,
+        };
+        let range_h = match self.range {
+            Some(r) if (now_s - r.time_s) < self.range_cfg.timeout_s => Some((r.range_m * r.tilt_cos - self.range_cfg.offset_m).max(0.0)),
+            _ => None,
+        };
+        let (height_m, height_source) = match (range_h, camera_h) {
+            // A tilted drone's ray can miss the deck and read the water 1.25 m further down: while
+            // the board is in view, a range that disagrees with it is not believed.
+            (Some(r), Some(c)) if (r - c).abs() > self.range_cfg.max_camera_disagreement_m => (Some(c), HeightSource::Camera),
+            (Some(r), _) => (Some(r), HeightSource::Range),
+            (None, Some(c)) => (Some(c), HeightSource::Camera),
+            (None, None) => (None, HeightSource::None),
         };
         let mut counters = self.counters;
         counters.window_len = self.window.len();
