@@ -697,6 +697,19 @@ mod tests {
     }
 
     #[test]
+    fn range_reading_the_water_yields_to_the_camera() {
+        let mut e = TargetEstimator::new(&cfg_no_mount());
+        // Board 2.15 m below (camera height 2.0 m); the tilted ray read the water 1.25 m lower.
+        let est = feed(&mut e, Feed { now: 1.0, att: &[att(0.99, 0.0, 0.0, 0.0)], vel: &[], range: &[Timed::new(0.99, 3.40)], obs: &[level(0.99, 0.0, 0.0, 2.15)] });
+        assert_eq!(est.height_source, HeightSource::Camera);
+        assert!((est.height_m.unwrap() - 2.0).abs() < 1e-12);
+        // Exactly at the 0.5 m bound the range is still believed; the camera only overrides beyond.
+        let est = feed(&mut e, Feed { now: 1.05, att: &[att(1.04, 0.0, 0.0, 0.0)], vel: &[], range: &[Timed::new(1.04, 2.65)], obs: &[level(1.04, 0.0, 0.0, 2.15)] });
+        assert_eq!(est.height_source, HeightSource::Range);
+        assert!((est.height_m.unwrap() - 2.5).abs() < 1e-9);
+    }
+
+    #[test]
     fn height_from_range_then_camera_fallback() {
         let mut e = TargetEstimator::new(&cfg_no_mount());
         let est = feed(&mut e, Feed { now: 1.0, att: &[att(0.99, 0.0, 0.0, 0.0)], vel: &[], range: &[Timed::new(0.99, 2.15)], obs: &[] });
