@@ -204,7 +204,7 @@ pub struct EstimateConfig {
     /// Raising it tolerates longer bursts of bad frames and adapts later to a real change.
     pub max_consecutive_rejections: u32,
     /// No accepted observation for this long resets the whole target estimate, s. Range
-    /// 0.1..=60, default 5.0. Must be at least `mission.predict_max_s` (the prediction needs the
+    /// 0.1..=60, default 10. Must be at least `mission.predict_max_s` (the prediction needs the
     /// estimate). Raising it keeps flying on old predictions longer.
     pub reset_timeout_s: f64,
     /// Length of the attitude and drone-velocity histories, samples. Range 10..=10000, default
@@ -233,7 +233,7 @@ impl Default for EstimateConfig {
             max_sample_dt_s: 0.5,
             outlier_gate_mps: 4.0,
             max_consecutive_rejections: 5,
-            reset_timeout_s: 5.0,
+            reset_timeout_s: 10.0,
             telemetry_history_len: 200,
             max_telemetry_gap_s: 0.1,
             telemetry_timeout_s: 0.5,
@@ -253,7 +253,8 @@ pub struct MissionConfig {
     /// Higher sees more but the small tag is unreadable and the large one near its limit.
     pub search_height_m: f64,
     /// Explore: fly towards the predicted target while the last observation is younger than this
-    /// and the boat velocity is valid, s. Range 0..=reset_timeout, default 3. Raising it chases a
+    /// and the boat velocity is valid, s. Range 0..=reset_timeout, default 8 (a fast boat leaves the view
+    /// long before the drone matches its speed). Raising it chases a
     /// lost boat longer on dead reckoning.
     pub predict_max_s: f64,
     /// Explore longer than this aborts the mission (target not found), s. Range 1..=3600,
@@ -320,7 +321,7 @@ impl Default for MissionConfig {
         Self {
             search_climb_mps: 0.5,
             search_height_m: 6.0,
-            predict_max_s: 3.0,
+            predict_max_s: 8.0,
             explore_timeout_s: 60.0,
             lost_timeout_s: 0.5,
             align_radius_min_m: 0.08,
@@ -657,7 +658,7 @@ mod tests {
 
     #[test]
     fn cross_field_rules() {
-        let e = ControllerConfig::from_toml_str("[mission]\npredict_max_s = 10.0\n", "x.toml").unwrap_err();
+        let e = ControllerConfig::from_toml_str("[mission]\npredict_max_s = 12.0\n", "x.toml").unwrap_err();
         assert!(e.to_string().contains("mission.predict_max_s"), "{e}");
         let e = ControllerConfig::from_toml_str("[estimate]\nmin_sample_dt_s = 0.6\n", "x.toml").unwrap_err();
         assert!(e.to_string().contains("estimate.min_sample_dt_s"), "{e}");

@@ -93,5 +93,6 @@ fn fast_boat_reports_the_highest_speed_landed() {
     for r in reports.iter().filter(|r| r.boat_speed_mps <= best) {
         assert_eq!(r.success_rate, 1.0, "{}", r.scenario);
     }
-    assert!(best >= 4.0, "highest boat speed landed {best} m/s");
+    // Falanga et al. 2017 landed on 4.2 m/s; the paper on 8.9 m/s.
+    assert!(best >= 6.0, "highest boat speed landed {best} m/s");
 }

@@ -118,8 +118,37 @@ pub struct TargetEstimate {
 struct Fix {
     time_s: f64,
     rel_ned: Vector3<f64>,
+    /// The drone's odometry at the capture time.
+    odometry_m: Vector3<f64>,
     marker: MarkerUse,
     board_yaw_ned: Option<f64>,
+}
+
+/// The drone's own displacement since the estimator started, integrated from every velocity
+/// sample (trapezoid rule), NED, m. The prediction of a lost target uses it: over seconds of dead
+/// reckoning the drone's speed changes, and a bounded sample history would forget the start.
+#[derive(Debug, Clone, Copy, Default)]
+struct Odometry {
+    last: Option<Timed<Vector3<f64>>>,
+    displacement_m: Vector3<f64>,
+}
+
+impl Odometry {
+    fn push(&mut self, s: Timed<Vector3<f64>>) {
+        match self.last {
+            Some(l) if s.time_s > l.time_s => {
+                self.displacement_m += (l.value + s.value) * (0.5 * (s.time_s - l.time_s));
+                self.last = Some(s);
+            }
+            Some(_) => {}
+            None => self.last = Some(s),
+        }
+    }
+
+    /// Displacement at `t_s`, extrapolated from the last sample with its velocity.
+    fn at(&self, t_s: f64) -> Vector3<f64> {
+        self.last.map_or(Vector3::zeros(), |l| self.displacement_m + l.value * (t_s - l.time_s))
+    }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -139,6 +168,7 @@ pub struct TargetEstimator {
     mount_offset: Vector3<f64>,
     attitude: History<Attitude>,
     velocity: History<Vector3<f64>>,
+    odometry: Odometry,
     range: Option<RangeSample>,
     fix: Option<Fix>,
     vel_ref: Option<(f64, Vector3<f64>)>,
@@ -163,6 +193,7 @@ impl TargetEstimator {
             mount_offset: config.mount.offset(),
             attitude: History::new(e.telemetry_history_len),
             velocity: History::new(e.telemetry_history_len),
+            odometry: Odometry::default(),
             range: None,
             fix: None,
             vel_ref: None,
@@ -188,6 +219,7 @@ impl TargetEstimator {
         self.reset_target();
         self.attitude.clear();
         self.velocity.clear();
+        self.odometry = Odometry::default();
         self.range = None;
     }
 
@@ -225,7 +257,9 @@ impl TargetEstimator {
         }
         for s in inputs.velocity_ned_mps {
             let ok = s.time_s <= horizon && finite3(&s.value) && s.value.norm() <= MAX_PLAUSIBLE_SPEED_MPS;
-            if !(ok && self.velocity.push(*s)) {
+            if ok && self.velocity.push(*s) {
+                self.odometry.push(*s);
+            } else {
                 self.counters.telemetry_dropped += 1;
             }
         }
@@ -299,7 +333,7 @@ impl TargetEstimator {
             self.innovation = Some(rel_ned - pred);
         }
         self.velocity_sample(tc, rel_ned);
-        self.fix = Some(Fix { time_s: tc, rel_ned, marker, board_yaw_ned: yaw_rel.map(|y| wrap_pi(y + att.yaw_rad)) });
+        self.fix = Some(Fix { time_s: tc, rel_ned, odometry_m: self.odometry.at(tc), marker, board_yaw_ned: yaw_rel.map(|y| wrap_pi(y + att.yaw_rad)) });
         self.counters.observations_accepted += 1;
     }
 
@@ -369,9 +403,12 @@ impl TargetEstimator {
     fn predict_ned(&self, t_s: f64) -> Option<Vector3<f64>> {
         let fix = self.fix?;
         let dt = (t_s - fix.time_s).clamp(0.0, self.cfg.reset_timeout_s);
+        // The boat moves horizontally (its heave is centimetres): its vertical estimate, mostly
+        // the board's depth noise, is not carried forward.
         let v_boat = if self.velocity_valid() { self.window_mean().unwrap_or_default() } else { Vector3::zeros() };
-        let v_drone = self.velocity.mean_over(fix.time_s, t_s).unwrap_or_default();
-        let p = fix.rel_ned + (v_boat - v_drone) * dt;
+        let v_boat = Vector3::new(v_boat.x, v_boat.y, 0.0);
+        let drone_moved = self.odometry.at(fix.time_s + dt) - fix.odometry_m;
+        let p = fix.rel_ned + v_boat * dt - drone_moved;
         finite3(&p).then_some(p)
     }
 
@@ -634,14 +671,31 @@ mod tests {
     }
 
     #[test]
+    fn dead_reckoning_uses_the_drones_whole_path() {
+        // Target seen 5 m ahead at t = 1 (boat velocity unknown: taken as 0). The drone then
+        // accelerates from 0 to 4 m/s over 8 s: 240 velocity samples at 30 Hz, more than the
+        // telemetry history holds. It has flown 16 m, so the target is 11 m behind it.
+        let mut e = TargetEstimator::new(&ControllerConfig::default());
+        feed(&mut e, Feed { now: 1.0, att: &[att(1.0, 0.0, 0.0, 0.0)], vel: &[Timed::new(1.0, Vector3::zeros())], range: &[], obs: &[level(1.0, 5.0, 0.0, 3.0)] });
+        let mut est = None;
+        for k in 1..=240 {
+            let t = 1.0 + k as f64 / 30.0;
+            let v = Vector3::new(4.0 * (t - 1.0) / 8.0, 0.0, 0.0);
+            est = Some(feed(&mut e, Feed { now: t, att: &[att(t, 0.0, 0.0, 0.0)], vel: &[Timed::new(t, v)], range: &[], obs: &[] }));
+        }
+        let p = est.unwrap().relative_ned_m.unwrap();
+        assert!((p.x - (5.0 - 16.0)).abs() < 1e-6, "{p:?}");
+    }
+
+    #[test]
     fn timeout_resets_everything() {
         let mut e = TargetEstimator::new(&ControllerConfig::default());
         let (t, _) = steady(&mut e, 1.0, 9, 1.0);
-        // Just before the 5 s reset timeout: still there (predicted), but not valid.
-        let est = feed(&mut e, Feed { now: t + 4.999_999, att: &[], vel: &[], range: &[], obs: &[] });
+        // Just before the 10 s reset timeout: still there (predicted), but not valid.
+        let est = feed(&mut e, Feed { now: t + 9.999_999, att: &[], vel: &[], range: &[], obs: &[] });
         assert!(est.relative_level_m.is_some() && !est.target_valid && est.velocity_valid);
         assert_eq!(est.counters.timeout_resets, 0);
-        let est = feed(&mut e, Feed { now: t + 5.0, att: &[], vel: &[], range: &[], obs: &[] });
+        let est = feed(&mut e, Feed { now: t + 10.0, att: &[], vel: &[], range: &[], obs: &[] });
         assert!(est.relative_level_m.is_none() && !est.velocity_valid && est.target_age_s.is_none());
         assert_eq!(est.counters.timeout_resets, 1);
         assert_eq!(est.counters.window_len, 0);

@@ -5,8 +5,8 @@
 //! - Explore: climb at `search_climb_mps` until `search_height_m` (no climb without a height),
 //!   and hold horizontally; but while the last observation is younger than `predict_max_s` and
 //!   the boat velocity is valid, fly towards the predicted target: feed-forward + PID.
-//! - Align: `ramp(feed-forward + PID(e))` while t_align < beta (the paper's ramp, applied to the
-//!   sum), pass-through after; v_z = 0 (constant height). While the ramp holds the command back
+//! - Align: `ramp(PID(e)) + feed-forward` while t_align < beta (the paper's ramp on the PID's
+//!   output; the measured boat velocity is matched at once), pass-through after; v_z = 0 (constant height). While the ramp holds the command back
 //!   towards the error, the PID does not integrate on that axis (`control.ramp_holds_integrator`).
 //! - Land: feed-forward + PID(e), no ramp; v_z from the tanh descent (0 without a height).
 //! - Yaw (Align, Land): `yaw_gain_per_s` × the board's yaw relative to the heading; 0 without a
@@ -55,6 +55,9 @@ pub struct Guidance {
     dt_min_s: f64,
     dt_max_s: f64,
     ramp_holds_integrator: bool,
+    /// The feed-forward of the last tick, level frame, m/s (Align's ramp restarts from the
+    /// command minus it).
+    last_ff: [f64; 2],
 }
 
 fn add(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
@@ -73,6 +76,7 @@ impl Guidance {
             dt_min_s: cfg.control.dt_min_s,
             dt_max_s: cfg.control.dt_max_s,
             ramp_holds_integrator: cfg.control.ramp_holds_integrator,
+            last_ff: [0.0; 2],
         }
     }
 
@@ -90,7 +94,7 @@ impl Guidance {
     /// Entry actions of a phase. `flying_mps` is the horizontal velocity commanded last tick
     /// (level frame): Align's ramp starts from it so the command does not jump.
     /// - Explore: the PID restarts (no derivative kick when a target reappears).
-    /// - Align: the ramp restarts from `flying_mps`; the PID keeps its integrator (coming back
+    /// - Align: the ramp restarts from `flying_mps` minus the last feed-forward; the PID keeps its integrator (coming back
     ///   from Land it holds the boat-speed compensation).
     /// - Land: nothing (tracking continues).
     /// - Idle, Abort: everything resets.
@@ -98,7 +102,7 @@ impl Guidance {
     pub fn on_enter(&mut self, t: &Transition, flying_mps: [f64; 2]) {
         match t.to {
             Phase::Explore => self.pid.reset(),
-            Phase::Align => self.ramp.start(flying_mps),
+            Phase::Align => self.ramp.start([flying_mps[0] - self.last_ff[0], flying_mps[1] - self.last_ff[1]]),
             Phase::Land => {}
             Phase::Idle | Phase::Abort => self.reset(),
             Phase::Touchdown => {}
@@ -110,6 +114,7 @@ impl Guidance {
         let est = inp.estimate;
         let m = &self.mission;
         let ff = est.boat_velocity_level_mps.map_or([0.0; 2], |v| [v.x * m.feedforward_gain, v.y * m.feedforward_gain]);
+        self.last_ff = ff;
         let err = est.relative_level_m.map(|p| [p.x, p.y]);
         let yaw_rate = match inp.phase {
             Phase::Align | Phase::Land => est.board_yaw_rel_rad.map_or(0.0, |y| m.yaw_gain_per_s * y),
@@ -143,9 +148,11 @@ impl Guidance {
                 (horizontal, down)
             }
             Phase::Align => {
+                // The paper's ramp shapes the PID's output; the boat-velocity feed-forward (a
+                // measured speed to match, not an error to rush at) is added after it.
                 let v = match err {
-                    Some(e) => add(ff, self.pid.next(e, inp.dt_s, &inp.gains)),
-                    None => ff,
+                    Some(e) => self.pid.next(e, inp.dt_s, &inp.gains),
+                    None => [0.0; 2],
                 };
                 let dt = if inp.dt_s > 0.0 { inp.dt_s.clamp(self.dt_min_s, self.dt_max_s) } else { 0.0 };
                 let p = RampParams {
@@ -161,7 +168,7 @@ impl Guidance {
                     let held = |k: usize| (v[k] - out[k]).abs() > self.ramp_cfg.deadband_mps && (v[k] - out[k]) * e[k] > 0.0;
                     self.pid.hold_integrator([held(0), held(1)]);
                 }
-                (out, 0.0)
+                (add(out, ff), 0.0)
             }
             Phase::Land => {
                 let v = match err {
