@@ -28,7 +28,7 @@ pub struct ControllerConfig {
     /// The Align-stage velocity ramp (paper eq. 8).
     pub ramp: RampConfig,
     /// The constant gain schedule's gains; a trained neural-network schedule replaces them when
-    /// one is loaded. Default [`Gains::tuned_sim`] (kp 3.5, ki 3.0, kd 0.3, beta 2.15 s), tuned
+    /// one is loaded. Default [`Gains::tuned_sim`] (kp 3.5, ki 4.0, kd 0.6, beta 2.15 s), tuned
     /// with `boatland-sim eval` on the default world, whose PX4-like drone answers a velocity
     /// step as slowly as PX4's SIH does; the paper's best PSO gains ([`Gains::paper`], kp 1.565,
     /// ki 0.121, kd 0.245) were found for the paper's Gazebo drone and land 2–3 times wider here.
@@ -91,7 +91,7 @@ pub struct ControlConfig {
     pub integrator_limit_m_s: f64,
     /// The PID integrates only while the horizontal error is within this radius, m. Range
     /// 0..=100, default 0.5. Our addition (anti-windup): chasing a boat first seen at the edge of
-    /// the image would otherwise charge the integrator (Ki 3) with metres of error. Raising it
+    /// the image would otherwise charge the integrator (Ki 4) with metres of error. Raising it
     /// lets the integrator help from farther out.
     pub integrator_zone_m: f64,
     /// Limit of the PID's horizontal output (norm of x and y, direction kept), m/s. Range

@@ -45,7 +45,7 @@ impl Gains {
     /// seed): stiffer than the paper's because PX4's velocity loop (as in its SIH) is slower than
     /// the paper's Gazebo drone. The controller config's default.
     pub fn tuned_sim() -> Self {
-        Self { kp: 3.5, ki: 3.0, kd: 0.3, beta_s: 2.15 }
+        Self { kp: 3.5, ki: 4.0, kd: 0.6, beta_s: 2.15 }
     }
 
     /// Largest gain value [`Gains::sanitized`] lets through.
