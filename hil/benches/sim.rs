@@ -24,10 +24,25 @@ fn micro(c: &mut Criterion) {
     let scenario = suite.scenarios.iter().find(|s| s.name == "linear-0.2/dual").unwrap().clone();
     let layout = scenario.marker.layout();
 
-    // Physics step of the world.
-    let mut world = World::new(&scenario.world, &layout, 1).unwrap();
-    world.set_setpoint(Vector3::new(0.3, 0.1, 0.2), 0.0);
-    c.bench_function("physics_step", |b| b.iter(|| world.step(black_box(0.005))));
+    // Physics steps of a world in flight: 1,000 steps (5 s) of a slow descent from 4 m, so the
+    // drone is still airborne at the end (a landed drone's step is nearly free).
+    c.bench_function("physics_1000_steps", |b| {
+        b.iter_batched(
+            || {
+                let mut w = World::new(&scenario.world, &layout, 1).unwrap();
+                w.set_setpoint(Vector3::new(0.3, 0.1, 0.2), 0.0);
+                w
+            },
+            |mut w| {
+                for _ in 0..1000 {
+                    w.step(black_box(0.005));
+                }
+                assert!(w.touchdown().is_none());
+                w
+            },
+            criterion::BatchSize::SmallInput,
+        )
+    });
 
     // A geometric camera capture + the pose fit on its corners.
     let mut world = World::new(&scenario.world, &layout, 2).unwrap();
@@ -49,7 +64,7 @@ fn micro(c: &mut Criterion) {
     // A controller tick with fresh attitude, velocity, range and one observation.
     let mut ctl = Controller::new(scenario.controller.clone(), Box::new(ConstantSchedule::default()));
     let mut t = 0.0;
-    let mut tick = |ctl: &mut Controller, t: f64, command: Option<MissionCommand>| {
+    let tick = |ctl: &mut Controller, t: f64, command: Option<MissionCommand>| {
         let att = [Timed::new(t - 0.01, Attitude { roll_rad: 0.01, pitch_rad: -0.02, ..Default::default() })];
         let vel = [Timed::new(t - 0.01, Vector3::new(0.1, 0.0, 0.0))];
         let range = [Timed::new(t - 0.01, 3.0)];
