@@ -204,7 +204,7 @@ pub struct EstimateConfig {
     /// Raising it tolerates longer bursts of bad frames and adapts later to a real change.
     pub max_consecutive_rejections: u32,
     /// No accepted observation for this long resets the whole target estimate, s. Range
-    /// 0.1..=60, default 10. Must be at least `mission.predict_max_s` (the prediction needs the
+    /// 0.1..=60, default 20. Must be at least `mission.predict_max_s` (the prediction needs the
     /// estimate). Raising it keeps flying on old predictions longer.
     pub reset_timeout_s: f64,
     /// Length of the attitude and drone-velocity histories, samples. Range 10..=10000, default
@@ -218,6 +218,13 @@ pub struct EstimateConfig {
     /// Attitude or velocity older than this counts as stale, s. Range 0.01..=5, default 0.5.
     /// Stale drone velocity disables touchdown detection by speed.
     pub telemetry_timeout_s: f64,
+    /// Above this range height the camera ray to the board is rescaled to the range sensor's
+    /// vertical distance, m. Range 0..=100, default 1.5. Our addition: a 16 cm tag's depth at 4 m
+    /// is uncertain by about 10 cm, and while the drone pitches to chase a boat that error leaks
+    /// into the horizontal position (and the boat velocity); the LiDAR is good to 2.5 cm. Below
+    /// the bound the centimetres between the range sensor and the camera matter more than the
+    /// tag's depth, which is accurate there. Set it above the flight height to disable.
+    pub range_depth_min_m: f64,
     /// How far in the future (beyond the tick's `now_s`) a sample's time may lie, s. Range
     /// 0..=1, default 0.02 (clock jitter between threads). Samples from further in the future are
     /// dropped, so one bad timestamp cannot block the histories.
@@ -233,10 +240,11 @@ impl Default for EstimateConfig {
             max_sample_dt_s: 0.5,
             outlier_gate_mps: 4.0,
             max_consecutive_rejections: 5,
-            reset_timeout_s: 10.0,
+            reset_timeout_s: 20.0,
             telemetry_history_len: 200,
             max_telemetry_gap_s: 0.1,
             telemetry_timeout_s: 0.5,
+            range_depth_min_m: 1.5,
             future_tolerance_s: 0.02,
         }
     }
@@ -253,8 +261,8 @@ pub struct MissionConfig {
     /// Higher sees more but the small tag is unreadable and the large one near its limit.
     pub search_height_m: f64,
     /// Explore: fly towards the predicted target while the last observation is younger than this
-    /// and the boat velocity is valid, s. Range 0..=reset_timeout, default 8 (a fast boat leaves the view
-    /// long before the drone matches its speed). Raising it chases a
+    /// and the boat velocity is valid, s. Range 0..=reset_timeout, default 15 (a fast boat leaves the view
+    /// long before the drone matches its speed: at 8.9 m/s the drone needs 10 s to catch up). Raising it chases a
     /// lost boat longer on dead reckoning.
     pub predict_max_s: f64,
     /// Explore longer than this aborts the mission (target not found), s. Range 1..=3600,
@@ -321,7 +329,7 @@ impl Default for MissionConfig {
         Self {
             search_climb_mps: 0.5,
             search_height_m: 6.0,
-            predict_max_s: 8.0,
+            predict_max_s: 15.0,
             explore_timeout_s: 60.0,
             lost_timeout_s: 0.5,
             align_radius_min_m: 0.08,
@@ -555,6 +563,7 @@ impl ControllerConfig {
         range_usize("estimate.telemetry_history_len", e.telemetry_history_len, 10, 10_000)?;
         range("estimate.max_telemetry_gap_s", e.max_telemetry_gap_s, 0.0, 1.0)?;
         range("estimate.telemetry_timeout_s", e.telemetry_timeout_s, 0.01, 5.0)?;
+        range("estimate.range_depth_min_m", e.range_depth_min_m, 0.0, 100.0)?;
         range("estimate.future_tolerance_s", e.future_tolerance_s, 0.0, 1.0)?;
 
         let m = &self.mission;
@@ -658,7 +667,7 @@ mod tests {
 
     #[test]
     fn cross_field_rules() {
-        let e = ControllerConfig::from_toml_str("[mission]\npredict_max_s = 12.0\n", "x.toml").unwrap_err();
+        let e = ControllerConfig::from_toml_str("[mission]\npredict_max_s = 25.0\n", "x.toml").unwrap_err();
         assert!(e.to_string().contains("mission.predict_max_s"), "{e}");
         let e = ControllerConfig::from_toml_str("[estimate]\nmin_sample_dt_s = 0.6\n", "x.toml").unwrap_err();
         assert!(e.to_string().contains("estimate.min_sample_dt_s"), "{e}");

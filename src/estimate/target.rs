@@ -293,6 +293,12 @@ impl TargetEstimator {
         self.counters.window_len = self.window.len();
     }
 
+    /// The range sensor's vertical distance to what is below (range · cos roll · cos pitch), from
+    /// a sample within 0.1 s of `t_s`.
+    fn range_vertical_at(&self, t_s: f64) -> Option<f64> {
+        self.range.filter(|r| (r.time_s - t_s).abs() <= 0.1).map(|r| r.range_m * r.tilt_cos)
+    }
+
     fn observe(&mut self, obs: &TargetObservation, now: f64) {
         let tc = obs.capture_time_s();
         let fresh_enough = tc.is_finite() && tc <= now + self.cfg.future_tolerance_s && now - tc < self.cfg.reset_timeout_s;
@@ -311,7 +317,17 @@ impl TargetEstimator {
                     && b.rotation_cam_board.iter().all(|x| x.is_finite());
                 if ok {
                     let r_lb = rot_level_body(att.roll_rad, att.pitch_rad);
-                    let p_level = r_lb * (self.r_body_cam * p + self.mount_offset);
+                    let mut ray = r_lb * self.r_body_cam * p;
+                    // High up a tag's depth is its poorest coordinate, and a tilted camera turns
+                    // a depth error into a horizontal one: rescale the camera ray to the range
+                    // sensor's height when the two agree (estimate.range_depth_min_m).
+                    if let Some(h) = self.range_vertical_at(tc) {
+                        let agree = (ray.z - h).abs() <= self.range_cfg.max_camera_disagreement_m;
+                        if h >= self.cfg.range_depth_min_m && ray.z > 0.0 && agree {
+                            ray *= h / ray.z;
+                        }
+                    }
+                    let p_level = ray + r_lb * self.mount_offset;
                     let x_board = r_lb * self.r_body_cam * b.rotation_cam_board * Vector3::x();
                     let yaw_rel = (x_board.x.hypot(x_board.y) > 1e-3).then(|| x_board.y.atan2(x_board.x));
                     Some((p_level, b.markers, yaw_rel))
@@ -549,6 +565,24 @@ mod tests {
     }
 
     #[test]
+    fn camera_ray_rescaled_to_the_range_high_up() {
+        // Pitched 0.3 rad, the camera sees the board along its optical axis at a depth 5 %
+        // short (4.75 m instead of 5.0 m; within the 0.5 m agreement gate). The range sensor says 5.0 m vertically: the ray is
+        // rescaled, and the horizontal position comes out as 5 tan(0.3), not 4.75 sin(0.3).
+        let mut e = TargetEstimator::new(&cfg_no_mount());
+        let pitch = 0.3f64;
+        let range = [Timed::new(1.0, 5.0 / pitch.cos())];
+        let a = [att(1.0, 0.0, pitch, 0.0)];
+        let est = feed(&mut e, Feed { now: 1.05, att: &a, vel: &[], range: &range, obs: &[cam(1.0, Vector3::new(0.0, 0.0, 4.75))] });
+        close(est.relative_level_m.unwrap(), Vector3::new(5.0 * pitch.tan(), 0.0, 5.0), 1e-9);
+        // Below range_depth_min_m (1.5 m) the tag's own depth is kept.
+        let mut e = TargetEstimator::new(&cfg_no_mount());
+        let range = [Timed::new(1.0, 1.0 / pitch.cos())];
+        let est = feed(&mut e, Feed { now: 1.05, att: &a, vel: &[], range: &range, obs: &[cam(1.0, Vector3::new(0.0, 0.0, 0.9))] });
+        close(est.relative_level_m.unwrap(), Vector3::new(0.9 * pitch.sin(), 0.0, 0.9 * pitch.cos()), 1e-9);
+    }
+
+    #[test]
     fn attitude_interpolated_at_capture_time() {
         let mut e = TargetEstimator::new(&cfg_no_mount());
         // Samples at 1.00 (pitch 0) and 1.02 (pitch 0.2); a frame captured at 1.01 arriving at
@@ -691,11 +725,11 @@ mod tests {
     fn timeout_resets_everything() {
         let mut e = TargetEstimator::new(&ControllerConfig::default());
         let (t, _) = steady(&mut e, 1.0, 9, 1.0);
-        // Just before the 10 s reset timeout: still there (predicted), but not valid.
-        let est = feed(&mut e, Feed { now: t + 9.999_999, att: &[], vel: &[], range: &[], obs: &[] });
+        // Just before the 20 s reset timeout: still there (predicted), but not valid.
+        let est = feed(&mut e, Feed { now: t + 19.999_999, att: &[], vel: &[], range: &[], obs: &[] });
         assert!(est.relative_level_m.is_some() && !est.target_valid && est.velocity_valid);
         assert_eq!(est.counters.timeout_resets, 0);
-        let est = feed(&mut e, Feed { now: t + 10.0, att: &[], vel: &[], range: &[], obs: &[] });
+        let est = feed(&mut e, Feed { now: t + 20.0, att: &[], vel: &[], range: &[], obs: &[] });
         assert!(est.relative_level_m.is_none() && !est.velocity_valid && est.target_age_s.is_none());
         assert_eq!(est.counters.timeout_resets, 1);
         assert_eq!(est.counters.window_len, 0);
