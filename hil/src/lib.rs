@@ -6,10 +6,12 @@
 //! - [`episode`]: one landing = world + the controller core, in simulated time.
 //! - [`scenario`]: named scenario suites loaded from `config/suites/*.toml`.
 //! - [`eval`]: runs suites in parallel and reports the paper's figures.
+//! - [`train`]: PSO over episodes and the neural-network gain schedule.
 //!
 //! This crate depends on `boatland`, never the reverse.
 
 pub mod episode;
 pub mod eval;
 pub mod scenario;
+pub mod train;
 pub mod world;
