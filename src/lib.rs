@@ -11,6 +11,7 @@
 //! - [`mission`]: the Explore / Align / Land phases and their rules (pure).
 //! - [`core`]: the controller core that ties the three together: `tick(inputs) -> output`.
 //! - [`vision`]: camera model, marker board, board pose from tag corners (pure so far).
+//! - [`gains`]: the trained gains file (neural-network schedule + provenance), TOML.
 //!
 //! Everything in this crate so far is pure: no I/O, no clock, no threads. Time arrives with the
 //! inputs. The simulator in `hil/` and the tests drive the same code the daemon will.
@@ -19,6 +20,7 @@ pub mod config;
 pub mod control;
 pub mod core;
 pub mod estimate;
+pub mod gains;
 pub mod geometry;
 pub mod link;
 pub mod mission;
