@@ -399,11 +399,16 @@ pub struct RangeConfig {
     /// Range 0.05..=10, default 0.5 (the deck stands 1.25 m above the water). While the board is
     /// in view and the two disagree by more, the camera's height is used.
     pub max_camera_disagreement_m: f64,
+    /// The board's depth below the centre of mass when the drone sits on the deck (the gear
+    /// height), m. Range 0..=5, default 0.12 (the simulated Iris). The camera's estimate of the
+    /// height above the deck is the board's depth minus this (the range's `offset_m` belongs to
+    /// the range sensor, which sits elsewhere on the airframe).
+    pub camera_height_offset_m: f64,
 }
 
 impl Default for RangeConfig {
     fn default() -> Self {
-        Self { offset_m: 0.07, timeout_s: 0.3, max_m: 40.0, max_camera_disagreement_m: 0.5 }
+        Self { offset_m: 0.07, timeout_s: 0.3, max_m: 40.0, max_camera_disagreement_m: 0.5, camera_height_offset_m: 0.12 }
     }
 }
 
@@ -603,6 +608,7 @@ impl ControllerConfig {
         range("range.timeout_s", self.range.timeout_s, 0.01, 5.0)?;
         range("range.max_m", self.range.max_m, 1.0, 1000.0)?;
         range("range.max_camera_disagreement_m", self.range.max_camera_disagreement_m, 0.05, 10.0)?;
+        range("range.camera_height_offset_m", self.range.camera_height_offset_m, 0.0, 5.0)?;
 
         self.camera.validate().map_err(|p| bad("camera", "(section)", p))?;
         for (i, o) in self.mount.offset_body_m.iter().enumerate() {

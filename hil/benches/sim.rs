@@ -100,7 +100,7 @@ fn throughput() {
     let jobs: Vec<(usize, u32)> = (0..64u32).map(|k| (dual[k as usize % dual.len()].0, k)).collect();
     let run = |&(i, k): &(usize, u32)| {
         let s = &suite.scenarios[i];
-        let r = run_episode(s, constant_from_config(s), run_seed(7, i, k), None).unwrap();
+        let r = run_episode(s, constant_from_config(s), run_seed(7, &s.base_name, k), None).unwrap();
         r.flight_time_s + boatland_hil::episode::START_DELAY_S
     };
     let cores = rayon::current_num_threads();

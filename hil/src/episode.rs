@@ -134,10 +134,15 @@ impl Every {
     }
 }
 
-/// The seed of run `run` of scenario `scenario` in a suite run with `seed` (splitmix64 of the
-/// three, so runs are independent and reproducible).
-pub fn run_seed(seed: u64, scenario: usize, run: u32) -> u64 {
-    let mut z = seed ^ (scenario as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ ((run as u64) << 32 | run as u64);
+/// The seed of run `run` of the scenario named `base_name` in a suite run with `seed`
+/// (splitmix64 over the seed, an FNV-1a hash of the name, and the run), so runs are independent
+/// and reproducible, and the variants of one row (markers, pilots) share their seeds.
+pub fn run_seed(seed: u64, base_name: &str, run: u32) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in base_name.bytes() {
+        h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+    }
+    let mut z = seed ^ h ^ ((run as u64) << 32 | run as u64);
     z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
@@ -191,7 +196,9 @@ pub fn run_episode(
     let mut observations = Vec::with_capacity(4);
     let mut setpoints = Vec::with_capacity(4);
     let mut corners: Vec<TagCorners> = Vec::with_capacity(8);
-    let mut prior: Option<(f64, BoardPose)> = None;
+    // Poses fitted but not yet delivered (in the latency line), and the newest delivered one.
+    let mut pending: VecDeque<(f64, BoardPose)> = VecDeque::new();
+    let mut delivered: Option<(f64, BoardPose)> = None;
 
     let mut phases: Vec<(Phase, f64)> = Vec::new();
     let mut land_entry_s: Option<f64> = None;
@@ -224,16 +231,24 @@ pub fn run_episode(
                 range_line.push(t + telemetry_latency, Timed::new(t, r));
             }
         }
+        while let Some(&(pt, pose)) = pending.front() {
+            if pt + cfg.camera.latency_s > t {
+                break;
+            }
+            delivered = Some((pt, pose));
+            pending.pop_front();
+        }
         if camera_due.due(t) && scenario.pilot == Pilot::Controller {
             frames += 1;
             corners.clear();
             if world.capture(&mut corners) {
                 if !corners.is_empty() {
-                    // The previous pose seeds the fit while it is recent (a tracking detector).
-                    let seed_pose = prior.filter(|(pt, _)| t - pt < 0.2).map(|(_, p)| p);
+                    // The last pose the detector has *delivered* (its frame plus the latency) seeds
+                    // the fit while it is recent, as a tracking detector would do it.
+                    let seed_pose = delivered.filter(|(pt, _)| t - pt < 0.2).map(|(_, p)| p);
                     match estimate_board_pose(&layout, &camera, &corners, seed_pose.as_ref(), &pose_options) {
                         Ok(pose) => {
-                            prior = Some((t, pose));
+                            pending.push_back((t, pose));
                             target_line.push(t + cfg.camera.latency_s, TargetObservation::Camera(pose.observation(t, &layout)));
                         }
                         Err(_) => poses_rejected += 1,

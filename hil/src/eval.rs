@@ -36,17 +36,20 @@ pub struct ScenarioReport {
     pub runs: u32,
     pub successes: u32,
     pub success_rate: f64,
-    /// Over the runs that touched the deck.
+    /// Over the successful runs (a failed landing has no landing error worth averaging: the
+    /// success rate beside it tells the rest).
     pub landing_error_m: Option<Stat>,
-    /// Mean over the runs that touched the deck.
+    /// Mean over the successful runs.
     pub descent_time_s: Option<f64>,
-    /// Mean |vertical speed| relative to the deck at contact, m/s.
+    /// Mean |vertical speed| relative to the deck at contact over the successful runs, m/s.
     pub touchdown_vz_mps: Option<f64>,
     pub touchdown_vz_max_mps: Option<f64>,
+    /// Mean time from the mission start to touchdown over the successful runs, s.
     pub flight_time_s: Option<f64>,
     /// The boat's speed in this scenario, m/s.
     pub boat_speed_mps: f64,
-    /// fast-boat only: the highest boat speed of the suite at which every run landed.
+    /// Suites with `report_max_speed` (fast-boat): the highest boat speed below the first speed at
+    /// which a run failed.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_boat_speed_mps: Option<f64>,
     /// The paper's figure for this row, if it has one (`null` inside = the paper failed it).
@@ -90,7 +93,7 @@ pub fn evaluate(suite: &Suite, opts: EvalOptions, schedule: ScheduleFactory) -> 
         .par_iter()
         .map(|&(i, r)| {
             let s = &suite.scenarios[i];
-            run_episode(s, schedule(s), run_seed(opts.seed, i, r), None)
+            run_episode(s, schedule(s), run_seed(opts.seed, &s.base_name, r), None)
         })
         .collect();
     let mut per: Vec<Vec<EpisodeResult>> = vec![Vec::new(); suite.scenarios.len()];
@@ -99,14 +102,13 @@ pub fn evaluate(suite: &Suite, opts: EvalOptions, schedule: ScheduleFactory) -> 
     }
     let mut reports: Vec<ScenarioReport> =
         suite.scenarios.iter().zip(per).map(|(s, eps)| summarize(s, eps)).collect();
-    if suite.name == "fast-boat" {
-        let best = reports
-            .iter()
-            .filter(|r| r.successes == r.runs)
-            .map(|r| r.boat_speed_mps)
-            .fold(None, |a: Option<f64>, v| Some(a.map_or(v, |a| a.max(v))));
+    if suite.report_max_speed {
+        // The highest speed below the first speed at which some run failed.
+        let mut by_speed: Vec<&ScenarioReport> = reports.iter().collect();
+        by_speed.sort_by(|a, b| a.boat_speed_mps.total_cmp(&b.boat_speed_mps));
+        let best = by_speed.iter().take_while(|r| r.successes == r.runs).last().map_or(0.0, |r| r.boat_speed_mps);
         for r in &mut reports {
-            r.max_boat_speed_mps = Some(best.unwrap_or(0.0));
+            r.max_boat_speed_mps = Some(best);
         }
     }
     Ok(reports)
@@ -126,6 +128,7 @@ fn summarize(s: &Scenario, episodes: Vec<EpisodeResult>) -> ScenarioReport {
             }
         }
     }
+    let ok = || episodes.iter().filter(|e| e.success);
     ScenarioReport {
         scenario: s.name.clone(),
         marker: s.marker,
@@ -133,11 +136,11 @@ fn summarize(s: &Scenario, episodes: Vec<EpisodeResult>) -> ScenarioReport {
         runs,
         successes,
         success_rate: if runs > 0 { successes as f64 / runs as f64 } else { 0.0 },
-        landing_error_m: Stat::of(episodes.iter().filter_map(|e| e.landing_error_m)),
-        descent_time_s: Stat::of(episodes.iter().filter_map(|e| e.descent_time_s)).map(|s| s.mean),
-        touchdown_vz_mps: Stat::of(episodes.iter().filter_map(|e| e.touchdown_vz_mps.map(f64::abs))).map(|s| s.mean),
-        touchdown_vz_max_mps: Stat::of(episodes.iter().filter_map(|e| e.touchdown_vz_mps.map(f64::abs))).map(|s| s.max),
-        flight_time_s: Stat::of(episodes.iter().map(|e| e.flight_time_s)).map(|s| s.mean),
+        landing_error_m: Stat::of(ok().filter_map(|e| e.landing_error_m)),
+        descent_time_s: Stat::of(ok().filter_map(|e| e.descent_time_s)).map(|s| s.mean),
+        touchdown_vz_mps: Stat::of(ok().filter_map(|e| e.touchdown_vz_mps.map(f64::abs))).map(|s| s.mean),
+        touchdown_vz_max_mps: Stat::of(ok().filter_map(|e| e.touchdown_vz_mps.map(f64::abs))).map(|s| s.max),
+        flight_time_s: Stat::of(ok().map(|e| e.flight_time_s)).map(|s| s.mean),
         boat_speed_mps: s.world.boat.motion.nominal_speed_mps(),
         max_boat_speed_mps: None,
         paper_error_m: s.paper_error_m,

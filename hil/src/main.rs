@@ -118,7 +118,7 @@ fn main() -> anyhow::Result<()> {
                     }
                 }
             };
-            let result = run_episode(s, constant_from_config(s), run_seed(seed, index, run), Some(&mut sink))
+            let result = run_episode(s, constant_from_config(s), run_seed(seed, &s.base_name, run), Some(&mut sink))
                 .map_err(anyhow::Error::msg)?;
             if let Some(e) = error {
                 return Err(e).context("writing the trace");

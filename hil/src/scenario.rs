@@ -93,6 +93,9 @@ struct SuiteFile {
     world: Option<toml::Table>,
     #[serde(default)]
     controller: Option<toml::Table>,
+    /// Report the highest boat speed landed in every run (the fast-boat suite).
+    #[serde(default)]
+    report_max_speed: bool,
     #[serde(default)]
     scenario: Vec<ScenarioFile>,
 }
@@ -132,6 +135,10 @@ struct ScenarioFile {
 pub struct Scenario {
     /// `name/marker` (plus `/autoland` for the baseline).
     pub name: String,
+    /// The scenario's own name without the marker and pilot: the seeds derive from it, so the
+    /// dual and single marker (and the AutoLand baseline) of one row fly the same gusts, waves
+    /// and start, and adding a scenario to a suite changes no other row.
+    pub base_name: String,
     pub marker: Marker,
     pub pilot: Pilot,
     pub runs: u32,
@@ -149,6 +156,8 @@ pub struct Scenario {
 pub struct Suite {
     pub name: String,
     pub description: String,
+    /// Report the highest boat speed landed in every run.
+    pub report_max_speed: bool,
     pub scenarios: Vec<Scenario>,
 }
 
@@ -223,6 +232,15 @@ impl Suite {
             }
             let world: WorldConfig = toml::Value::Table(world).try_into().map_err(|e| at(format!("world: {e}")))?;
             world.validate().map_err(|e| at(format!("world.{e}")))?;
+            // SPEC: the default world is the realism floor; a scenario easier than the floor
+            // says so in its name.
+            let easier = world.easier_than_floor();
+            if !easier.is_empty() && !(s.name.contains("calm") || s.name.contains("ideal")) {
+                return Err(at(format!(
+                    "easier than the realism floor ({}): its name must say so (contain \"calm\" or \"ideal\")",
+                    easier.join(", ")
+                )));
+            }
             let controller: ControllerConfig =
                 toml::Value::Table(controller).try_into().map_err(|e| at(format!("controller: {e}")))?;
             let runs = s.runs.unwrap_or(raw.runs);
@@ -260,6 +278,7 @@ impl Suite {
                         }
                     };
                     scenarios.push(Scenario {
+                        base_name: s.name.clone(),
                         paper_error_m,
                         name,
                         marker,
@@ -273,7 +292,7 @@ impl Suite {
                 }
             }
         }
-        Ok(Suite { name: raw.name, description: raw.description, scenarios })
+        Ok(Suite { name: raw.name, description: raw.description, report_max_speed: raw.report_max_speed, scenarios })
     }
 }
 
@@ -300,6 +319,15 @@ mod tests {
         let e = Suite::parse("name = \"x\"\n", "my.toml").unwrap_err().to_string();
         assert!(e.contains("no [[scenario]]"), "{e}");
         assert!(matches!(Suite::builtin("nope"), Err(SuiteError::Unknown(..))));
+    }
+
+    #[test]
+    fn a_scenario_easier_than_the_floor_must_say_so() {
+        let text = |name: &str| format!("name = \"x\"\n[[scenario]]\nname = \"{name}\"\n[scenario.world.wind]\nstill = true\n");
+        let e = Suite::parse(&text("static"), "s.toml").unwrap_err().to_string();
+        assert!(e.contains("wind.still") && e.contains("calm"), "{e}");
+        assert!(Suite::parse(&text("static-calm"), "s.toml").is_ok());
+        assert!(Suite::parse(&text("ideal"), "s.toml").is_ok());
     }
 
     #[test]

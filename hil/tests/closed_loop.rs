@@ -37,10 +37,14 @@ fn suite_results_do_not_depend_on_the_thread_count() {
 
 #[test]
 fn run_seeds_are_distinct() {
-    let mut seeds: Vec<u64> = (0..8).flat_map(|s| (0..64).map(move |r| run_seed(1, s, r))).collect();
+    let names = ["static", "linear-0.1", "linear-0.2", "linear-0.4", "circular-0.1", "circular-0.2", "circular-0.3", "circular-0.4"];
+    let mut seeds: Vec<u64> = names.iter().flat_map(|s| (0..64).map(move |r| run_seed(1, s, r))).collect();
     seeds.sort();
     seeds.dedup();
     assert_eq!(seeds.len(), 8 * 64);
+    // The variants of one row share their seeds (paired comparisons), other seeds differ.
+    assert_eq!(run_seed(1, "static", 3), run_seed(1, "static", 3));
+    assert_ne!(run_seed(1, "static", 3), run_seed(2, "static", 3));
 }
 
 /// The paper's Table II on the default world (waves, gusts, sensor noise, latency, drops).
@@ -77,8 +81,10 @@ fn tanh_descent_beats_autoland_from_five_metres() {
     let autoland = reports.iter().find(|r| r.pilot == Pilot::Autoland).unwrap();
     assert_eq!(ours.success_rate, 1.0, "{:?}", ours.failures);
     assert_eq!(autoland.success_rate, 1.0, "{:?}", autoland.failures);
-    let (t_ours, t_auto) = (ours.descent_time_s.unwrap(), autoland.descent_time_s.unwrap());
-    assert!(t_ours < t_auto, "descent {t_ours:.2} s vs AutoLand {t_auto:.2} s");
+    // Both start hovering over the target: compare from the mission start (ours includes the
+    // Align dwell before the descent).
+    let (t_ours, t_auto) = (ours.flight_time_s.unwrap(), autoland.flight_time_s.unwrap());
+    assert!(t_ours < t_auto, "mission start to touchdown {t_ours:.2} s vs AutoLand {t_auto:.2} s");
     assert!(ours.touchdown_vz_max_mps.unwrap() <= 0.3, "touchdown at {:?} m/s", ours.touchdown_vz_max_mps);
     // AutoLand never looks at the target: it lands where it hovered.
     assert!(autoland.landing_error_m.unwrap().mean > ours.landing_error_m.unwrap().mean);
@@ -89,10 +95,12 @@ fn fast_boat_reports_the_highest_speed_landed() {
     let reports = eval("fast-boat", 3, 5);
     let best = reports[0].max_boat_speed_mps.unwrap();
     assert!(reports.iter().all(|r| r.max_boat_speed_mps == Some(best)));
-    // Every speed up to the reported one landed in every run.
+    // Every speed up to the reported one landed in every run, and the next one did not.
     for r in reports.iter().filter(|r| r.boat_speed_mps <= best) {
         assert_eq!(r.success_rate, 1.0, "{}", r.scenario);
     }
+    let next = reports.iter().filter(|r| r.boat_speed_mps > best).min_by(|a, b| a.boat_speed_mps.total_cmp(&b.boat_speed_mps));
+    assert!(next.is_none_or(|r| r.success_rate < 1.0));
     // Falanga et al. 2017 landed on 4.2 m/s; the paper on 8.9 m/s.
     assert!(best >= 6.0, "highest boat speed landed {best} m/s");
 }

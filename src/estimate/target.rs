@@ -151,6 +151,9 @@ impl Odometry {
     }
 }
 
+/// Range samples kept for the height at capture time (0.4 s at 20 Hz).
+const RANGE_RECENT: usize = 8;
+
 #[derive(Debug, Clone, Copy)]
 struct RangeSample {
     time_s: f64,
@@ -170,6 +173,8 @@ pub struct TargetEstimator {
     velocity: History<Vector3<f64>>,
     odometry: Odometry,
     range: Option<RangeSample>,
+    /// The last few range samples, oldest first, for the height at a frame's capture time.
+    range_recent: VecDeque<RangeSample>,
     fix: Option<Fix>,
     vel_ref: Option<(f64, Vector3<f64>)>,
     window: VecDeque<Vector3<f64>>,
@@ -195,6 +200,7 @@ impl TargetEstimator {
             velocity: History::new(e.telemetry_history_len),
             odometry: Odometry::default(),
             range: None,
+            range_recent: VecDeque::with_capacity(RANGE_RECENT),
             fix: None,
             vel_ref: None,
             window: VecDeque::with_capacity(e.velocity_window_n),
@@ -221,6 +227,7 @@ impl TargetEstimator {
         self.velocity.clear();
         self.odometry = Odometry::default();
         self.range = None;
+        self.range_recent.clear();
     }
 
     /// The counters so far.
@@ -279,7 +286,12 @@ impl TargetEstimator {
                 Some(a) => (a.roll_rad.cos() * a.pitch_rad.cos()).max(0.0),
                 None => 1.0,
             };
-            self.range = Some(RangeSample { time_s: r.time_s, range_m: r.value, tilt_cos });
+            let sample = RangeSample { time_s: r.time_s, range_m: r.value, tilt_cos };
+            self.range = Some(sample);
+            if self.range_recent.len() == RANGE_RECENT {
+                self.range_recent.pop_front();
+            }
+            self.range_recent.push_back(sample);
         }
         if let Some(fix) = self.fix {
             if now - fix.time_s >= self.cfg.reset_timeout_s {
@@ -293,10 +305,23 @@ impl TargetEstimator {
         self.counters.window_len = self.window.len();
     }
 
-    /// The range sensor's vertical distance to what is below (range · cos roll · cos pitch), from
-    /// a sample within 0.1 s of `t_s`.
+    /// The range sensor's vertical distance to what is below (range · cos roll · cos pitch) at
+    /// `t_s`, interpolated between the samples around it; `None` unless samples lie on both sides
+    /// within 0.1 s (a frame is 45 ms late, the range 20 Hz: the newest sample is too new while
+    /// descending at 1.5 m/s).
     fn range_vertical_at(&self, t_s: f64) -> Option<f64> {
-        self.range.filter(|r| (r.time_s - t_s).abs() <= 0.1).map(|r| r.range_m * r.tilt_cos)
+        let v = |r: &RangeSample| r.range_m * r.tilt_cos;
+        let after = self.range_recent.iter().position(|r| r.time_s >= t_s)?;
+        let b = &self.range_recent[after];
+        if after == 0 {
+            return ((b.time_s - t_s) <= 1e-9).then(|| v(b));
+        }
+        let a = &self.range_recent[after - 1];
+        if t_s - a.time_s > 0.1 || b.time_s - t_s > 0.1 {
+            return None;
+        }
+        let w = if b.time_s > a.time_s { (t_s - a.time_s) / (b.time_s - a.time_s) } else { 1.0 };
+        Some(v(a) + (v(b) - v(a)) * w)
     }
 
     fn observe(&mut self, obs: &TargetObservation, now: f64) {
@@ -448,7 +473,7 @@ impl TargetEstimator {
             .filter(|v| now_s - v.time_s < self.cfg.telemetry_timeout_s)
             .map(|v| v.value);
         let camera_h = match relative_level {
-            Some(p) if target_valid && p.z.is_finite() => Some((p.z - self.range_cfg.offset_m).max(0.0)),
+            Some(p) if target_valid && p.z.is_finite() => Some((p.z - self.range_cfg.camera_height_offset_m).max(0.0)),
             _ => None,
         };
         let range_h = match self.range {
@@ -494,6 +519,7 @@ mod tests {
         let mut c = ControllerConfig::default();
         c.mount.offset_body_m = [0.0; 3];
         c.range.offset_m = 0.15; // the hand-computed heights below assume it
+        c.range.camera_height_offset_m = 0.15;
         c
     }
 
@@ -580,6 +606,18 @@ mod tests {
         let range = [Timed::new(1.0, 1.0 / pitch.cos())];
         let est = feed(&mut e, Feed { now: 1.05, att: &a, vel: &[], range: &range, obs: &[cam(1.0, Vector3::new(0.0, 0.0, 0.9))] });
         close(est.relative_level_m.unwrap(), Vector3::new(0.9 * pitch.sin(), 0.0, 0.9 * pitch.cos()), 1e-9);
+    }
+
+    #[test]
+    fn camera_ray_uses_the_range_at_the_capture_time() {
+        // Descending: the range read 5.2 m at 0.95 s and 5.0 m at 1.05 s; the frame captured at
+        // 1.00 s (delivered late) is rescaled to 5.1 m, not to the newest 5.0 m.
+        let mut e = TargetEstimator::new(&cfg_no_mount());
+        let a = [att(0.95, 0.0, 0.0, 0.0), att(1.05, 0.0, 0.0, 0.0)];
+        let range = [Timed::new(0.95, 5.2), Timed::new(1.05, 5.0)];
+        let est = feed(&mut e, Feed { now: 1.06, att: &a, vel: &[], range: &range, obs: &[cam(1.0, Vector3::new(0.0, 0.3, 4.9))] });
+        let p = est.relative_level_m.unwrap();
+        assert!((p.z - 5.1).abs() < 1e-9 && (p.x + 0.3 * 5.1 / 4.9).abs() < 1e-9, "{p:?}");
     }
 
     #[test]
