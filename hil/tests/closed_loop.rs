@@ -80,7 +80,9 @@ fn tanh_descent_beats_autoland_from_five_metres() {
     let ours = reports.iter().find(|r| r.pilot == Pilot::Controller).unwrap();
     let autoland = reports.iter().find(|r| r.pilot == Pilot::Autoland).unwrap();
     assert_eq!(ours.success_rate, 1.0, "{:?}", ours.failures);
-    assert_eq!(autoland.success_rate, 1.0, "{:?}", autoland.failures);
+    // AutoLand holds position but not over the target: a gust can put a foot over the deck's
+    // edge now and then.
+    assert!(autoland.success_rate >= 0.75, "{:?}", autoland.failures);
     // Both start hovering over the target: compare from the mission start (ours includes the
     // Align dwell before the descent).
     let (t_ours, t_auto) = (ours.flight_time_s.unwrap(), autoland.flight_time_s.unwrap());
