@@ -1,18 +1,26 @@
 # boatland: the two commands a newcomer needs are `make demo` and `make test`.
 CARGO ?= cargo
 
-.PHONY: setup build test eval bench clean
+.PHONY: setup interop-setup build test interop eval bench clean
 
 setup:
 	@scripts/setup.sh
+
+# Independent MAVLink peers for the interop tests (pymavlink, MAVSDK in target/interop-venv).
+interop-setup: setup
+	@scripts/setup-interop.sh
 
 build: setup
 	$(CARGO) build --release --workspace
 
 # The whole suite, in release mode: the closed-loop landing tests fly hundreds of simulated
-# episodes and are 20-50x slower unoptimised.
-test: setup
-	$(CARGO) test --release --workspace
+# episodes and are 20-50x slower unoptimised. BOATLAND_REQUIRE_INTEROP=1 makes the interop
+# tests fail, not skip, when their Python peers are missing.
+test: setup interop-setup
+	BOATLAND_REQUIRE_INTEROP=1 $(CARGO) test --release --workspace
+
+interop: interop-setup
+	BOATLAND_REQUIRE_INTEROP=1 $(CARGO) test --release -p boatland-hil --test autopilot_interop
 
 # The paper's table, in simulated time.
 eval: build

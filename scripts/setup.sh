@@ -7,7 +7,9 @@ set -euo pipefail
 # Debian packages the build and the tests use:
 #   build-essential  the C linker and libc headers cargo's link step needs
 #   pkg-config       locating system libraries (the vision issue adds libapriltag, OpenCV)
-PACKAGES=(build-essential pkg-config)
+#   socat            a pseudo-terminal pair for the serial end-to-end tests
+#   python3-venv     the venv of the interop tests' Python peers (scripts/setup-interop.sh)
+PACKAGES=(build-essential pkg-config socat python3-venv)
 
 missing=()
 for p in "${PACKAGES[@]}"; do

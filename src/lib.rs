@@ -10,6 +10,7 @@
 //! - [`estimate`]: camera → level frame, target and boat-velocity estimation (pure).
 //! - [`mission`]: the Explore / Align / Land phases and their rules (pure).
 //! - [`core`]: the controller core that ties the three together: `tick(inputs) -> output`.
+//! - [`daemon`]: the daemon: tasks, channels, control socket, logs, shutdown (the only module that spawns tasks).
 //! - [`vision`]: camera model, marker board, board pose from tag corners (pure so far).
 //! - [`gains`]: the trained gains file (neural-network schedule + provenance), TOML.
 //!
@@ -19,6 +20,7 @@
 pub mod config;
 pub mod control;
 pub mod core;
+pub mod daemon;
 pub mod estimate;
 pub mod gains;
 pub mod geometry;

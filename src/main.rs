@@ -1,8 +1,25 @@
-//! `boatland`: the daemon and its command-line interface. The daemon arrives with the daemon
-//! issue; for now the binary checks a controller config file.
+//! `boatland`: the daemon (`run`) and its command-line client (`arm`, `disarm`, `takeoff`,
+//! `land`, `abort`, `status`), plus `check-config` and `default-config`.
+//!
+//! The client talks to the daemon's control socket (line-delimited JSON, see
+//! `boatland::daemon::socket`). Its socket is `--socket PATH`, or the `socket.path` of
+//! `--config FILE`, or else `/run/boatland/boatland.sock` when that exists (the systemd unit's),
+//! or else the embedded bench config's (`/tmp/boatland/boatland.sock`).
+//!
+//! Exit status: 0 done; 1 refused or failed (the daemon's or the autopilot's reason is printed);
+//! 2 bad usage or bad config; 3 the daemon is not running or did not answer in time.
+
+use std::io::{BufRead, BufReader, Write};
+use std::os::unix::net::UnixStream;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
 
 use anyhow::Context;
-use clap::{Parser, Subcommand};
+use boatland::config::ControllerConfig;
+use boatland::daemon::{self, DaemonConfig};
+use clap::{Args, Parser, Subcommand};
+use serde_json::Value;
 
 #[derive(Parser)]
 #[command(name = "boatland", version, about = "Lands a multirotor on a moving boat over MAVLink")]
@@ -13,25 +30,323 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Validate a controller config file (TOML) and print it with every default filled in.
+    /// Run the daemon (what systemd starts). Without --config: the embedded bench config
+    /// (config/sitl.toml: the mock autopilot on udp 127.0.0.1:14540).
+    Run {
+        /// The daemon config (TOML), e.g. /etc/boatland/boatland.toml.
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+    /// Arm the vehicle.
+    Arm(ClientArgs),
+    /// Disarm the vehicle.
+    Disarm(ClientArgs),
+    /// Take off to --alt metres (default: the config's mission.takeoff_alt_m).
+    Takeoff {
+        /// Height above the take-off point, m (0.5..=100).
+        #[arg(long)]
+        alt: Option<f64>,
+        #[command(flatten)]
+        client: ClientArgs,
+    },
+    /// Start the landing mission (OFFBOARD, then Explore → Align → Land → disarm).
+    Land(ClientArgs),
+    /// Stop the landing mission; the vehicle holds (AUTO.LOITER).
+    Abort(ClientArgs),
+    /// Show phase, link, armed/mode, height, target, boat speed, gains.
+    Status {
+        /// Print the daemon's JSON reply as it is.
+        #[arg(long)]
+        json: bool,
+        /// Keep printing, twice a second, until interrupted.
+        #[arg(long)]
+        watch: bool,
+        #[command(flatten)]
+        client: ClientArgs,
+    },
+    /// Validate a config file and print it with every default filled in. A daemon config by
+    /// default; a bare controller config (sections control, descent, ...) is recognised as such.
     CheckConfig {
         /// The file to check.
-        file: std::path::PathBuf,
+        file: PathBuf,
+        /// Check it as a controller config (the [controller] part of a daemon config).
+        #[arg(long)]
+        controller: bool,
     },
-    /// Print the embedded default controller config.
-    DefaultConfig,
+    /// Print the embedded default daemon config with every default filled in.
+    DefaultConfig {
+        /// Print the controller's default config instead.
+        #[arg(long)]
+        controller: bool,
+    },
 }
 
-fn main() -> anyhow::Result<()> {
+#[derive(Args, Clone)]
+struct ClientArgs {
+    /// The daemon's control socket.
+    #[arg(long, global = true)]
+    socket: Option<PathBuf>,
+    /// Take the socket path from this daemon config.
+    #[arg(long, global = true, conflicts_with = "socket")]
+    config: Option<PathBuf>,
+    /// Give up after this many seconds without a reply.
+    #[arg(long, default_value_t = 30.0)]
+    timeout: f64,
+}
+
+/// The systemd unit's socket.
+const SYSTEM_SOCKET: &str = "/run/boatland/boatland.sock";
+
+/// An error with its exit status.
+struct Failure {
+    code: u8,
+    message: String,
+}
+
+fn fail(code: u8, message: impl Into<String>) -> Failure {
+    Failure { code, message: message.into() }
+}
+
+fn main() -> ExitCode {
     let cli = Cli::parse();
-    match cli.command {
-        Command::CheckConfig { file } => {
-            let cfg = boatland::config::ControllerConfig::load(&file)?;
-            print!("{}", toml::to_string_pretty(&cfg).context("serialising the config")?);
+    let r = match cli.command {
+        Command::Run { config } => run_daemon(config),
+        Command::CheckConfig { file, controller } => check_config(&file, controller),
+        Command::DefaultConfig { controller } => {
+            let text = if controller {
+                toml::to_string_pretty(&ControllerConfig::default())
+            } else {
+                toml::to_string_pretty(&DaemonConfig::embedded())
+            };
+            match text {
+                Ok(t) => {
+                    print!("{t}");
+                    Ok(())
+                }
+                Err(e) => Err(fail(1, format!("serialising the config: {e}"))),
+            }
         }
-        Command::DefaultConfig => {
-            print!("{}", toml::to_string_pretty(&boatland::config::ControllerConfig::default())?);
+        Command::Arm(c) => simple(&c, serde_json::json!({"cmd": "arm"})),
+        Command::Disarm(c) => simple(&c, serde_json::json!({"cmd": "disarm"})),
+        Command::Takeoff { alt, client } => {
+            let mut req = serde_json::json!({"cmd": "takeoff"});
+            if let Some(a) = alt {
+                req["alt_m"] = serde_json::json!(a);
+            }
+            simple(&client, req)
+        }
+        Command::Land(c) => simple(&c, serde_json::json!({"cmd": "land"})),
+        Command::Abort(c) => simple(&c, serde_json::json!({"cmd": "abort"})),
+        Command::Status { json, watch, client } => status(&client, json, watch),
+    };
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(f) => {
+            eprintln!("boatland: {}", f.message);
+            ExitCode::from(f.code)
         }
     }
+}
+
+fn load_daemon_config(path: Option<&Path>) -> Result<daemon::Resolved, Failure> {
+    let (cfg, name) = match path {
+        Some(p) => (DaemonConfig::load(p).map_err(|e| fail(2, e.to_string()))?, p.display().to_string()),
+        None => (DaemonConfig::embedded(), daemon::config::EMBEDDED_NAME.to_string()),
+    };
+    cfg.resolve(&name).map_err(|e| fail(2, e.to_string()))
+}
+
+fn run_daemon(config: Option<PathBuf>) -> Result<(), Failure> {
+    let resolved = load_daemon_config(config.as_deref())?;
+    daemon::logging::init(&resolved.config.logs.level);
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| fail(1, format!("starting the runtime: {e}")))?;
+    let result = rt.block_on(async move {
+        let shutdown = async {
+            let term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate());
+            match term {
+                Ok(mut term) => {
+                    tokio::select! {
+                        _ = tokio::signal::ctrl_c() => {}
+                        _ = term.recv() => {}
+                    }
+                }
+                Err(_) => {
+                    let _ = tokio::signal::ctrl_c().await;
+                }
+            }
+        };
+        daemon::run(resolved, shutdown).await
+    });
+    rt.shutdown_timeout(Duration::from_secs(1));
+    result.map_err(|e| fail(1, e.to_string()))
+}
+
+fn check_config(file: &Path, controller: bool) -> Result<(), Failure> {
+    let text = std::fs::read_to_string(file).map_err(|e| fail(2, format!("{}: cannot read the config: {e}", file.display())))?;
+    let looks_like_controller = controller || {
+        let top: Option<toml::Table> = toml::from_str(&text).ok();
+        top.is_some_and(|t| {
+            let daemon_keys = ["link", "controller", "socket", "logs"];
+            let core_only = ["control", "descent", "ramp", "gains", "estimate", "limits", "range", "camera", "mount", "board"];
+            !t.keys().any(|k| daemon_keys.contains(&k.as_str())) && t.keys().any(|k| core_only.contains(&k.as_str()))
+        })
+    };
+    let name = file.display().to_string();
+    let out = if looks_like_controller {
+        let cfg = ControllerConfig::from_toml_str(&text, &name).map_err(|e| fail(2, e.to_string()))?;
+        eprintln!("{name}: a valid controller config");
+        toml::to_string_pretty(&cfg)
+    } else {
+        let cfg = DaemonConfig::from_toml_str(&text, &name).map_err(|e| fail(2, e.to_string()))?;
+        let cfg = cfg.resolve(&name).map_err(|e| fail(2, e.to_string()))?.config;
+        eprintln!("{name}: a valid daemon config");
+        toml::to_string_pretty(&cfg)
+    };
+    print!("{}", out.context("serialising the config").map_err(|e| fail(1, e.to_string()))?);
     Ok(())
+}
+
+fn socket_path(c: &ClientArgs) -> Result<PathBuf, Failure> {
+    if let Some(p) = &c.socket {
+        return Ok(p.clone());
+    }
+    if let Some(cfg) = &c.config {
+        return Ok(DaemonConfig::load(cfg).map_err(|e| fail(2, e.to_string()))?.socket.path);
+    }
+    if Path::new(SYSTEM_SOCKET).exists() {
+        return Ok(PathBuf::from(SYSTEM_SOCKET));
+    }
+    Ok(DaemonConfig::embedded().socket.path)
+}
+
+/// A connection to the daemon.
+struct Client {
+    path: PathBuf,
+    timeout: Duration,
+    reader: BufReader<UnixStream>,
+    writer: UnixStream,
+}
+
+impl Client {
+    fn connect(c: &ClientArgs) -> Result<Self, Failure> {
+        let path = socket_path(c)?;
+        if !(c.timeout.is_finite() && c.timeout > 0.0) {
+            return Err(fail(2, format!("--timeout {}: must be a positive number of seconds", c.timeout)));
+        }
+        let timeout = Duration::from_secs_f64(c.timeout);
+        let stream = UnixStream::connect(&path).map_err(|e| {
+            let p = path.display();
+            match e.kind() {
+                std::io::ErrorKind::NotFound => fail(3, format!("the daemon is not running: no control socket at {p} (start it with `boatland run` or `systemctl start boatland`)")),
+                std::io::ErrorKind::ConnectionRefused => fail(3, format!("the daemon is not running: nobody listens on {p} (a stale socket)")),
+                std::io::ErrorKind::PermissionDenied => fail(3, format!("permission denied on {p} (the socket is mode 0660: join the daemon's group)")),
+                _ => fail(3, format!("cannot connect to the daemon at {p}: {e}")),
+            }
+        })?;
+        stream.set_read_timeout(Some(timeout)).ok();
+        stream.set_write_timeout(Some(timeout)).ok();
+        let writer = stream.try_clone().map_err(|e| fail(3, format!("control socket: {e}")))?;
+        Ok(Self { path, timeout, reader: BufReader::new(stream), writer })
+    }
+
+    fn request(&mut self, req: &Value) -> Result<Value, Failure> {
+        let p = self.path.display().to_string();
+        let mut line = req.to_string();
+        line.push('\n');
+        self.writer.write_all(line.as_bytes()).map_err(|e| fail(3, format!("sending to the daemon at {p}: {e}")))?;
+        let mut reply = String::new();
+        match self.reader.read_line(&mut reply) {
+            Ok(0) => Err(fail(3, format!("the daemon closed the connection ({p})"))),
+            Ok(_) => serde_json::from_str(&reply).map_err(|e| fail(1, format!("unreadable reply from the daemon: {e}"))),
+            Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {
+                Err(fail(3, format!("timeout: no reply from the daemon within {:.0} s ({p})", self.timeout.as_secs_f64())))
+            }
+            Err(e) => Err(fail(3, format!("reading from the daemon at {p}: {e}"))),
+        }
+    }
+}
+
+fn check_ok(reply: &Value) -> Result<(), Failure> {
+    if reply["ok"] == Value::Bool(true) {
+        Ok(())
+    } else {
+        Err(fail(1, reply["error"].as_str().unwrap_or("the daemon refused the request").to_string()))
+    }
+}
+
+fn simple(c: &ClientArgs, req: Value) -> Result<(), Failure> {
+    let mut client = Client::connect(c)?;
+    let reply = client.request(&req)?;
+    check_ok(&reply)?;
+    println!("{}", reply["message"].as_str().unwrap_or("ok"));
+    Ok(())
+}
+
+fn status(c: &ClientArgs, json: bool, watch: bool) -> Result<(), Failure> {
+    let mut client = Client::connect(c)?;
+    loop {
+        let reply = client.request(&serde_json::json!({"cmd": "status"}))?;
+        check_ok(&reply)?;
+        if json {
+            println!("{reply}");
+        } else {
+            print_status(&reply["status"]);
+        }
+        if !watch {
+            return Ok(());
+        }
+        std::io::stdout().flush().ok();
+        std::thread::sleep(Duration::from_millis(500));
+        if !json {
+            println!();
+        }
+    }
+}
+
+fn num(v: &Value, digits: usize) -> String {
+    v.as_f64().map(|x| format!("{x:.digits$}")).unwrap_or_else(|| "-".into())
+}
+
+fn print_status(s: &Value) {
+    let l = &s["link"];
+    println!("phase     {} ({} s)   offboard {}", s["phase"].as_str().unwrap_or("?"), num(&s["time_in_phase_s"], 1), s["offboard"].as_str().unwrap_or("?"));
+    println!(
+        "link      {} {}  heartbeat {} s ago  boots {}  rx {} tx {} frames",
+        l["status"].as_str().unwrap_or("?"),
+        l["address"].as_str().unwrap_or(""),
+        num(&l["heartbeat_age_s"], 1),
+        l["boots"],
+        l["rx_frames"],
+        l["tx_frames"]
+    );
+    let armed = match s["armed"].as_bool() {
+        Some(true) => "armed",
+        Some(false) => "disarmed",
+        None => "-",
+    };
+    println!("vehicle   {armed}  mode {}  {}", s["mode"].as_str().unwrap_or("-"), s["landed_state"].as_str().unwrap_or("-"));
+    println!("height    {} m ({})", num(&s["height_m"], 2), s["height_source"].as_str().unwrap_or("-"));
+    match s["target_level_m"].as_array() {
+        Some(t) if t.len() == 3 => println!(
+            "target    x {} y {} z {} m  {}  age {} s  error {} m  marker {}",
+            num(&t[0], 2),
+            num(&t[1], 2),
+            num(&t[2], 2),
+            if s["target_valid"] == Value::Bool(true) { "valid" } else { "stale" },
+            num(&s["target_age_s"], 2),
+            num(&s["horizontal_error_m"], 3),
+            s["marker"].as_str().unwrap_or("-")
+        ),
+        _ => println!("target    none"),
+    }
+    println!("boat      {} m/s", num(&s["boat_speed_mps"], 2));
+    let g = &s["gains"];
+    println!("gains     kp {} ki {} kd {} beta {} s", num(&g["kp"], 3), num(&g["ki"], 3), num(&g["kd"], 3), num(&g["beta_s"], 2));
+    if let Some(e) = s["last_error"].as_str() {
+        println!("error     {e}");
+    }
 }

@@ -7,9 +7,12 @@
 //! - [`scenario`]: named scenario suites loaded from `config/suites/*.toml`.
 //! - [`eval`]: runs suites in parallel and reports the paper's figures.
 //! - [`train`]: PSO over episodes and the neural-network gain schedule.
+//! - [`autopilot`]: the mock PX4 autopilot: the world in real time behind MAVLink (the only
+//!   module of this crate that does network I/O).
 //!
 //! This crate depends on `boatland`, never the reverse.
 
+pub mod autopilot;
 pub mod episode;
 pub mod eval;
 pub mod scenario;

@@ -1,6 +1,7 @@
 //! `boatland-sim`: the simulator's command line. Subcommands: `eval` (run a scenario suite in
 //! simulated time and report the paper's figures), `episode` (fly one episode and trace it),
-//! `suites` (list the built-in suites and their scenarios).
+//! `suites` (list the built-in suites and their scenarios), `autopilot` (the mock PX4 autopilot:
+//! the world in real time behind MAVLink).
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -76,6 +77,133 @@ enum Command {
     },
     /// List the built-in suites and their scenarios.
     Suites,
+    /// The mock PX4 autopilot: the world in real time behind a MAVLink 2 endpoint.
+    ///
+    /// Prints `listening ADDRESS` once the endpoint is open, then (with --stats-every) one JSON
+    /// summary line per period, and a last one at exit (SIGINT, SIGTERM or --duration).
+    Autopilot(AutopilotArgs),
+}
+
+#[derive(Args)]
+struct AutopilotArgs {
+    /// Where to talk MAVLink: udpin:HOST:PORT (listen, as PX4 SITL's companion port 14540),
+    /// udpout:HOST:PORT, or serial:DEVICE:BAUD.
+    #[arg(long)]
+    listen: String,
+    /// A built-in suite to take the scenario from (default: the built-in scenario
+    /// `deck-linear-1.0`: on the deck of a boat going 1 m/s).
+    #[arg(long, conflicts_with = "suite_file", requires = "scenario")]
+    suite: Option<String>,
+    /// A suite from a TOML file instead.
+    #[arg(long, requires = "scenario")]
+    suite_file: Option<PathBuf>,
+    /// The scenario's name as `suites` lists it.
+    #[arg(long)]
+    scenario: Option<String>,
+    /// Seed of the world (as `episode --seed`, run 0).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Physics rate, Hz (200..=2000).
+    #[arg(long, default_value_t = 250.0)]
+    physics_hz: f64,
+    /// COM_OF_LOSS_T: seconds without setpoints before the offboard-loss failsafe.
+    #[arg(long, default_value_t = 1.0)]
+    offboard_loss_timeout: f64,
+    /// COM_OBL_RC_ACT with no RC: what the failsafe switches to.
+    #[arg(long, value_enum, default_value = "rtl")]
+    offboard_loss_action: boatland_hil::autopilot::px4::LossAction,
+    /// COM_DISARM_LAND: seconds on the ground before the auto-disarm after a landing.
+    #[arg(long, default_value_t = 2.0)]
+    disarm_land: f64,
+    /// COM_DISARM_PRFLT: seconds armed without a take-off before the auto-disarm.
+    #[arg(long, default_value_t = 10.0)]
+    disarm_preflight: f64,
+    /// Arming refused (not ready) for this long after boot.
+    #[arg(long, default_value_t = 0.0)]
+    prearm_delay: f64,
+    /// Fault injection: probability of dropping each incoming datagram / read.
+    #[arg(long, default_value_t = 0.0)]
+    drop_rx: f64,
+    /// Fault injection: probability of dropping each outgoing frame.
+    #[arg(long, default_value_t = 0.0)]
+    drop_tx: f64,
+    /// Fault injection: added one-way latency, both directions, ms.
+    #[arg(long, default_value_t = 0.0)]
+    latency_ms: f64,
+    /// Exit after this many seconds.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Print a JSON summary line every this many seconds.
+    #[arg(long)]
+    stats_every: Option<f64>,
+}
+
+fn autopilot(a: AutopilotArgs) -> anyhow::Result<()> {
+    use boatland_hil::autopilot::{self as ap, endpoint::Faults, AutopilotOptions};
+    let address: boatland::link::Address = a.listen.parse()?;
+    let mut opts = AutopilotOptions::new(address);
+    if let Some(name) = &a.scenario {
+        let suite = match (&a.suite, &a.suite_file) {
+            (_, Some(f)) => Suite::load(f)?,
+            (Some(n), None) => Suite::builtin(n)?,
+            (None, None) if name == ap::DEFAULT_SCENARIO => Suite {
+                name: "builtin".into(),
+                description: String::new(),
+                report_max_speed: false,
+                scenarios: vec![ap::default_scenario()],
+            },
+            (None, None) => bail!("--scenario {name} needs --suite NAME or --suite-file PATH"),
+        };
+        let Some(index) = suite.scenarios.iter().position(|s| &s.name == name) else {
+            let names: Vec<_> = suite.scenarios.iter().map(|s| s.name.as_str()).collect();
+            bail!("suite {} has no scenario '{name}' (it has: {})", suite.name, names.join(", "));
+        };
+        opts.scenario = suite.scenarios[index].clone();
+        opts.seed = run_seed(a.seed, &opts.scenario.base_name, 0);
+    } else {
+        opts.seed = a.seed;
+    }
+    for (name, p) in [("--drop-rx", a.drop_rx), ("--drop-tx", a.drop_tx)] {
+        if !(0.0..=1.0).contains(&p) {
+            bail!("{name} {p}: a probability within 0..=1");
+        }
+    }
+    if !(a.latency_ms.is_finite() && (0.0..=10_000.0).contains(&a.latency_ms)) {
+        bail!("--latency-ms {}: within 0..=10000", a.latency_ms);
+    }
+    let positive = |name: &str, v: f64| -> anyhow::Result<f64> {
+        if v.is_finite() && v >= 0.0 { Ok(v) } else { bail!("{name} {v}: a finite number of seconds >= 0") }
+    };
+    opts.physics_rate_hz = a.physics_hz;
+    opts.px4.offboard_loss_timeout_s = positive("--offboard-loss-timeout", a.offboard_loss_timeout)?;
+    opts.px4.offboard_loss_action = a.offboard_loss_action;
+    opts.px4.disarm_land_s = positive("--disarm-land", a.disarm_land)?;
+    opts.px4.disarm_preflight_s = positive("--disarm-preflight", a.disarm_preflight)?;
+    opts.px4.prearm_delay_s = positive("--prearm-delay", a.prearm_delay)?;
+    opts.faults = Faults { drop_rx: a.drop_rx, drop_tx: a.drop_tx, latency_s: a.latency_ms / 1000.0 };
+    opts.duration = a.duration.map(|d| positive("--duration", d)).transpose()?.map(std::time::Duration::from_secs_f64);
+    opts.stats_every = a.stats_every.map(|d| positive("--stats-every", d)).transpose()?.map(std::time::Duration::from_secs_f64);
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the runtime")?;
+    let shown = opts.address.to_string();
+    let summary = rt.block_on(async move {
+        let shutdown = async {
+            let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending::<()>().await } } => {}
+            }
+        };
+        ap::run(opts, shutdown, |local| {
+            match local {
+                Some(a) => println!("listening {a}"),
+                None => println!("listening {shown}"),
+            }
+            let _ = std::io::stdout().flush();
+        })
+        .await
+    })?;
+    println!("{}", serde_json::to_string(&summary)?);
+    Ok(())
 }
 
 fn main() -> anyhow::Result<()> {
@@ -128,6 +256,7 @@ fn main() -> anyhow::Result<()> {
             }
             println!("{}", serde_json::to_string_pretty(&result)?);
         }
+        Command::Autopilot(a) => autopilot(a)?,
         Command::Suites => {
             for (name, _) in BUILTIN_SUITES {
                 let s = Suite::builtin(name)?;

@@ -13,6 +13,7 @@
 //! - [`setpoint`]: `Setpoint` → `SET_POSITION_TARGET_LOCAL_NED` (pure).
 //! - [`landing_target`]: `LANDING_TARGET` → level-frame target (pure).
 //! - [`command`]: the command protocol (ack, retry, IN_PROGRESS).
+//! - [`companion`]: commands addressed to us and their acks, take-off, landed state, outcomes in words.
 //! - [`px4`]: OFFBOARD entry and loss, arming, for PX4.
 //! - [`tlog`]: `.tlog` recording.
 //! - `connection`: the running [`Link`], its tasks and its [`LinkHandle`]; `transport`: sockets.
@@ -36,6 +37,7 @@
 
 pub mod address;
 pub mod command;
+pub mod companion;
 mod connection;
 pub mod frame;
 pub mod landing_target;

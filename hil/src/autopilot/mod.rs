@@ -1,0 +1,696 @@
+//! The mock autopilot: the simulated world in real time behind a MAVLink 2 endpoint that
+//! behaves towards a companion computer as PX4 does (AUTOPILOTS.md). `boatland-sim autopilot`.
+//!
+//! # Layout
+//! - [`px4`]: commander + navigator rules (arming, modes, OFFBOARD, failsafe, land detector,
+//!   auto-disarm) — pure, time passed in.
+//! - [`streams`]: message streams and `SET_MESSAGE_INTERVAL` — pure.
+//! - [`telemetry`]: the messages, built from the world — pure.
+//! - [`endpoint`]: UDP / serial, the link's framing, fault injection — the only I/O.
+//! - this file: [`run`], the one task that owns the world and the PX4 state.
+//!
+//! # Schedule
+//! Physics at a fixed step (`physics_rate_hz`, 250 Hz by default, ≥ 200): a timer wakes the
+//! task every step, and the task steps the world as many times as real time demands
+//! (`steps = floor(elapsed / dt)`), so simulated time never drifts from the wall clock however
+//! late a wake-up is (a lag over 1 s — the process was stopped — resets the schedule and is
+//! counted). Each step: the PX4 rules, the world, the streams that are due. Sensor messages
+//! leave after the world's telemetry latency (≥ 10 ms on the default world), LANDING_TARGET after
+//! the camera's capture-to-detection latency (≥ 40 ms), stamped with the capture time.
+//! Commands are handled as they arrive and acked at once (REQUEST_MESSAGE: the message at once,
+//! its ack 10 ms later, as PX4).
+//!
+//! # What a companion sees (PX4 behaviours imitated)
+//! Boots disarmed in Hold (AUTO.LOITER) on the deck (or, for a scenario that starts in the air,
+//! armed and flying in Hold). HEARTBEAT 1 Hz (QUADROTOR, PX4, custom mode main << 16 | sub << 24),
+//! plus one right after an accepted command that changes arming or mode (the companion sees the
+//! new mode within milliseconds; a failsafe change waits for the next 1 Hz beat, as observed on
+//! PX4). Streams at PX4's onboard-link defaults (~400 messages/s). Exactly one COMMAND_ACK per
+//! COMMAND_LONG / COMMAND_INT addressed to us (system 1 or 0, component 1 or 0); commands for
+//! other components (the companion's `MAV_CMD_BOATLAND_LANDING` to 191) are not ours and are
+//! not acked, as PX4 does not ack what it routes.
+//!
+//! # Faults
+//! [`endpoint::Faults`]: packet loss per direction and added latency. Corrupt input is always
+//! counted (the link's decoder) and reported in SYS_STATUS `errors_comm` and in the summary.
+
+pub mod endpoint;
+pub mod px4;
+pub mod streams;
+pub mod telemetry;
+
+use std::future::Future;
+use std::time::Duration;
+
+use boatland::config::ControllerConfig;
+use boatland::link::dialect::*;
+use boatland::link::frame::{Encoder, Frame};
+use boatland::link::{Address, MavMessage, Px4Mode};
+use boatland::vision::pose::{estimate_board_pose, BoardPose, PoseOptions, TagCorners};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use tokio::time::{Instant, MissedTickBehavior};
+
+use crate::scenario::{Marker, Pilot, Scenario};
+use crate::world::{BoatMotion, Phase, World, WorldConfig};
+use endpoint::{Endpoint, Faults};
+use px4::{Event, Px4, Px4Params, VehicleView};
+use streams::{id, Streams};
+
+/// The built-in default scenario's name.
+pub const DEFAULT_SCENARIO: &str = "deck-linear-1.0";
+
+/// The mock's default scenario: the realism-floor world, a boat going north at 1 m/s, the
+/// drone resting on the deck at the board's centre (start `on_deck`), the dual marker, 120 s
+/// time limit counted from the lift-off.
+pub fn default_scenario() -> Scenario {
+    let mut world = WorldConfig::default();
+    world.boat.motion = BoatMotion::Linear { speed_mps: 1.0, heading_deg: 0.0 };
+    world.start.on_deck = true;
+    world.start.offset_m = [0.0, 0.0];
+    let controller = ControllerConfig { board: Marker::Dual.layout(), ..ControllerConfig::default() };
+    Scenario {
+        name: DEFAULT_SCENARIO.into(),
+        base_name: DEFAULT_SCENARIO.into(),
+        marker: Marker::Dual,
+        pilot: Pilot::Controller,
+        runs: 1,
+        time_limit_s: 120.0,
+        start_jitter_m: 0.0,
+        world,
+        controller,
+        paper_error_m: None,
+    }
+}
+
+/// Everything the mock needs.
+#[derive(Debug, Clone)]
+pub struct AutopilotOptions {
+    /// `udpin:HOST:PORT` (PX4 SITL's companion port is 14540), `udpout:`, or `serial:DEV:BAUD`.
+    pub address: Address,
+    pub scenario: Scenario,
+    /// World seed (each subsystem's stream derives from it).
+    pub seed: u64,
+    /// Physics rate, Hz (≥ 200; default 250, PX4 SIH's lockstep rate).
+    pub physics_rate_hz: f64,
+    pub px4: Px4Params,
+    pub faults: Faults,
+    /// Our system and component ids (PX4: 1, 1).
+    pub system_id: u8,
+    pub component_id: u8,
+    /// Exit after this long (tests); `None` runs until shutdown.
+    pub duration: Option<Duration>,
+    /// Print a [`Summary`] line to stdout this often.
+    pub stats_every: Option<Duration>,
+}
+
+impl AutopilotOptions {
+    pub fn new(address: Address) -> Self {
+        Self {
+            address,
+            scenario: default_scenario(),
+            seed: 1,
+            physics_rate_hz: 250.0,
+            px4: Px4Params::default(),
+            faults: Faults::default(),
+            system_id: 1,
+            component_id: 1,
+            duration: None,
+            stats_every: None,
+        }
+    }
+}
+
+/// What the mock measured; printed as one JSON line (`--stats-every`, and at exit).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Summary {
+    pub scenario: String,
+    pub uptime_s: f64,
+    pub physics_steps: u64,
+    /// Worst lag of the physics behind the wall clock at a wake-up, ms.
+    pub max_lag_ms: f64,
+    /// Schedule resets after a lag over 1 s.
+    pub schedule_resets: u64,
+    /// CPU time of the whole process over its uptime, % of one core (Linux; `None` elsewhere).
+    pub cpu_percent: Option<f64>,
+    pub rx_bytes: u64,
+    pub rx_frames: u64,
+    pub garbage_bytes: u64,
+    pub crc_errors: u64,
+    pub unknown_messages: u64,
+    pub truncated_frames: u64,
+    pub decode_errors: u64,
+    /// Every rejected frame candidate (crc + unknown + flags + decode + truncated).
+    pub rejected_frames: u64,
+    pub rx_dropped_fault: u64,
+    pub tx_dropped_fault: u64,
+    pub tx_dropped_full: u64,
+    pub tx_frames: u64,
+    pub commands: u64,
+    pub acks: u64,
+    pub commands_not_for_us: u64,
+    pub setpoints: u64,
+    pub setpoints_rejected: u64,
+    /// Intervals between consecutive setpoints as the mock received them, ms.
+    pub setpoint_interval_p50_ms: Option<f64>,
+    pub setpoint_interval_p99_ms: Option<f64>,
+    pub setpoint_interval_max_ms: Option<f64>,
+    pub landing_targets: u64,
+    pub armed: bool,
+    pub mode: String,
+    pub touchdown: Option<crate::world::Touchdown>,
+    pub touchdown_success: Option<bool>,
+}
+
+/// Why the mock could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum AutopilotError {
+    #[error(transparent)]
+    Endpoint(#[from] endpoint::EndpointError),
+    #[error("scenario {0}: {1}")]
+    World(String, String),
+    #[error("physics rate {0} Hz: must be within 200..=2000")]
+    PhysicsRate(f64),
+}
+
+/// A message waiting for its delivery time (constant latency per line, so FIFO).
+struct Line {
+    queue: std::collections::VecDeque<(f64, MavMessage)>,
+}
+
+impl Line {
+    fn new() -> Self {
+        Self { queue: std::collections::VecDeque::new() }
+    }
+}
+
+/// The running mock: world, PX4 state, streams, endpoint.
+struct Mock {
+    opts: AutopilotOptions,
+    world: World,
+    px4: Px4,
+    streams: Streams,
+    endpoint: Endpoint,
+    encoder: Encoder,
+    layout: boatland::vision::board::BoardLayout,
+    pose_options: PoseOptions,
+    prior: Option<(f64, BoardPose)>,
+    corners: Vec<TagCorners>,
+    /// Sensor samples (telemetry latency), camera detections (camera latency), delayed acks.
+    telemetry_line: Line,
+    camera_line: Line,
+    ack_line: Line,
+    due: Vec<u32>,
+    summary: Summary,
+    last_setpoint_wall: Option<Instant>,
+    intervals_ms: Vec<f64>,
+    touchdown_sent: bool,
+    /// When the flight began for the time limit: boot for an in-air start, else the lift-off.
+    flight_start_s: Option<f64>,
+    land_mode_since_s: Option<f64>,
+    battery: f64,
+    boot: Instant,
+    rng: ChaCha8Rng,
+}
+
+/// Resolves a scenario's world the way `run_episode` does (start jitter from the seed).
+fn world_config(s: &Scenario, seed: u64) -> WorldConfig {
+    let mut cfg = s.world.clone();
+    if s.start_jitter_m > 0.0 {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5747_4152_5400_0000);
+        let r = s.start_jitter_m * rng.gen::<f64>().sqrt();
+        let a = rng.gen::<f64>() * std::f64::consts::TAU;
+        cfg.start.offset_m[0] += r * a.cos();
+        cfg.start.offset_m[1] += r * a.sin();
+    }
+    cfg
+}
+
+fn view(world: &World) -> VehicleView {
+    let d = world.drone();
+    VehicleView {
+        position_ned_m: d.position_ned_m,
+        velocity_ned_mps: d.velocity_ned_mps,
+        yaw_rad: d.attitude.yaw_rad,
+        on_surface: !matches!(world.phase(), Phase::Airborne),
+    }
+}
+
+/// Runs the mock until `shutdown` resolves (or `opts.duration` passes). `on_ready` receives the
+/// bound local address once the endpoint is open (tests bind port 0).
+///
+/// # Errors
+/// [`AutopilotError`] when the endpoint cannot open or the scenario's world is invalid.
+pub async fn run(
+    opts: AutopilotOptions,
+    shutdown: impl Future<Output = ()>,
+    on_ready: impl FnOnce(Option<std::net::SocketAddr>),
+) -> Result<Summary, AutopilotError> {
+    if !(200.0..=2000.0).contains(&opts.physics_rate_hz) {
+        return Err(AutopilotError::PhysicsRate(opts.physics_rate_hz));
+    }
+    let cfg = world_config(&opts.scenario, opts.seed);
+    let layout = opts.scenario.marker.layout();
+    let world = World::new(&cfg, &layout, opts.seed).map_err(|e| AutopilotError::World(opts.scenario.name.clone(), e))?;
+    let endpoint = Endpoint::open(&opts.address, opts.faults, opts.seed).await?;
+    on_ready(endpoint.local_addr);
+    let v = view(&world);
+    let px4 = if v.on_surface { Px4::new(opts.px4.clone(), &v) } else { Px4::new_in_air(opts.px4.clone(), &v) };
+    let streams = Streams::new(&streams::px4_onboard_defaults(cfg.camera.rate_hz), 0.0, opts.physics_rate_hz);
+    let mut mock = Mock {
+        encoder: Encoder::new(opts.system_id, opts.component_id, None),
+        flight_start_s: (!v.on_surface).then_some(0.0),
+        summary: Summary { scenario: opts.scenario.name.clone(), ..Default::default() },
+        opts,
+        world,
+        px4,
+        streams,
+        endpoint,
+        layout,
+        pose_options: PoseOptions::default(),
+        prior: None,
+        corners: Vec::with_capacity(8),
+        telemetry_line: Line::new(),
+        camera_line: Line::new(),
+        ack_line: Line::new(),
+        due: Vec::with_capacity(16),
+        last_setpoint_wall: None,
+        intervals_ms: Vec::new(),
+        touchdown_sent: false,
+        land_mode_since_s: None,
+        battery: 100.0,
+        boot: Instant::now(),
+        rng: ChaCha8Rng::seed_from_u64(0),
+    };
+    mock.rng = ChaCha8Rng::seed_from_u64(mock.opts.seed ^ 0xA070_0000);
+    mock.run(shutdown).await;
+    Ok(mock.finish())
+}
+
+impl Mock {
+    async fn run(&mut self, shutdown: impl Future<Output = ()>) {
+        let dt = 1.0 / self.opts.physics_rate_hz;
+        let mut tick = tokio::time::interval(Duration::from_secs_f64(dt));
+        tick.set_missed_tick_behavior(MissedTickBehavior::Skip);
+        let mut stats_tick = tokio::time::interval(self.opts.stats_every.unwrap_or(Duration::from_secs(3600)));
+        stats_tick.set_missed_tick_behavior(MissedTickBehavior::Delay);
+        stats_tick.tick().await;
+        let end = self.opts.duration.map(|d| self.boot + d);
+        let stop = async move {
+            match end {
+                Some(e) => tokio::select! { _ = shutdown => {}, _ = tokio::time::sleep_until(e) => {} },
+                None => shutdown.await,
+            }
+        };
+        tokio::pin!(stop);
+        let mut epoch = self.boot;
+        let mut epoch_steps: u64 = 0;
+        let mut pending: std::collections::VecDeque<endpoint::Incoming> = std::collections::VecDeque::new();
+        loop {
+            tokio::select! {
+                _ = &mut stop => break,
+                incoming = self.endpoint.rx.recv() => {
+                    let Some(incoming) = incoming else { break };
+                    if incoming.due > Instant::now() {
+                        pending.push_back(incoming);
+                    } else {
+                        for f in incoming.frames {
+                            self.on_frame(f);
+                        }
+                    }
+                }
+                _ = tick.tick() => {
+                    let now = Instant::now();
+                    while pending.front().is_some_and(|p| p.due <= now) {
+                        for f in pending.pop_front().unwrap().frames {
+                            self.on_frame(f);
+                        }
+                    }
+                    let elapsed = now.saturating_duration_since(epoch).as_secs_f64();
+                    let target = (elapsed / dt).floor() as u64;
+                    let behind = target.saturating_sub(epoch_steps);
+                    let lag_ms = behind as f64 * dt * 1000.0;
+                    self.summary.max_lag_ms = self.summary.max_lag_ms.max(lag_ms);
+                    if lag_ms > 1000.0 {
+                        // Stopped (SIGSTOP, a debugger): do not fast-forward the world.
+                        self.summary.schedule_resets += 1;
+                        epoch = now;
+                        epoch_steps = 0;
+                        self.step(dt);
+                        continue;
+                    }
+                    while epoch_steps < target {
+                        self.step(dt);
+                        epoch_steps += 1;
+                    }
+                    self.flush_lines();
+                }
+                _ = stats_tick.tick(), if self.opts.stats_every.is_some() => {
+                    let s = self.snapshot();
+                    println!("{}", serde_json::to_string(&s).unwrap_or_default());
+                }
+            }
+        }
+    }
+
+    fn now_s(&self) -> f64 {
+        self.world.time_s()
+    }
+
+    fn send(&mut self, msg: &MavMessage) {
+        let bytes = self.encoder.encode(msg);
+        self.endpoint.send(bytes);
+    }
+
+    /// One physics step and everything scheduled on it.
+    fn step(&mut self, dt: f64) {
+        let t = self.now_s();
+        let v = view(&self.world);
+        let c = self.px4.update(t, &v);
+        self.world.set_setpoint(c.velocity_ned_mps, c.yaw_rate_radps);
+        self.handle_events(t);
+        if self.px4.armed() {
+            self.battery = (self.battery - dt * 100.0 / 1200.0).max(0.0); // 20 min of flight
+        }
+        self.streams_due(t);
+        self.world.step(dt);
+        self.check_touchdown();
+        self.summary.physics_steps += 1;
+    }
+
+    fn handle_events(&mut self, t: f64) {
+        for ev in self.px4.take_events() {
+            let text = match &ev {
+                Event::ModeChanged { to, reason, .. } => {
+                    self.land_mode_since_s = (*to == Px4Mode::LAND).then_some(t);
+                    if *reason == "offboard lost" {
+                        Some((MavSeverity::MAV_SEVERITY_WARNING, format!("Failsafe: offboard lost, {}", to.name())))
+                    } else {
+                        None
+                    }
+                }
+                Event::Disarmed { reason } if reason.starts_with("landed") || reason.starts_with("no take-off") => {
+                    Some((MavSeverity::MAV_SEVERITY_INFO, format!("Disarmed by auto disarm: {reason}")))
+                }
+                Event::InAir => {
+                    self.flight_start_s.get_or_insert(t);
+                    None
+                }
+                _ => None,
+            };
+            if let Some((sev, text)) = text {
+                let m = telemetry::statustext(sev, &text);
+                self.send(&m);
+            }
+        }
+    }
+
+    fn streams_due(&mut self, t: f64) {
+        let mut due = std::mem::take(&mut self.due);
+        due.clear();
+        self.streams.due(t, &mut due);
+        for &id in &due {
+            if id == id::LANDING_TARGET {
+                self.camera_frame(t);
+            } else if let Some(m) = self.message(id, t) {
+                if id == id::HEARTBEAT || id == id::SYS_STATUS || id == id::EXTENDED_SYS_STATE || id == id::BOATLAND_SIM_TRUTH {
+                    self.send(&m); // state, not a sensor sample
+                } else {
+                    let lat = self.world.config().telemetry.latency_s;
+                    self.telemetry_line.queue.push_back((t + lat, m));
+                }
+            }
+        }
+        self.due = due;
+    }
+
+    /// The message `id` now (streams and REQUEST_MESSAGE).
+    fn message(&mut self, id: u32, t: f64) -> Option<MavMessage> {
+        let home = self.px4.home_ned();
+        Some(match id {
+            id::HEARTBEAT => telemetry::heartbeat(self.px4.armed(), self.px4.mode()),
+            id::SYS_STATUS => {
+                let s = self.endpoint.decoder_stats.snapshot();
+                let e = &self.endpoint.stats;
+                let dropped = e.rx_dropped_fault.load(std::sync::atomic::Ordering::Relaxed);
+                let total = s.rx_frames + dropped;
+                let rate = (dropped * 10_000).checked_div(total).unwrap_or(0) as u16;
+                let ready = t >= self.px4.params.prearm_delay_s;
+                telemetry::sys_status(ready, self.battery.round() as i8, s.rejected_total(), rate)
+            }
+            id::EXTENDED_SYS_STATE => telemetry::extended_sys_state(self.px4.landed_state(&view(&self.world))),
+            id::ATTITUDE => {
+                let a = self.world.sample_attitude();
+                telemetry::attitude(t, &a)
+            }
+            id::ATTITUDE_QUATERNION => telemetry::attitude_quaternion(t, self.world.drone()),
+            id::LOCAL_POSITION_NED => {
+                let v = self.world.sample_velocity();
+                telemetry::local_position(t, self.world.drone(), &v)
+            }
+            id::GLOBAL_POSITION_INT => telemetry::global_position(t, self.world.drone(), &home),
+            id::HIGHRES_IMU => telemetry::highres_imu(t, self.world.drone()),
+            id::DISTANCE_SENSOR => {
+                let r = self.world.sample_range();
+                let c = &self.world.config().range;
+                telemetry::distance_sensor(t, r, c.min_m, c.max_m)
+            }
+            id::HOME_POSITION => telemetry::home_position(t, &home),
+            id::AUTOPILOT_VERSION => telemetry::autopilot_version(),
+            id::BOATLAND_SIM_TRUTH => telemetry::sim_truth(&self.world),
+            id::BOATLAND_TOUCHDOWN => {
+                let td = *self.world.touchdown()?;
+                self.touchdown_message(&td)
+            }
+            _ => return None,
+        })
+    }
+
+    /// A camera frame: capture, pose fit with the controller's camera model (as `episode.rs`),
+    /// and a LANDING_TARGET after the camera latency.
+    fn camera_frame(&mut self, t: f64) {
+        self.corners.clear();
+        if !self.world.capture(&mut self.corners) || self.corners.is_empty() {
+            return;
+        }
+        let camera = self.opts.scenario.controller.camera;
+        let seed_pose = self.prior.filter(|(pt, _)| t - pt < 0.2).map(|(_, p)| p);
+        let Ok(pose) = estimate_board_pose(&self.layout, &camera, &self.corners, seed_pose.as_ref(), &self.pose_options) else {
+            return;
+        };
+        self.prior = Some((t, pose));
+        let mount = &self.opts.scenario.controller.mount;
+        let d = self.world.drone();
+        let m = telemetry::landing_target(
+            t,
+            &pose.position_cam_m,
+            &pose.rotation_cam_board,
+            &mount.rotation_body_cam(),
+            &mount.offset(),
+            &d.position_ned_m,
+            &d.rotation_ned_body,
+        );
+        let lat = self.world.config().camera.latency_s;
+        self.camera_line.queue.push_back((t + lat, m));
+        self.summary.landing_targets += 1;
+    }
+
+    fn touchdown_message(&self, td: &crate::world::Touchdown) -> MavMessage {
+        let in_time = self.flight_start_s.is_some_and(|s| td.time_s - s <= self.opts.scenario.time_limit_s);
+        let success = telemetry::touchdown_success(td, in_time);
+        let descent = self.land_mode_since_s.map(|s| td.time_s - s);
+        telemetry::touchdown(td, success, descent)
+    }
+
+    fn check_touchdown(&mut self) {
+        if self.touchdown_sent {
+            return;
+        }
+        if let Some(td) = self.world.touchdown().copied() {
+            self.touchdown_sent = true;
+            let m = self.touchdown_message(&td);
+            if let MavMessage::BOATLAND_TOUCHDOWN(d) = &m {
+                self.summary.touchdown_success = Some(d.success == 1);
+            }
+            self.summary.touchdown = Some(td);
+            self.send(&m);
+        }
+    }
+
+    fn flush_lines(&mut self) {
+        let t = self.now_s();
+        for which in 0..3 {
+            loop {
+                let line = match which {
+                    0 => &mut self.telemetry_line,
+                    1 => &mut self.camera_line,
+                    _ => &mut self.ack_line,
+                };
+                match line.queue.front() {
+                    Some((due, _)) if *due <= t + 1e-9 => {
+                        let (_, m) = line.queue.pop_front().unwrap();
+                        self.send(&m);
+                    }
+                    _ => break,
+                }
+            }
+        }
+    }
+
+    fn ours(&self, system: u8, component: u8) -> bool {
+        (system == 0 || system == self.opts.system_id) && (component == 0 || component == self.opts.component_id)
+    }
+
+    fn on_frame(&mut self, f: Frame) {
+        match &f.message {
+            MavMessage::COMMAND_LONG(c) => {
+                let p = [c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7];
+                self.on_command(&f, c.command, p, c.target_system, c.target_component);
+            }
+            MavMessage::COMMAND_INT(c) => {
+                let p = [c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z];
+                self.on_command(&f, c.command, p, c.target_system, c.target_component);
+            }
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp) => {
+                let ours = self.ours(sp.target_system, sp.target_component);
+                let t = self.now_s();
+                let yaw = self.world.drone().attitude.yaw_rad;
+                match self.px4.on_setpoint(t, sp, ours, yaw) {
+                    px4::SetpointVerdict::Accepted => {
+                        let now = Instant::now();
+                        if let Some(last) = self.last_setpoint_wall {
+                            if self.intervals_ms.len() < 1_000_000 {
+                                self.intervals_ms.push(now.saturating_duration_since(last).as_secs_f64() * 1000.0);
+                            }
+                        }
+                        self.last_setpoint_wall = Some(now);
+                        self.summary.setpoints += 1;
+                    }
+                    px4::SetpointVerdict::RejectedFrame => self.summary.setpoints_rejected += 1,
+                    px4::SetpointVerdict::NotForUs => {}
+                }
+            }
+            MavMessage::TIMESYNC(ts) if ts.tc1 == 0 => {
+                let now_ns = (self.boot.elapsed().as_nanos() as i64).max(1);
+                let m = MavMessage::TIMESYNC(TIMESYNC_DATA { tc1: now_ns, ts1: ts.ts1 });
+                self.send(&m);
+            }
+            _ => {}
+        }
+    }
+
+    fn ack(&mut self, f: &Frame, command: MavCmd, result: MavResult) -> MavMessage {
+        self.summary.acks += 1;
+        MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+            command,
+            result,
+            progress: 0,
+            result_param2: 0,
+            target_system: f.header.system_id as u8,
+            target_component: f.header.component_id,
+        })
+    }
+
+    fn on_command(&mut self, f: &Frame, command: MavCmd, p: [f32; 7], target_system: u8, target_component: u8) {
+        if !self.ours(target_system, target_component) {
+            self.summary.commands_not_for_us += 1;
+            return;
+        }
+        self.summary.commands += 1;
+        let t = self.now_s();
+        let v = view(&self.world);
+        let (was_armed, was_mode) = (self.px4.armed(), self.px4.mode());
+        // REQUEST_AUTOPILOT_CAPABILITIES is deprecated, but MAVSDK and QGC still send it.
+        #[allow(deprecated)]
+        let capabilities = MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES;
+        let result = match command {
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
+                let force = (p[1] - px4::FORCE_MAGIC).abs() < 0.5;
+                self.px4.command_arm(t, p[0] > 0.5, force, &v)
+            }
+            MavCmd::MAV_CMD_DO_SET_MODE => self.px4.command_set_mode(t, p[0], p[1], p[2], &v),
+            MavCmd::MAV_CMD_NAV_TAKEOFF => self.px4.command_takeoff(t, p[6], &v),
+            MavCmd::MAV_CMD_NAV_LAND => self.px4.command_land(t, &v),
+            MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => self.px4.command_rtl(t, &v),
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => self.streams.set_interval(p[0] as u32, p[1], t),
+            MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL => {
+                let id = p[0] as u32;
+                if self.streams.knows(id) {
+                    let interval_us = self.streams.interval_us(id);
+                    let m = MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA { interval_us, message_id: id as u16 });
+                    self.send(&m);
+                    MavResult::MAV_RESULT_ACCEPTED
+                } else {
+                    MavResult::MAV_RESULT_FAILED
+                }
+            }
+            c if c == MavCmd::MAV_CMD_REQUEST_MESSAGE || c == capabilities => {
+                let id = if command == MavCmd::MAV_CMD_REQUEST_MESSAGE { p[0] as u32 } else { id::AUTOPILOT_VERSION };
+                let msg = if id == id::LANDING_TARGET { None } else { self.message(id, t) };
+                match msg {
+                    Some(m) => {
+                        // The message first, the ack ~10 ms later (as PX4).
+                        self.send(&m);
+                        let ack = self.ack(f, command, MavResult::MAV_RESULT_ACCEPTED);
+                        self.ack_line.queue.push_back((t + 0.010, ack));
+                        return;
+                    }
+                    None => MavResult::MAV_RESULT_FAILED,
+                }
+            }
+            _ => MavResult::MAV_RESULT_UNSUPPORTED,
+        };
+        let ack = self.ack(f, command, result);
+        self.send(&ack);
+        self.handle_events(t);
+        if self.px4.armed() != was_armed || self.px4.mode() != was_mode {
+            let hb = telemetry::heartbeat(self.px4.armed(), self.px4.mode());
+            self.send(&hb);
+        }
+    }
+
+    fn snapshot(&self) -> Summary {
+        let mut s = self.summary.clone();
+        let d = self.endpoint.decoder_stats.snapshot();
+        let e = &self.endpoint.stats;
+        let r = |c: &std::sync::atomic::AtomicU64| c.load(std::sync::atomic::Ordering::Relaxed);
+        s.uptime_s = self.boot.elapsed().as_secs_f64();
+        s.cpu_percent = cpu_seconds().map(|c| 100.0 * c / s.uptime_s.max(1e-6));
+        s.rx_bytes = d.rx_bytes;
+        s.rx_frames = d.rx_frames;
+        s.garbage_bytes = d.garbage_bytes;
+        s.crc_errors = d.crc_errors;
+        s.unknown_messages = d.unknown_messages;
+        s.truncated_frames = d.truncated_frames;
+        s.decode_errors = d.decode_errors;
+        s.rejected_frames = d.rejected_total();
+        s.rx_dropped_fault = r(&e.rx_dropped_fault);
+        s.tx_dropped_fault = r(&e.tx_dropped_fault);
+        s.tx_dropped_full = r(&e.tx_dropped_full);
+        s.tx_frames = r(&e.tx_frames);
+        let mut iv = self.intervals_ms.clone();
+        iv.sort_by(|a, b| a.total_cmp(b));
+        let pct = |q: f64| (!iv.is_empty()).then(|| iv[((iv.len() - 1) as f64 * q).round() as usize]);
+        s.setpoint_interval_p50_ms = pct(0.5);
+        s.setpoint_interval_p99_ms = pct(0.99);
+        s.setpoint_interval_max_ms = iv.last().copied();
+        s.armed = self.px4.armed();
+        s.mode = self.px4.mode().name();
+        s
+    }
+
+    fn finish(self) -> Summary {
+        self.snapshot()
+    }
+}
+
+/// User + system CPU seconds of this process (Linux `/proc/self/stat`, 100 ticks/s).
+fn cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let utime: f64 = f.get(11)?.parse().ok()?;
+    let stime: f64 = f.get(12)?.parse().ok()?;
+    Some((utime + stime) / 100.0)
+}

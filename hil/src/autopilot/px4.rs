@@ -1,0 +1,674 @@
+//! PX4's commander and navigator as a companion computer sees them: arming, modes, the OFFBOARD
+//! rules and failsafe, take-off, land, RTL, hold, the land detector and auto-disarm.
+//!
+//! Pure: no I/O, no clock. Every call takes `now_s` (seconds since the mock's boot) and a
+//! [`VehicleView`] of the world; [`Px4::update`] returns the velocity setpoint the world's
+//! PX4-like velocity controller flies. Each rule cites its PX4 parameter (AUTOPILOTS.md):
+//!
+//! | rule | PX4 parameter | default here |
+//! |---|---|---|
+//! | OFFBOARD needs setpoints at > 2 Hz for more than ~1 s | (commander) | gap < 0.5 s, stream ≥ 1 s |
+//! | offboard loss after this long without setpoints | `COM_OF_LOSS_T` | 1 s |
+//! | action on offboard loss (no RC) | `COM_OBL_RC_ACT` | RTL (hold / land selectable) |
+//! | disarm this long after landing | `COM_DISARM_LAND` | 2 s |
+//! | disarm this long after arming without take-off | `COM_DISARM_PRFLT` | 10 s |
+//! | motors spool up before any climb | `COM_SPOOLUP_TIME` | 1 s |
+//! | take-off ramp of the climb-rate limit | `MPC_TKO_RAMP_T` | 3 s |
+//! | take-off climb rate, default height | `MPC_TKO_SPEED`, `MIS_TAKEOFF_ALT` | 1.5 m/s, 2.5 m |
+//! | land descent rate | `MPC_LAND_SPEED` | 0.7 m/s |
+//! | horizontal position gain (hold, land, RTL) | `MPC_XY_P` | 0.95 /s |
+//! | RTL cruise speed | `MPC_XY_CRUISE` | 5 m/s |
+//!
+//! Not modelled (documented simplifications): RC and manual modes (there is no RC, so armed
+//! manual modes are refused), missions (AUTO.MISSION behaves as Hold and cannot be armed into),
+//! `RTL_RETURN_ALT` (RTL returns at its current height, then lands at home — the fixed point in
+//! the water where the vehicle armed, exactly as PX4's GPS home on a moving boat), yaw position
+//! setpoints (only yaw *rate* is followed; a yaw angle is steered with a P gain of 1 /s).
+
+use boatland::link::dialect::{MavFrame, MavLandedState, MavResult, PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA};
+use boatland::link::Px4Mode;
+use nalgebra::Vector3;
+
+/// PX4's `COMPONENT_ARM_DISARM` param2 that skips the checks.
+pub const FORCE_MAGIC: f32 = 21196.0;
+
+/// What the offboard-loss failsafe switches to (`COM_OBL_RC_ACT`; with no RC PX4 takes RTL).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum LossAction {
+    /// AUTO.RTL (PX4's path with no RC).
+    Rtl,
+    /// AUTO.LOITER.
+    Hold,
+    /// AUTO.LAND.
+    Land,
+}
+
+/// The parameters of the rules (see the module table). Units in the names.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Px4Params {
+    pub offboard_loss_timeout_s: f64,
+    pub offboard_loss_action: LossAction,
+    /// A stream counts as running while its setpoints are less than this apart (2 Hz).
+    pub offboard_max_gap_s: f64,
+    /// ... and has been running this long before OFFBOARD can be entered.
+    pub offboard_min_stream_s: f64,
+    pub disarm_land_s: f64,
+    pub disarm_preflight_s: f64,
+    pub spoolup_s: f64,
+    pub takeoff_ramp_s: f64,
+    pub takeoff_speed_mps: f64,
+    pub takeoff_height_m: f64,
+    pub land_speed_mps: f64,
+    pub xy_p_per_s: f64,
+    pub z_p_per_s: f64,
+    pub cruise_speed_mps: f64,
+    /// The land detector: on the surface this long = landed (PX4's detector takes ~0.5 s).
+    pub land_detect_s: f64,
+    /// ... and off it this long = in the air.
+    pub air_detect_s: f64,
+    /// Arming is refused (not ready) until this long after boot. 0 = ready at once, as PX4 SIH.
+    pub prearm_delay_s: f64,
+    /// The maximum climb rate the ramp grows to (`MPC_Z_VEL_MAX_UP`).
+    pub max_up_speed_mps: f64,
+}
+
+impl Default for Px4Params {
+    fn default() -> Self {
+        Self {
+            offboard_loss_timeout_s: 1.0,
+            offboard_loss_action: LossAction::Rtl,
+            offboard_max_gap_s: 0.5,
+            offboard_min_stream_s: 1.0,
+            disarm_land_s: 2.0,
+            disarm_preflight_s: 10.0,
+            spoolup_s: 1.0,
+            takeoff_ramp_s: 3.0,
+            takeoff_speed_mps: 1.5,
+            takeoff_height_m: 2.5,
+            land_speed_mps: crate::episode::AUTOLAND_SPEED_MPS,
+            xy_p_per_s: crate::episode::AUTOLAND_XY_P,
+            z_p_per_s: 1.0,
+            cruise_speed_mps: 5.0,
+            land_detect_s: 0.5,
+            air_detect_s: 0.3,
+            prearm_delay_s: 0.0,
+            max_up_speed_mps: 3.0,
+        }
+    }
+}
+
+/// What the autopilot knows of the vehicle (its estimator: here the world's truth).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VehicleView {
+    pub position_ned_m: Vector3<f64>,
+    pub velocity_ned_mps: Vector3<f64>,
+    pub yaw_rad: f64,
+    /// Resting on the deck (or crashed): ground contact.
+    pub on_surface: bool,
+}
+
+/// A velocity (and yaw rate) for the world's velocity controller, NED.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Control {
+    pub velocity_ned_mps: Vector3<f64>,
+    pub yaw_rate_radps: f64,
+}
+
+/// What happened in a call, for the caller to tell the companion (STATUSTEXT, an early
+/// heartbeat) and to log.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    ModeChanged { from: Px4Mode, to: Px4Mode, reason: &'static str },
+    Armed,
+    Disarmed { reason: &'static str },
+    Landed,
+    InAir,
+}
+
+/// What a setpoint message was taken for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SetpointVerdict {
+    /// Counted for the stream and, in OFFBOARD, flown.
+    Accepted,
+    /// `MAV_FRAME_BODY_OFFSET_NED` or another frame PX4 does not take: ignored.
+    RejectedFrame,
+    /// Not addressed to us.
+    NotForUs,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Target {
+    /// Velocity NED + yaw rate.
+    Velocity(Vector3<f64>, f64),
+    /// Position NED (P-controlled), yaw rate.
+    Position(Vector3<f64>, f64),
+}
+
+/// The state machine.
+#[derive(Debug, Clone)]
+pub struct Px4 {
+    pub params: Px4Params,
+    armed: bool,
+    armed_at_s: f64,
+    mode: Px4Mode,
+    mode_since_s: f64,
+    /// Where hold / land / takeoff hold their horizontal position (and hold its height).
+    hold_ned: Vector3<f64>,
+    /// Take-off target NED z.
+    takeoff_z: f64,
+    home_ned: Vector3<f64>,
+    took_off_since_arming: bool,
+    /// Land detector output and when its input last changed.
+    landed: bool,
+    surface_changed_s: f64,
+    last_on_surface: bool,
+    landed_since_s: f64,
+    /// Take-off ramp start (the first climb request while landed after spool-up).
+    ramp_start_s: Option<f64>,
+    /// Setpoint stream bookkeeping.
+    stream_start_s: Option<f64>,
+    last_setpoint_s: Option<f64>,
+    target: Option<Target>,
+    /// Total setpoints accepted.
+    pub setpoints: u64,
+    events: Vec<Event>,
+}
+
+impl Px4 {
+    /// PX4 at boot: disarmed, Hold; `on_surface` says whether it boots on the ground.
+    pub fn new(params: Px4Params, view: &VehicleView) -> Self {
+        Self {
+            params,
+            armed: false,
+            armed_at_s: 0.0,
+            mode: Px4Mode::HOLD,
+            mode_since_s: 0.0,
+            hold_ned: view.position_ned_m,
+            takeoff_z: view.position_ned_m.z,
+            home_ned: view.position_ned_m,
+            took_off_since_arming: false,
+            landed: view.on_surface,
+            surface_changed_s: 0.0,
+            last_on_surface: view.on_surface,
+            landed_since_s: 0.0,
+            ramp_start_s: None,
+            stream_start_s: None,
+            last_setpoint_s: None,
+            target: None,
+            setpoints: 0,
+            events: Vec::new(),
+        }
+    }
+
+    /// PX4 after an in-flight start (a scenario that begins in the air): armed, flying, in
+    /// Hold at the start pose, as if a take-off had just ended.
+    pub fn new_in_air(params: Px4Params, view: &VehicleView) -> Self {
+        let mut p = Self::new(params, view);
+        p.armed = true;
+        p.took_off_since_arming = true;
+        p.landed = false;
+        p
+    }
+
+    pub fn armed(&self) -> bool {
+        self.armed
+    }
+    pub fn mode(&self) -> Px4Mode {
+        self.mode
+    }
+    pub fn landed(&self) -> bool {
+        self.landed
+    }
+    pub fn home_ned(&self) -> Vector3<f64> {
+        self.home_ned
+    }
+    /// Seconds since the current mode began.
+    pub fn mode_since_s(&self) -> f64 {
+        self.mode_since_s
+    }
+
+    /// Takes the events that happened since the last call.
+    pub fn take_events(&mut self) -> Vec<Event> {
+        std::mem::take(&mut self.events)
+    }
+
+    /// EXTENDED_SYS_STATE's landed state: ON_GROUND from the land detector; in the air,
+    /// TAKEOFF in AUTO.TAKEOFF, LANDING in AUTO.LAND and in RTL's descent, else IN_AIR.
+    pub fn landed_state(&self, view: &VehicleView) -> MavLandedState {
+        if self.landed {
+            return MavLandedState::MAV_LANDED_STATE_ON_GROUND;
+        }
+        match self.mode {
+            m if m == takeoff_mode() => MavLandedState::MAV_LANDED_STATE_TAKEOFF,
+            Px4Mode::LAND => MavLandedState::MAV_LANDED_STATE_LANDING,
+            Px4Mode::RTL if (view.position_ned_m - self.home_ned).xy().norm() < 1.0 => {
+                MavLandedState::MAV_LANDED_STATE_LANDING
+            }
+            _ => MavLandedState::MAV_LANDED_STATE_IN_AIR,
+        }
+    }
+
+    /// Whether a setpoint stream is running now (> 2 Hz, for at least the minimum time).
+    pub fn stream_ok(&self, now_s: f64) -> bool {
+        match (self.stream_start_s, self.last_setpoint_s) {
+            (Some(start), Some(last)) => {
+                now_s - last < self.params.offboard_max_gap_s && now_s - start >= self.params.offboard_min_stream_s
+            }
+            _ => false,
+        }
+    }
+
+    /// Whether `mode` can run now (arming into it, or switching to it armed).
+    fn can_run(&self, mode: Px4Mode, now_s: f64) -> bool {
+        if mode.is_offboard() {
+            return self.stream_ok(now_s);
+        }
+        mode.main == Px4Mode::MAIN_AUTO
+            && matches!(mode.sub, Px4Mode::SUB_AUTO_TAKEOFF | Px4Mode::SUB_AUTO_LOITER | Px4Mode::SUB_AUTO_RTL | Px4Mode::SUB_AUTO_LAND)
+    }
+
+    fn set_mode(&mut self, now_s: f64, mode: Px4Mode, view: &VehicleView, reason: &'static str) {
+        if mode == self.mode {
+            return;
+        }
+        let from = self.mode;
+        self.mode = mode;
+        self.mode_since_s = now_s;
+        self.hold_ned = view.position_ned_m;
+        self.ramp_start_s = None;
+        if mode == takeoff_mode() {
+            self.takeoff_z = view.position_ned_m.z - self.params.takeoff_height_m;
+        }
+        self.events.push(Event::ModeChanged { from, to: mode, reason });
+    }
+
+    fn arm_now(&mut self, now_s: f64, view: &VehicleView) {
+        self.armed = true;
+        self.armed_at_s = now_s;
+        self.took_off_since_arming = !self.landed;
+        self.home_ned = view.position_ned_m;
+        self.hold_ned = view.position_ned_m;
+        self.ramp_start_s = None;
+        self.events.push(Event::Armed);
+    }
+
+    fn disarm_now(&mut self, reason: &'static str) {
+        if self.armed {
+            self.armed = false;
+            self.ramp_start_s = None;
+            self.events.push(Event::Disarmed { reason });
+        }
+    }
+
+    /// `MAV_CMD_COMPONENT_ARM_DISARM`.
+    pub fn command_arm(&mut self, now_s: f64, arm: bool, force: bool, view: &VehicleView) -> MavResult {
+        if arm {
+            if self.armed {
+                return MavResult::MAV_RESULT_ACCEPTED;
+            }
+            if !force && (now_s < self.params.prearm_delay_s || !self.can_run(self.mode, now_s)) {
+                return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+            }
+            self.arm_now(now_s, view);
+        } else {
+            if !self.armed {
+                return MavResult::MAV_RESULT_ACCEPTED;
+            }
+            if !force && !self.landed {
+                return MavResult::MAV_RESULT_TEMPORARILY_REJECTED; // "Disarming denied: not landed"
+            }
+            self.disarm_now("commanded");
+        }
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    /// `MAV_CMD_DO_SET_MODE` with a custom main/sub mode.
+    pub fn command_set_mode(&mut self, now_s: f64, base_mode: f32, main: f32, sub: f32, view: &VehicleView) -> MavResult {
+        if (base_mode as u32) & 1 == 0 {
+            return MavResult::MAV_RESULT_DENIED; // only custom modes are modelled
+        }
+        let (main, sub) = (main as u8, sub as u8);
+        let known = match main {
+            Px4Mode::MAIN_AUTO => (1..=9).contains(&sub),
+            1..=8 => true,
+            _ => false,
+        };
+        if !known {
+            return MavResult::MAV_RESULT_DENIED;
+        }
+        let mode = Px4Mode { main, sub: if main == Px4Mode::MAIN_AUTO { sub } else { 0 } };
+        if self.armed && !self.can_run(mode, now_s) {
+            return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+        }
+        self.set_mode(now_s, mode, view, "commanded");
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    /// `MAV_CMD_NAV_TAKEOFF`: AUTO.TAKEOFF to `height_m` above the current position (NaN or ≤ 0:
+    /// `MIS_TAKEOFF_ALT`). The mock has no global frame, so param7 is read as metres above the
+    /// take-off point rather than AMSL.
+    pub fn command_takeoff(&mut self, now_s: f64, height_m: f32, view: &VehicleView) -> MavResult {
+        if !self.armed || !self.landed {
+            return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+        }
+        self.set_mode(now_s, takeoff_mode(), view, "commanded");
+        if height_m.is_finite() && height_m > 0.0 {
+            self.takeoff_z = view.position_ned_m.z - height_m as f64;
+        }
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    /// `MAV_CMD_NAV_LAND`: AUTO.LAND where the vehicle is.
+    pub fn command_land(&mut self, now_s: f64, view: &VehicleView) -> MavResult {
+        if !self.armed {
+            return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+        }
+        self.set_mode(now_s, Px4Mode::LAND, view, "commanded");
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    /// `MAV_CMD_NAV_RETURN_TO_LAUNCH`.
+    pub fn command_rtl(&mut self, now_s: f64, view: &VehicleView) -> MavResult {
+        if !self.armed {
+            return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+        }
+        self.set_mode(now_s, Px4Mode::RTL, view, "commanded");
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    /// A `SET_POSITION_TARGET_LOCAL_NED` addressed to `(system, component)`.
+    pub fn on_setpoint(&mut self, now_s: f64, sp: &SET_POSITION_TARGET_LOCAL_NED_DATA, ours: bool, yaw_rad: f64) -> SetpointVerdict {
+        if !ours {
+            return SetpointVerdict::NotForUs;
+        }
+        #[allow(deprecated)]
+        let rotate = match sp.coordinate_frame {
+            MavFrame::MAV_FRAME_LOCAL_NED => false,
+            MavFrame::MAV_FRAME_BODY_NED => true,
+            _ => return SetpointVerdict::RejectedFrame,
+        };
+        let m = sp.type_mask;
+        let ignore = |f: PositionTargetTypemask| m.contains(f);
+        let yaw_rate = if !ignore(PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE) {
+            sp.yaw_rate as f64
+        } else if !ignore(PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_IGNORE) {
+            boatland::geometry::wrap_pi(sp.yaw as f64 - yaw_rad)
+        } else {
+            0.0
+        };
+        let rot = if rotate { boatland::geometry::rot_z(yaw_rad) } else { nalgebra::Matrix3::identity() };
+        let vel_used = !ignore(PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VX_IGNORE);
+        let pos_used = !ignore(PositionTargetTypemask::POSITION_TARGET_TYPEMASK_X_IGNORE);
+        let target = if vel_used || !pos_used {
+            let v = Vector3::new(sp.vx as f64, sp.vy as f64, sp.vz as f64);
+            Target::Velocity(rot * v, yaw_rate)
+        } else {
+            Target::Position(rot * Vector3::new(sp.x as f64, sp.y as f64, sp.z as f64), yaw_rate)
+        };
+        let finite = match target {
+            Target::Velocity(v, r) | Target::Position(v, r) => v.iter().all(|x| x.is_finite()) && r.is_finite(),
+        };
+        if !finite {
+            return SetpointVerdict::RejectedFrame;
+        }
+        let gap_ok = self.last_setpoint_s.is_some_and(|t| now_s - t < self.params.offboard_max_gap_s);
+        if !gap_ok {
+            self.stream_start_s = Some(now_s);
+        }
+        self.last_setpoint_s = Some(now_s);
+        self.target = Some(target);
+        self.setpoints += 1;
+        SetpointVerdict::Accepted
+    }
+
+    /// Runs the rules at `now_s` and returns what the velocity controller flies.
+    pub fn update(&mut self, now_s: f64, view: &VehicleView) -> Control {
+        self.land_detector(now_s, view);
+        // Offboard loss. Only armed: disarmed, PX4 keeps OFFBOARD selected without a stream (and
+        // refuses to arm into it), as observed on its SITL.
+        if self.mode.is_offboard() && self.armed {
+            let lost = self.last_setpoint_s.is_none_or(|t| now_s - t > self.params.offboard_loss_timeout_s);
+            if lost {
+                let to = match self.params.offboard_loss_action {
+                    LossAction::Rtl => Px4Mode::RTL,
+                    LossAction::Hold => Px4Mode::HOLD,
+                    LossAction::Land => Px4Mode::LAND,
+                };
+                self.set_mode(now_s, to, view, "offboard lost");
+            }
+        }
+        // Auto-disarm.
+        if self.armed && self.landed {
+            if self.took_off_since_arming && now_s - self.landed_since_s >= self.params.disarm_land_s {
+                self.disarm_now("landed (COM_DISARM_LAND)");
+            } else if !self.took_off_since_arming && now_s - self.armed_at_s >= self.params.disarm_preflight_s {
+                self.disarm_now("no take-off (COM_DISARM_PRFLT)");
+            }
+        }
+        if self.mode == takeoff_mode() && !self.landed && view.position_ned_m.z <= self.takeoff_z + 0.15 {
+            self.set_mode(now_s, Px4Mode::HOLD, view, "take-off done");
+        }
+        if !self.armed {
+            // Motors off: on the ground nothing moves; in the air (a forced disarm) it drops.
+            let vz = if view.on_surface { 0.0 } else { 10.0 };
+            return Control { velocity_ned_mps: Vector3::new(0.0, 0.0, vz), yaw_rate_radps: 0.0 };
+        }
+        let p = self.params.clone();
+        let hold_xy = |target: &Vector3<f64>| -> Vector3<f64> {
+            let e = target - view.position_ned_m;
+            Vector3::new(p.xy_p_per_s * e.x, p.xy_p_per_s * e.y, 0.0)
+        };
+        let mut c = match self.mode {
+            m if m.is_offboard() => match self.target {
+                Some(Target::Velocity(v, r)) => Control { velocity_ned_mps: v, yaw_rate_radps: r },
+                Some(Target::Position(t, r)) => {
+                    let e = t - view.position_ned_m;
+                    Control { velocity_ned_mps: Vector3::new(p.xy_p_per_s * e.x, p.xy_p_per_s * e.y, p.z_p_per_s * e.z), yaw_rate_radps: r }
+                }
+                None => zero(),
+            },
+            m if m == takeoff_mode() => {
+                let vz = (p.z_p_per_s * 2.0 * (self.takeoff_z - view.position_ned_m.z)).clamp(-p.takeoff_speed_mps, p.takeoff_speed_mps);
+                let mut v = if self.landed { Vector3::zeros() } else { hold_xy(&self.hold_ned) };
+                v.z = vz;
+                Control { velocity_ned_mps: v, yaw_rate_radps: 0.0 }
+            }
+            Px4Mode::LAND => {
+                let mut v = hold_xy(&self.hold_ned);
+                v.z = p.land_speed_mps;
+                Control { velocity_ned_mps: v, yaw_rate_radps: 0.0 }
+            }
+            Px4Mode::RTL => {
+                let e = self.home_ned - view.position_ned_m;
+                let d = e.xy().norm();
+                let mut v = hold_xy(&self.home_ned);
+                let s = v.xy().norm();
+                if s > p.cruise_speed_mps {
+                    v *= p.cruise_speed_mps / s;
+                }
+                v.z = if d < 1.0 { p.land_speed_mps } else { p.z_p_per_s * (self.hold_ned.z - view.position_ned_m.z) };
+                Control { velocity_ned_mps: v, yaw_rate_radps: 0.0 }
+            }
+            _ => {
+                // Hold (and the unmodelled modes): hold the position where the mode began.
+                let mut v = hold_xy(&self.hold_ned);
+                v.z = p.z_p_per_s * (self.hold_ned.z - view.position_ned_m.z);
+                Control { velocity_ned_mps: v, yaw_rate_radps: 0.0 }
+            }
+        };
+        if self.landed {
+            c = self.ground_limits(now_s, c);
+        } else {
+            self.ramp_start_s = None;
+        }
+        c
+    }
+
+    /// On the ground: no climb during spool-up, then the take-off ramp of the climb-rate limit;
+    /// anything that does not ask to climb keeps the motors at idle (zero setpoint).
+    fn ground_limits(&mut self, now_s: f64, mut c: Control) -> Control {
+        let climb = c.velocity_ned_mps.z < -crate::world::TAKEOFF_SPEED_MPS;
+        if !climb || now_s - self.armed_at_s < self.params.spoolup_s {
+            self.ramp_start_s = None;
+            return zero();
+        }
+        let start = *self.ramp_start_s.get_or_insert(now_s);
+        let limit = self.params.max_up_speed_mps * ((now_s - start) / self.params.takeoff_ramp_s).min(1.0);
+        // Below the world's lift-off threshold the ramp still sits on the ground.
+        c.velocity_ned_mps.z = c.velocity_ned_mps.z.max(-limit);
+        if c.velocity_ned_mps.z >= -crate::world::TAKEOFF_SPEED_MPS {
+            return zero();
+        }
+        c.velocity_ned_mps.x = 0.0;
+        c.velocity_ned_mps.y = 0.0;
+        c
+    }
+
+    fn land_detector(&mut self, now_s: f64, view: &VehicleView) {
+        if view.on_surface != self.last_on_surface {
+            self.last_on_surface = view.on_surface;
+            self.surface_changed_s = now_s;
+        }
+        let held = now_s - self.surface_changed_s;
+        if !self.landed && view.on_surface && held >= self.params.land_detect_s {
+            self.landed = true;
+            self.landed_since_s = now_s;
+            self.events.push(Event::Landed);
+        } else if self.landed && !view.on_surface && held >= self.params.air_detect_s {
+            self.landed = false;
+            if self.armed {
+                self.took_off_since_arming = true;
+            }
+            self.events.push(Event::InAir);
+        }
+    }
+}
+
+fn zero() -> Control {
+    Control { velocity_ned_mps: Vector3::zeros(), yaw_rate_radps: 0.0 }
+}
+
+/// AUTO.TAKEOFF.
+pub fn takeoff_mode() -> Px4Mode {
+    Px4Mode { main: Px4Mode::MAIN_AUTO, sub: Px4Mode::SUB_AUTO_TAKEOFF }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ground() -> VehicleView {
+        VehicleView { position_ned_m: Vector3::new(0.0, 0.0, -1.37), velocity_ned_mps: Vector3::zeros(), yaw_rad: 0.0, on_surface: true }
+    }
+
+    fn sp(frame: MavFrame, v: [f32; 3]) -> SET_POSITION_TARGET_LOCAL_NED_DATA {
+        SET_POSITION_TARGET_LOCAL_NED_DATA {
+            vx: v[0],
+            vy: v[1],
+            vz: v[2],
+            coordinate_frame: frame,
+            type_mask: PositionTargetTypemask::from_bits_truncate(0x05C7),
+            ..Default::default()
+        }
+    }
+
+    fn stream(p: &mut Px4, from: f64, to: f64, rate: f64) {
+        let mut t = from;
+        while t <= to + 1e-9 {
+            p.on_setpoint(t, &sp(MavFrame::MAV_FRAME_LOCAL_NED, [0.0, 0.0, -1.0]), true, 0.0);
+            t += 1.0 / rate;
+        }
+    }
+
+    #[test]
+    fn boots_disarmed_in_hold_and_arms_at_once() {
+        let mut p = Px4::new(Px4Params::default(), &ground());
+        assert!(!p.armed() && p.mode() == Px4Mode::HOLD && p.landed());
+        assert_eq!(p.landed_state(&ground()), MavLandedState::MAV_LANDED_STATE_ON_GROUND);
+        assert_eq!(p.command_arm(0.1, true, false, &ground()), MavResult::MAV_RESULT_ACCEPTED);
+        assert!(p.armed());
+    }
+
+    #[test]
+    fn offboard_rules() {
+        let g = ground();
+        let mut p = Px4::new(Px4Params::default(), &g);
+        // Disarmed: any mode accepted; arming then refused without a stream.
+        assert_eq!(p.command_set_mode(0.0, 1.0, 6.0, 0.0, &g), MavResult::MAV_RESULT_ACCEPTED);
+        assert_eq!(p.command_arm(0.1, true, false, &g), MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+        // Disarmed, OFFBOARD stays selected without a stream (no offboard-loss failsafe), and
+        // arming into it is still refused seconds later.
+        p.update(3.0, &g);
+        assert!(p.mode().is_offboard());
+        assert_eq!(p.command_arm(3.0, true, false, &g), MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+        assert_eq!(p.command_arm(0.1, true, true, &g), MavResult::MAV_RESULT_ACCEPTED, "forced");
+        p.command_arm(0.2, false, false, &g);
+        p.command_set_mode(0.3, 1.0, 4.0, 3.0, &g);
+        p.command_arm(0.4, true, false, &g);
+        // Armed: OFFBOARD refused without a stream, and after 0.9 s of one; accepted at 1 s.
+        assert_eq!(p.command_set_mode(0.5, 1.0, 6.0, 0.0, &g), MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+        stream(&mut p, 1.0, 1.9, 20.0);
+        assert_eq!(p.command_set_mode(1.95, 1.0, 6.0, 0.0, &g), MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+        assert!(p.stream_ok(2.0));
+        assert_eq!(p.command_set_mode(2.0, 1.0, 6.0, 0.0, &g), MavResult::MAV_RESULT_ACCEPTED);
+        assert!(p.mode().is_offboard());
+        // Loss: just before COM_OF_LOSS_T still OFFBOARD, after it RTL.
+        let last = 1.0 + 18.0 / 20.0;
+        p.update(last + 1.0 - 1e-6, &g);
+        assert!(p.mode().is_offboard());
+        p.update(last + 1.0 + 1e-6, &g);
+        assert_eq!(p.mode(), Px4Mode::RTL);
+    }
+
+    #[test]
+    #[allow(deprecated)]
+    fn body_offset_frame_is_rejected_body_ned_rotated() {
+        let mut p = Px4::new(Px4Params::default(), &ground());
+        assert_eq!(p.on_setpoint(0.0, &sp(MavFrame::MAV_FRAME_BODY_OFFSET_NED, [1.0, 0.0, 0.0]), true, 0.0), SetpointVerdict::RejectedFrame);
+        let f = MavFrame::MAV_FRAME_BODY_NED;
+        assert_eq!(p.on_setpoint(0.0, &sp(f, [1.0, 0.0, 0.0]), true, std::f64::consts::FRAC_PI_2), SetpointVerdict::Accepted);
+        let Some(Target::Velocity(v, _)) = p.target else { panic!() };
+        assert!((v - Vector3::new(0.0, 1.0, 0.0)).norm() < 1e-9, "heading east: forward is east");
+    }
+
+    #[test]
+    fn preflight_auto_disarm_and_spoolup() {
+        let g = ground();
+        let mut p = Px4::new(Px4Params::default(), &g);
+        p.command_arm(0.0, true, false, &g);
+        p.command_set_mode(0.0, 1.0, 4.0, 2.0, &g); // AUTO.TAKEOFF commanded as a mode
+        // During spool-up no climb.
+        assert_eq!(p.update(0.5, &g).velocity_ned_mps.z, 0.0);
+        // After spool-up and a bit of ramp the climb shows.
+        p.update(1.0, &g);
+        assert!(p.update(1.5, &g).velocity_ned_mps.z < -0.3);
+        let mut q = Px4::new(Px4Params::default(), &g);
+        q.command_arm(0.0, true, false, &g);
+        q.update(10.0 - 1e-6, &g);
+        assert!(q.armed());
+        q.update(10.0, &g);
+        assert!(!q.armed());
+    }
+
+    #[test]
+    fn land_detector_and_disarm_after_landing() {
+        let g = ground();
+        let mut air = g;
+        air.on_surface = false;
+        let mut p = Px4::new(Px4Params::default(), &g);
+        p.command_arm(0.0, true, false, &g);
+        p.update(1.0, &air);
+        p.update(1.3, &air);
+        assert!(!p.landed());
+        p.command_land(2.0, &air);
+        assert_eq!(p.landed_state(&air), MavLandedState::MAV_LANDED_STATE_LANDING);
+        p.update(5.0, &g); // touchdown at 5 s
+        p.update(5.5, &g);
+        assert!(p.landed());
+        p.update(7.5 - 1e-6, &g);
+        assert!(p.armed());
+        p.update(7.5, &g);
+        assert!(!p.armed());
+    }
+}

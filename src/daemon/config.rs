@@ -1,0 +1,504 @@
+//! The daemon's configuration: one TOML file with the sections `[link]`, `[controller]` (the
+//! core's [`ControllerConfig`], unchanged), `[socket]`, `[logs]` and `[mission]`.
+//!
+//! Every struct is `#[serde(default, deny_unknown_fields)]`: a partial file fills the rest with
+//! the defaults below, and a misspelt key is an error. [`DaemonConfig::load`] parses and
+//! validates; every error names the file, the dotted key and what is wrong, in one line
+//! (`boatland.toml:4:11: link.address: ...`). Values are checked at load, never in flight.
+//!
+//! Defaults fit the drone (PX4 on the Jetson's UART is `config/boatland.toml`); with no file,
+//! the daemon runs the embedded bench config `config/sitl.toml` ([`DaemonConfig::embedded`]).
+//! Reads files only in [`DaemonConfig::load`] and [`DaemonConfig::resolve`] (the signing key).
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::{ConfigError, ControllerConfig};
+use crate::link::command::CommandConfig;
+use crate::link::{Address, LinkConfig, SetpointFrame, SigningKey};
+
+/// The bench config (`config/sitl.toml`), used when `boatland run` gets no `--config`.
+pub const EMBEDDED_SITL_TOML: &str = include_str!("../../config/sitl.toml");
+/// The name errors give the embedded config.
+pub const EMBEDDED_NAME: &str = "<embedded config/sitl.toml>";
+
+/// The whole daemon configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct DaemonConfig {
+    /// The MAVLink link to the autopilot.
+    pub link: LinkSection,
+    /// The controller core's configuration (see [`ControllerConfig`]); its `control.rate_hz` is
+    /// the control loop's rate.
+    pub controller: ControllerConfig,
+    /// The control socket the CLI talks to.
+    pub socket: SocketSection,
+    /// Log output: level, CSV of the controller, files' bounds.
+    pub logs: LogsSection,
+    /// Take-off and OFFBOARD timing.
+    pub mission: MissionSection,
+}
+
+/// `[link]`: where the autopilot is and how to talk to it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LinkSection {
+    /// The autopilot's address: `serial:DEVICE:BAUD`, `udpin:HOST:PORT`, `udpout:HOST:PORT` or
+    /// `tcpout:HOST:PORT`. Default `serial:/dev/ttyTHS1:921600` (the Jetson's UART wired to the
+    /// Pixhawk's TELEM2). For the mock autopilot on the bench: `udpout:127.0.0.1:14540`.
+    pub address: String,
+    /// Our MAVLink system id, 1..=255. Default 1: a companion shares its autopilot's system id.
+    pub system_id: u8,
+    /// Our MAVLink component id, 1..=255. Default 191 (`MAV_COMP_ID_ONBOARD_COMPUTER`): a ground
+    /// station sends `MAV_CMD_BOATLAND_LANDING` there.
+    pub component_id: u8,
+    /// The autopilot's system id, 1..=255. Default 1.
+    pub autopilot_system_id: u8,
+    /// The autopilot's component id, 1..=255. Default 1 (`MAV_COMP_ID_AUTOPILOT1`).
+    pub autopilot_component_id: u8,
+    /// A file holding the 32-byte MAVLink 2 signing key as 64 hex digits. Default none (no
+    /// signing). The file should be readable by the daemon's user only.
+    pub signing_key_file: Option<PathBuf>,
+    /// With signing, accept unsigned frames too. Default false (a signed link that accepts
+    /// unsigned frames protects nothing).
+    pub allow_unsigned: bool,
+    /// Directory for one `.tlog` per daemon run (`boatland-YYYYMMDD-HHMMSS.tlog`, readable by
+    /// `mavlogdump.py`). Default none (no tlog). Created if missing.
+    pub tlog_dir: Option<PathBuf>,
+    /// Keep at most this many `.tlog` files in `tlog_dir` (the oldest are deleted at start),
+    /// 1..=10000. Default 20.
+    pub tlog_max_files: u32,
+    /// Period of our HEARTBEAT, s, 0.1..=5. Default 1 (MAVLink's 1 Hz).
+    pub heartbeat_period_s: f64,
+    /// No autopilot heartbeat for this long = link lost (the mission stops), s, 0.5..=60.
+    /// Default 3 (three missed beats). Lower detects a dead link sooner, and false-alarms on a
+    /// lossy radio.
+    pub link_loss_timeout_s: f64,
+    /// How long to wait for a `COMMAND_ACK` before re-sending, s, 0.05..=10. Default 1.
+    pub command_ack_timeout_s: f64,
+    /// Re-sends of an unanswered command, 0..=10. Default 3 (four attempts, as MAVSDK).
+    pub command_retries: u8,
+    /// Rate of the OFFBOARD setpoint stream, Hz, 10..=50. Default 20 (PX4 leaves OFFBOARD under
+    /// 2 Hz and asks for 10–50 Hz). Each setpoint sent is the control loop's latest.
+    pub setpoint_rate_hz: f64,
+    /// Frame of the velocity setpoints on the wire: `body_ned` (rotated by heading only, the
+    /// core's level frame) or `local_ned` (rotated here by the latest yaw). Default `body_ned`.
+    pub setpoint_frame: SetpointFrameName,
+}
+
+/// [`SetpointFrame`] as the config spells it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum SetpointFrameName {
+    #[default]
+    BodyNed,
+    LocalNed,
+}
+
+impl Default for LinkSection {
+    fn default() -> Self {
+        Self {
+            address: "serial:/dev/ttyTHS1:921600".into(),
+            system_id: 1,
+            component_id: 191,
+            autopilot_system_id: 1,
+            autopilot_component_id: 1,
+            signing_key_file: None,
+            allow_unsigned: false,
+            tlog_dir: None,
+            tlog_max_files: 20,
+            heartbeat_period_s: 1.0,
+            link_loss_timeout_s: 3.0,
+            command_ack_timeout_s: 1.0,
+            command_retries: 3,
+            setpoint_rate_hz: 20.0,
+            setpoint_frame: SetpointFrameName::BodyNed,
+        }
+    }
+}
+
+/// `[socket]`: the control socket.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SocketSection {
+    /// Path of the Unix socket, created with mode 0660 (owner and group may command the drone);
+    /// its parent directory is created if missing. Default `/run/boatland/boatland.sock`
+    /// (systemd's `RuntimeDirectory=boatland`). A stale socket file left by a crash is replaced;
+    /// a live one (another daemon) is an error.
+    pub path: PathBuf,
+    /// Most connections served at once, 1..=1024. Default 16; more are closed at once.
+    pub max_clients: usize,
+}
+
+impl Default for SocketSection {
+    fn default() -> Self {
+        Self { path: PathBuf::from("/run/boatland/boatland.sock"), max_clients: 16 }
+    }
+}
+
+/// `[logs]`: tracing level and the controller's CSV.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LogsSection {
+    /// Least severe tracing level printed: `error`, `warn`, `info`, `debug` or `trace`.
+    /// Default `info` (phase changes, commands, link events; no per-tick lines).
+    pub level: String,
+    /// Directory of the controller CSV (`controller.csv`, rotated to `controller.csv.1`, ...).
+    /// Default `/var/log/boatland` (systemd's `LogsDirectory=boatland`). Created if missing.
+    pub dir: PathBuf,
+    /// Write one CSV row per control tick (time, phase, inputs, estimate, gains, setpoint).
+    /// Default true.
+    pub csv: bool,
+    /// Rotate `controller.csv` when it would exceed this size, bytes, 10_000..=10_000_000_000.
+    /// Default 20_000_000 (about 2.5 h at 20 Hz).
+    pub csv_max_file_bytes: u64,
+    /// Keep at most this many CSV files (the current one included), 1..=1000. Default 10: the
+    /// CSV never takes more than `csv_max_files * csv_max_file_bytes` on disk.
+    pub csv_max_files: u32,
+}
+
+impl Default for LogsSection {
+    fn default() -> Self {
+        Self {
+            level: "info".into(),
+            dir: PathBuf::from("/var/log/boatland"),
+            csv: true,
+            csv_max_file_bytes: 20_000_000,
+            csv_max_files: 10,
+        }
+    }
+}
+
+/// `[mission]`: what the daemon does around the core's mission.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MissionSection {
+    /// Take-off height above the take-off point when `takeoff` gives none, m, 0.5..=100.
+    /// Default 4 (the paper's test height; the large tag stays readable up to about 6 m).
+    pub takeoff_alt_m: f64,
+    /// How `MAV_CMD_NAV_TAKEOFF`'s param7 is written: `amsl` (real PX4: the current altitude AMSL
+    /// from `GLOBAL_POSITION_INT` plus the height) or `relative` (the height itself, as the mock
+    /// autopilot reads it). Default `amsl`.
+    pub takeoff_altitude: TakeoffAltitude,
+    /// Stream setpoints this long before asking PX4 for OFFBOARD, s, 1..=10. Default 1.2 (PX4
+    /// wants more than about 1 s of > 2 Hz setpoints, or refuses with TEMPORARILY_REJECTED).
+    pub offboard_min_stream_s: f64,
+    /// After PX4 accepts OFFBOARD, wait this long for a heartbeat showing it, s, 0.5..=10.
+    /// Default 2.5 (heartbeats come at 1 Hz).
+    pub offboard_confirm_timeout_s: f64,
+}
+
+/// See [`MissionSection::takeoff_altitude`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum TakeoffAltitude {
+    #[default]
+    Amsl,
+    Relative,
+}
+
+impl Default for MissionSection {
+    fn default() -> Self {
+        Self {
+            takeoff_alt_m: 4.0,
+            takeoff_altitude: TakeoffAltitude::Amsl,
+            offboard_min_stream_s: 1.2,
+            offboard_confirm_timeout_s: 2.5,
+        }
+    }
+}
+
+/// Everything derived from the file that needs checking beyond its syntax: the parsed address
+/// and the loaded signing key.
+#[derive(Debug, Clone)]
+pub struct Resolved {
+    pub config: DaemonConfig,
+    pub address: Address,
+    pub signing: Option<SigningKey>,
+    /// Where the config came from (for logs).
+    pub source_name: String,
+}
+
+/// A range violation before it is attached to a file name.
+struct Bad {
+    key: String,
+    value: String,
+    problem: String,
+}
+
+fn bad(key: &str, value: impl std::fmt::Display, problem: impl Into<String>) -> Bad {
+    Bad { key: key.to_string(), value: value.to_string(), problem: problem.into() }
+}
+
+fn range(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), Bad> {
+    if v.is_finite() && v >= lo && v <= hi {
+        Ok(())
+    } else {
+        Err(bad(key, v, format!("must be within {lo}..={hi}")))
+    }
+}
+
+fn range_u64(key: &str, v: u64, lo: u64, hi: u64) -> Result<(), Bad> {
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(bad(key, v, format!("must be within {lo}..={hi}")))
+    }
+}
+
+impl DaemonConfig {
+    /// The embedded bench config (`config/sitl.toml`).
+    ///
+    /// # Panics
+    /// Never in a released binary: a test checks that the embedded file is valid.
+    pub fn embedded() -> Self {
+        Self::from_toml_str(EMBEDDED_SITL_TOML, EMBEDDED_NAME).expect("config/sitl.toml is valid (tested)")
+    }
+
+    /// Parses and validates a TOML text; `source_name` goes into every error.
+    ///
+    /// # Errors
+    /// [`ConfigError::Parse`] (line, column, and the dotted key in the message) for bad TOML, an
+    /// unknown key or a wrong type; [`ConfigError::Invalid`] naming the dotted key for a value
+    /// out of range (the controller's keys prefixed with `controller.`).
+    pub fn from_toml_str(text: &str, source_name: &str) -> Result<Self, ConfigError> {
+        let cfg: Self = toml::from_str(text).map_err(|e| {
+            let (line, column) = match e.span() {
+                Some(span) => line_col(text, span.start),
+                None => (1, 1),
+            };
+            let message = e.message().trim().replace('\n', " ");
+            let message = match e.span().and_then(|s| key_at(text, s.start)) {
+                Some(key) => format!("{key}: {message}"),
+                None => message,
+            };
+            ConfigError::Parse { source_name: source_name.to_string(), line, column, message }
+        })?;
+        cfg.validate_named(source_name)?;
+        Ok(cfg)
+    }
+
+    /// Reads, parses and validates a file.
+    ///
+    /// # Errors
+    /// [`ConfigError::Read`] when the file cannot be read, otherwise as
+    /// [`DaemonConfig::from_toml_str`].
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let name = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|error| ConfigError::Read { source_name: name.clone(), error })?;
+        Self::from_toml_str(&text, &name)
+    }
+
+    /// Checks every field's range (the controller through [`ControllerConfig::validate_named`]).
+    ///
+    /// # Errors
+    /// [`ConfigError::Invalid`] for the first bad field.
+    pub fn validate_named(&self, source_name: &str) -> Result<(), ConfigError> {
+        let invalid = |b: Bad| ConfigError::Invalid {
+            source_name: source_name.to_string(),
+            key: b.key,
+            value: b.value,
+            problem: b.problem,
+        };
+        self.check().map_err(invalid)?;
+        self.controller.validate_named(source_name).map_err(|e| match e {
+            ConfigError::Invalid { source_name, key, value, problem } => {
+                ConfigError::Invalid { source_name, key: format!("controller.{key}"), value, problem }
+            }
+            other => other,
+        })
+    }
+
+    fn check(&self) -> Result<(), Bad> {
+        let l = &self.link;
+        if let Err(e) = l.address.parse::<Address>() {
+            return Err(bad("link.address", format!("{:?}", l.address), e.to_string()));
+        }
+        for (key, v) in [
+            ("link.system_id", l.system_id),
+            ("link.component_id", l.component_id),
+            ("link.autopilot_system_id", l.autopilot_system_id),
+            ("link.autopilot_component_id", l.autopilot_component_id),
+        ] {
+            if v == 0 {
+                return Err(bad(key, v, "must be within 1..=255 (0 is the broadcast id)"));
+            }
+        }
+        if (l.system_id, l.component_id) == (l.autopilot_system_id, l.autopilot_component_id) {
+            return Err(bad("link.component_id", l.component_id, "must differ from the autopilot's (system, component)"));
+        }
+        range_u64("link.tlog_max_files", l.tlog_max_files as u64, 1, 10_000)?;
+        range("link.heartbeat_period_s", l.heartbeat_period_s, 0.1, 5.0)?;
+        range("link.link_loss_timeout_s", l.link_loss_timeout_s, 0.5, 60.0)?;
+        range("link.command_ack_timeout_s", l.command_ack_timeout_s, 0.05, 10.0)?;
+        range_u64("link.command_retries", l.command_retries as u64, 0, 10)?;
+        range("link.setpoint_rate_hz", l.setpoint_rate_hz, 10.0, 50.0)?;
+
+        if self.socket.path.as_os_str().is_empty() {
+            return Err(bad("socket.path", "\"\"", "must not be empty"));
+        }
+        range_u64("socket.max_clients", self.socket.max_clients as u64, 1, 1024)?;
+
+        let g = &self.logs;
+        if !["error", "warn", "info", "debug", "trace"].contains(&g.level.as_str()) {
+            return Err(bad("logs.level", format!("{:?}", g.level), "must be one of error, warn, info, debug, trace"));
+        }
+        if g.csv && g.dir.as_os_str().is_empty() {
+            return Err(bad("logs.dir", "\"\"", "must not be empty while logs.csv is true"));
+        }
+        range_u64("logs.csv_max_file_bytes", g.csv_max_file_bytes, 10_000, 10_000_000_000)?;
+        range_u64("logs.csv_max_files", g.csv_max_files as u64, 1, 1000)?;
+
+        let m = &self.mission;
+        range("mission.takeoff_alt_m", m.takeoff_alt_m, 0.5, 100.0)?;
+        range("mission.offboard_min_stream_s", m.offboard_min_stream_s, 1.0, 10.0)?;
+        range("mission.offboard_confirm_timeout_s", m.offboard_confirm_timeout_s, 0.5, 10.0)?;
+        Ok(())
+    }
+
+    /// Validates and resolves what needs more than the text: the address, the signing key file.
+    ///
+    /// # Errors
+    /// [`ConfigError::Invalid`] naming `link.signing_key_file` when the key cannot be read or
+    /// is not 64 hex digits (and any error of [`DaemonConfig::validate_named`]).
+    pub fn resolve(self, source_name: &str) -> Result<Resolved, ConfigError> {
+        self.validate_named(source_name)?;
+        let address = self.link.address.parse::<Address>().expect("validated");
+        let signing = match &self.link.signing_key_file {
+            None => None,
+            Some(path) => {
+                let mut key = SigningKey::load(path).map_err(|e| ConfigError::Invalid {
+                    source_name: source_name.to_string(),
+                    key: "link.signing_key_file".into(),
+                    value: format!("{:?}", path.display().to_string()),
+                    problem: e.to_string(),
+                })?;
+                key.allow_unsigned = self.link.allow_unsigned;
+                Some(key)
+            }
+        };
+        Ok(Resolved { config: self, address, signing, source_name: source_name.to_string() })
+    }
+}
+
+impl Resolved {
+    /// The link's configuration (tlog path and epoch are set by the daemon).
+    pub fn link_config(&self) -> LinkConfig {
+        let l = &self.config.link;
+        let mut c = LinkConfig::new(self.address.clone());
+        c.system_id = l.system_id;
+        c.component_id = l.component_id;
+        c.target_system = l.autopilot_system_id;
+        c.target_component = l.autopilot_component_id;
+        c.heartbeat_period = Duration::from_secs_f64(l.heartbeat_period_s);
+        c.link_loss_timeout = Duration::from_secs_f64(l.link_loss_timeout_s);
+        c.command = CommandConfig {
+            ack_timeout: Duration::from_secs_f64(l.command_ack_timeout_s),
+            retries: l.command_retries,
+            ..CommandConfig::default()
+        };
+        c.signing = self.signing.clone();
+        c.setpoint_frame = match l.setpoint_frame {
+            SetpointFrameName::BodyNed => SetpointFrame::BodyNed,
+            SetpointFrameName::LocalNed => SetpointFrame::LocalNed,
+        };
+        c
+    }
+}
+
+/// 1-based line and column of a byte offset.
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let column = before.rsplit('\n').next().map(|l| l.chars().count()).unwrap_or(0) + 1;
+    (line, column)
+}
+
+/// The dotted key at a byte offset: the nearest `[table]` header above it, plus the key on the
+/// offset's line (`link.address`), or the header itself when the offset is on a header line.
+fn key_at(text: &str, offset: usize) -> Option<String> {
+    let offset = offset.min(text.len());
+    let line_start = text[..offset].rfind('\n').map(|i| i + 1).unwrap_or(0);
+    let line_end = text[offset..].find('\n').map(|i| offset + i).unwrap_or(text.len());
+    let line = text[line_start..line_end].trim();
+    let header = |l: &str| -> Option<String> {
+        let l = l.trim();
+        let inner = l.strip_prefix("[[").and_then(|r| r.split("]]").next()).or_else(|| l.strip_prefix('[').and_then(|r| r.split(']').next()))?;
+        Some(inner.trim().to_string())
+    };
+    if line.starts_with('[') {
+        return header(line);
+    }
+    let key = line.split('=').next()?.trim().trim_matches('"');
+    if key.is_empty() || key.starts_with('#') {
+        return None;
+    }
+    let table = text[..line_start].lines().rev().find_map(|l| if l.trim_start().starts_with('[') { header(l) } else { None });
+    Some(match table {
+        Some(t) if !t.is_empty() => format!("{t}.{key}"),
+        _ => key.to_string(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn embedded_and_example_configs_are_valid() {
+        let e = DaemonConfig::embedded();
+        assert!(e.link.address.starts_with("udpout:127.0.0.1:"), "{}", e.link.address);
+        let drone = DaemonConfig::from_toml_str(include_str!("../../config/boatland.toml"), "boatland.toml").unwrap();
+        assert_eq!(drone.link.address, "serial:/dev/ttyTHS1:921600");
+        assert_eq!(drone.socket.path, PathBuf::from("/run/boatland/boatland.sock"));
+        // Everything written back parses back to the same config.
+        let text = toml::to_string_pretty(&drone).unwrap();
+        assert_eq!(DaemonConfig::from_toml_str(&text, "x").unwrap(), drone);
+    }
+
+    fn err(text: &str) -> String {
+        DaemonConfig::from_toml_str(text, "f.toml").unwrap_err().to_string()
+    }
+
+    #[test]
+    fn errors_name_file_key_and_problem() {
+        let e = err("[link]\naddress = \"udp:1.2.3.4:5\"\n");
+        assert!(e.starts_with("f.toml: link.address = \"udp:1.2.3.4:5\": "), "{e}");
+        assert!(e.contains("unknown scheme"), "{e}");
+        let e = err("[link]\nsetpoint_rate_hz = 5.0\n");
+        assert_eq!(e, "f.toml: link.setpoint_rate_hz = 5: must be within 10..=50");
+        let e = err("[logs]\nlevel = \"loud\"\n");
+        assert!(e.starts_with("f.toml: logs.level = \"loud\": must be one of"), "{e}");
+        // Unknown key: parse error with its position and dotted key.
+        let e = err("[socket]\npath = \"/tmp/x\"\nmode = 1\n");
+        assert!(e.starts_with("f.toml:3:1: socket.mode: unknown field `mode`"), "{e}");
+        // Wrong type.
+        let e = err("[mission]\ntakeoff_alt_m = \"high\"\n");
+        assert!(e.starts_with("f.toml:2:17: mission.takeoff_alt_m: invalid type"), "{e}");
+        // The controller's keys are prefixed.
+        let e = err("[controller.control]\nrate_hz = 1000.0\n");
+        assert_eq!(e, "f.toml: controller.control.rate_hz = 1000: must be within 5..=200");
+        let e = err("[controller.descent]\nv_max = 1.0\n");
+        assert!(e.starts_with("f.toml:2:1: controller.descent.v_max: unknown field"), "{e}");
+        // Unknown section.
+        let e = err("[linc]\naddress = \"x\"\n");
+        assert!(e.contains("linc"), "{e}");
+    }
+
+    #[test]
+    fn signing_key_file_errors_name_the_key() {
+        let dir = std::env::temp_dir().join(format!("boatland-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let key = dir.join("key");
+        std::fs::write(&key, "abcd").unwrap();
+        let cfg = DaemonConfig::from_toml_str(&format!("[link]\nsigning_key_file = {:?}\n", key.display().to_string()), "f.toml").unwrap();
+        let e = cfg.resolve("f.toml").unwrap_err().to_string();
+        assert!(e.starts_with("f.toml: link.signing_key_file = "), "{e}");
+        std::fs::write(&key, "00".repeat(32)).unwrap();
+        let cfg = DaemonConfig::from_toml_str(&format!("[link]\nsigning_key_file = {:?}\n", key.display().to_string()), "f.toml").unwrap();
+        assert!(cfg.resolve("f.toml").unwrap().signing.is_some());
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}

@@ -1,0 +1,329 @@
+//! The control socket: a Unix stream socket speaking line-delimited JSON, one reply line per
+//! request line, on one connection as many requests as the client likes.
+//!
+//! Requests (`cmd` is required; other keys only where listed):
+//! ```text
+//! {"cmd":"arm"}                 arm (MAV_CMD_COMPONENT_ARM_DISARM 1)
+//! {"cmd":"disarm"}              disarm
+//! {"cmd":"takeoff","alt_m":4.0} NAV_TAKEOFF to alt_m (optional, default mission.takeoff_alt_m)
+//! {"cmd":"land"}                start the landing mission: OFFBOARD, then Explore → Align → Land
+//! {"cmd":"abort"}               stop the mission, hand the vehicle to the autopilot's hold
+//! {"cmd":"status"}              the daemon's status (see `DaemonStatus`)
+//! ```
+//! Replies: `{"ok":true,"message":"..."}` (status: `{"ok":true,"status":{...}}`), or
+//! `{"ok":false,"error":"..."}` — for a refusal by the autopilot the error says which command and
+//! why (`arm refused by the autopilot (TEMPORARILY_REJECTED)`). A malformed line, an unknown
+//! command or key, or a line longer than [`MAX_LINE`] bytes get an error reply and the
+//! connection goes on (an over-long line is skipped up to its newline).
+//!
+//! One task per connection, at most `socket.max_clients` at once; they end on shutdown.
+
+use std::os::unix::fs::PermissionsExt;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Duration;
+
+use serde_json::{json, Map, Value};
+use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
+use tokio::net::{UnixListener, UnixStream};
+use tokio::sync::{mpsc, oneshot, watch, Semaphore};
+
+use crate::link::companion::{self, describe};
+use crate::link::{px4, CommandOutcome, LinkHandle, LinkStatus};
+use crate::types::MissionCommand;
+
+use super::config::{DaemonConfig, TakeoffAltitude};
+use super::status::DaemonStatus;
+use super::{DaemonError, MissionRequest};
+
+/// Longest request line accepted, bytes.
+pub const MAX_LINE: usize = 4096;
+
+/// How long a `land` or `abort` may wait for the control loop (OFFBOARD entry with retries takes
+/// up to about 8 s).
+const MISSION_REPLY_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// Binds the socket: creates the parent directory, replaces a stale socket file, refuses a live
+/// one, sets mode 0660.
+///
+/// # Errors
+/// [`DaemonError::Socket`] naming the path.
+pub fn bind(path: &Path) -> Result<UnixListener, DaemonError> {
+    let err = |what: &str, e: std::io::Error| DaemonError::Socket { path: path.to_path_buf(), what: what.to_string(), source: e };
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|e| err("cannot create its directory", e))?;
+    }
+    if path.exists() {
+        if std::os::unix::net::UnixStream::connect(path).is_ok() {
+            return Err(err(
+                "another daemon is listening there",
+                std::io::Error::new(std::io::ErrorKind::AddrInUse, "socket in use"),
+            ));
+        }
+        std::fs::remove_file(path).map_err(|e| err("cannot remove the stale socket", e))?;
+    }
+    let listener = UnixListener::bind(path).map_err(|e| err("cannot bind", e))?;
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o660)).map_err(|e| err("cannot set mode 0660", e))?;
+    Ok(listener)
+}
+
+/// What a connection needs.
+#[derive(Clone)]
+pub(crate) struct Shared {
+    pub link: LinkHandle,
+    pub config: Arc<DaemonConfig>,
+    pub status: watch::Receiver<DaemonStatus>,
+    pub mission: mpsc::Sender<MissionRequest>,
+    pub amsl_m: watch::Receiver<Option<f64>>,
+}
+
+/// Accepts connections until `shutdown` turns true; then removes the socket file.
+pub(crate) async fn serve(listener: UnixListener, path: PathBuf, shared: Shared, shutdown: watch::Receiver<bool>) {
+    let limit = Arc::new(Semaphore::new(shared.config.socket.max_clients));
+    let mut connections = tokio::task::JoinSet::new();
+    let mut stop = shutdown.clone();
+    loop {
+        tokio::select! {
+            _ = super::stopped(&mut stop) => break,
+            accepted = listener.accept() => match accepted {
+                Ok((mut stream, _)) => match Arc::clone(&limit).try_acquire_owned() {
+                    Ok(permit) => {
+                        let shared = shared.clone();
+                        let shutdown = shutdown.clone();
+                        connections.spawn(async move {
+                            connection(stream, shared, shutdown).await;
+                            drop(permit);
+                        });
+                    }
+                    Err(_) => {
+                        let line = reply_err("too many clients connected; try again");
+                        let _ = stream.write_all(line.as_bytes()).await;
+                    }
+                },
+                Err(e) => {
+                    tracing::warn!("control socket: accept failed: {e}");
+                    tokio::time::sleep(Duration::from_millis(100)).await;
+                }
+            },
+            Some(_) = connections.join_next(), if !connections.is_empty() => {}
+        }
+    }
+    connections.shutdown().await;
+    drop(listener);
+    let _ = std::fs::remove_file(&path);
+}
+
+/// Reads one line of at most [`MAX_LINE`] bytes. `Ok(None)` at end of stream; `Ok(Some(Err(n)))`
+/// for an over-long line (skipped through its newline).
+async fn read_line(reader: &mut BufReader<tokio::net::unix::OwnedReadHalf>) -> std::io::Result<Option<Result<String, usize>>> {
+    let mut buf = Vec::new();
+    let n = (&mut *reader).take(MAX_LINE as u64 + 1).read_until(b'\n', &mut buf).await?;
+    if n == 0 {
+        return Ok(None);
+    }
+    if buf.last() != Some(&b'\n') && buf.len() > MAX_LINE {
+        // Skip the rest of the line.
+        let mut total = buf.len();
+        loop {
+            let mut rest = Vec::new();
+            let m = (&mut *reader).take(65_536).read_until(b'\n', &mut rest).await?;
+            total += m;
+            if m == 0 || rest.last() == Some(&b'\n') {
+                break;
+            }
+        }
+        return Ok(Some(Err(total)));
+    }
+    Ok(Some(Ok(String::from_utf8_lossy(&buf).trim().to_string())))
+}
+
+async fn connection(stream: UnixStream, shared: Shared, mut shutdown: watch::Receiver<bool>) {
+    let (read, mut write) = stream.into_split();
+    let mut reader = BufReader::new(read);
+    loop {
+        let line = tokio::select! {
+            _ = super::stopped(&mut shutdown) => return,
+            line = read_line(&mut reader) => line,
+        };
+        let reply = match line {
+            Ok(None) | Err(_) => return,
+            Ok(Some(Err(n))) => reply_err(&format!("request too long ({n} bytes; at most {MAX_LINE})")),
+            Ok(Some(Ok(l))) if l.is_empty() => continue,
+            Ok(Some(Ok(l))) => handle(&l, &shared).await,
+        };
+        if write.write_all(reply.as_bytes()).await.is_err() {
+            return;
+        }
+    }
+}
+
+fn reply_err(error: &str) -> String {
+    let mut s = json!({"ok": false, "error": error}).to_string();
+    s.push('\n');
+    s
+}
+
+fn reply_ok(fields: Map<String, Value>) -> String {
+    let mut m = Map::new();
+    m.insert("ok".into(), Value::Bool(true));
+    m.extend(fields);
+    let mut s = Value::Object(m).to_string();
+    s.push('\n');
+    s
+}
+
+fn message(text: impl Into<String>) -> Map<String, Value> {
+    let mut m = Map::new();
+    m.insert("message".into(), Value::String(text.into()));
+    m
+}
+
+/// A parsed request.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Request {
+    Arm,
+    Disarm,
+    Takeoff { alt_m: Option<f64> },
+    Land,
+    Abort,
+    Status,
+}
+
+/// Parses one request line.
+///
+/// # Errors
+/// The reply's error text: malformed JSON, not an object, no `cmd`, an unknown command or key.
+pub fn parse(line: &str) -> Result<Request, String> {
+    let v: Value = serde_json::from_str(line).map_err(|e| format!("malformed request (expected one JSON object per line): {e}"))?;
+    let Value::Object(obj) = v else { return Err("malformed request: expected a JSON object like {\"cmd\":\"status\"}".into()) };
+    let cmd = match obj.get("cmd") {
+        Some(Value::String(s)) => s.as_str(),
+        Some(_) => return Err("\"cmd\" must be a string".into()),
+        None => return Err("missing \"cmd\" (expected one of arm, disarm, takeoff, land, abort, status)".into()),
+    };
+    let allowed: &[&str] = if cmd == "takeoff" { &["cmd", "alt_m"] } else { &["cmd"] };
+    if let Some(k) = obj.keys().find(|k| !allowed.contains(&k.as_str())) {
+        return Err(format!("unknown key {k:?} for \"{cmd}\""));
+    }
+    Ok(match cmd {
+        "arm" => Request::Arm,
+        "disarm" => Request::Disarm,
+        "takeoff" => {
+            let alt_m = match obj.get("alt_m") {
+                None | Some(Value::Null) => None,
+                Some(Value::Number(n)) => Some(n.as_f64().unwrap_or(f64::NAN)),
+                Some(_) => return Err("\"alt_m\" must be a number (metres)".into()),
+            };
+            Request::Takeoff { alt_m }
+        }
+        "land" => Request::Land,
+        "abort" => Request::Abort,
+        "status" => Request::Status,
+        other => return Err(format!("unknown command {other:?} (expected one of arm, disarm, takeoff, land, abort, status)")),
+    })
+}
+
+fn link_ready(shared: &Shared) -> Result<(), String> {
+    match shared.link.state().borrow().link {
+        LinkStatus::Up => Ok(()),
+        LinkStatus::Waiting => Err(format!("the autopilot is not connected yet (no heartbeat on {})", shared.config.link.address)),
+        LinkStatus::Lost => Err(format!("the link to the autopilot is lost (no heartbeat on {})", shared.config.link.address)),
+    }
+}
+
+async fn command(shared: &Shared, what: &str, cmd: crate::link::Command) -> String {
+    if let Err(e) = link_ready(shared) {
+        return reply_err(&format!("{what}: {e}"));
+    }
+    match shared.link.command(cmd).await {
+        Ok(CommandOutcome::Accepted) => {
+            tracing::info!("{what}: accepted by the autopilot");
+            reply_ok(message(format!("{what}: accepted")))
+        }
+        Ok(o @ CommandOutcome::Refused { .. }) => {
+            let text = format!("{what} refused by the autopilot: {}", describe(&o));
+            tracing::warn!("{text}");
+            reply_err(&text)
+        }
+        Ok(o @ CommandOutcome::TimedOut { .. }) => {
+            let text = format!("{what}: timeout, {}", describe(&o));
+            tracing::warn!("{text}");
+            reply_err(&text)
+        }
+        Err(e) => reply_err(&format!("{what}: {e}")),
+    }
+}
+
+async fn mission(shared: &Shared, cmd: MissionCommand) -> String {
+    let (tx, rx) = oneshot::channel();
+    if shared.mission.send(MissionRequest { command: cmd, reply: tx }).await.is_err() {
+        return reply_err("the daemon is shutting down");
+    }
+    match tokio::time::timeout(MISSION_REPLY_TIMEOUT, rx).await {
+        Ok(Ok(Ok(text))) => reply_ok(message(text)),
+        Ok(Ok(Err(text))) => reply_err(&text),
+        Ok(Err(_)) => reply_err("the daemon is shutting down"),
+        Err(_) => reply_err("timeout: the control loop did not answer"),
+    }
+}
+
+/// Handles one request line and returns the reply line.
+pub(crate) async fn handle(line: &str, shared: &Shared) -> String {
+    let req = match parse(line) {
+        Ok(r) => r,
+        Err(e) => return reply_err(&e),
+    };
+    match req {
+        Request::Status => {
+            let status = shared.status.borrow().clone();
+            let mut m = Map::new();
+            m.insert("status".into(), serde_json::to_value(&status).unwrap_or(Value::Null));
+            reply_ok(m)
+        }
+        Request::Arm => command(shared, "arm", px4::arm(true, false)).await,
+        Request::Disarm => command(shared, "disarm", px4::arm(false, false)).await,
+        Request::Takeoff { alt_m } => {
+            let m = &shared.config.mission;
+            let alt = alt_m.unwrap_or(m.takeoff_alt_m);
+            if !(alt.is_finite() && (0.5..=100.0).contains(&alt)) {
+                return reply_err(&format!("takeoff: alt_m = {alt}: must be within 0.5..=100 m"));
+            }
+            if shared.status.borrow().phase.is_flying() {
+                return reply_err("takeoff: the landing mission is running; abort it first");
+            }
+            let param7 = match m.takeoff_altitude {
+                TakeoffAltitude::Relative => alt,
+                TakeoffAltitude::Amsl => match *shared.amsl_m.borrow() {
+                    Some(amsl) => amsl + alt,
+                    None => {
+                        return reply_err(
+                            "takeoff: no altitude AMSL from the autopilot yet (GLOBAL_POSITION_INT); \
+                             with an autopilot that reads param7 as a height set mission.takeoff_altitude = \"relative\"",
+                        )
+                    }
+                },
+            };
+            command(shared, &format!("takeoff to {alt} m"), companion::takeoff(param7)).await
+        }
+        Request::Land => mission(shared, MissionCommand::Start).await,
+        Request::Abort => mission(shared, MissionCommand::Abort).await,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn requests() {
+        assert_eq!(parse(r#"{"cmd":"arm"}"#), Ok(Request::Arm));
+        assert_eq!(parse(r#"{"cmd":"takeoff","alt_m":4.5}"#), Ok(Request::Takeoff { alt_m: Some(4.5) }));
+        assert_eq!(parse(r#"{"cmd":"takeoff"}"#), Ok(Request::Takeoff { alt_m: None }));
+        assert!(parse("{nope").unwrap_err().starts_with("malformed request"));
+        assert!(parse("[1]").unwrap_err().starts_with("malformed request"));
+        assert!(parse(r#"{"cmd":"fly"}"#).unwrap_err().starts_with("unknown command \"fly\""));
+        assert!(parse(r#"{"cmd":"arm","force":true}"#).unwrap_err().starts_with("unknown key \"force\""));
+        assert!(parse(r#"{"cmd":"takeoff","alt_m":"high"}"#).unwrap_err().contains("must be a number"));
+        assert!(parse(r#"{}"#).unwrap_err().starts_with("missing \"cmd\""));
+    }
+}

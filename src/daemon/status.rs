@@ -1,0 +1,69 @@
+//! What `status` reports: published by the control loop every tick through a `watch` channel,
+//! read by the control socket (and anything else that wants the latest).
+
+use serde::Serialize;
+
+use crate::control::Gains;
+use crate::estimate::HeightSource;
+use crate::mission::{Phase, Transition};
+use crate::types::MarkerUse;
+
+/// The link as `status` shows it.
+#[derive(Debug, Clone, Serialize, Default, PartialEq)]
+pub struct LinkReport {
+    /// `waiting` (no heartbeat yet), `up`, or `lost`.
+    pub status: &'static str,
+    /// The link's address.
+    pub address: String,
+    /// Age of the autopilot's last heartbeat, s.
+    pub heartbeat_age_s: Option<f64>,
+    /// Autopilot boots seen (1 after the first heartbeat, +1 per reboot detected).
+    pub boots: u32,
+    pub rx_frames: u64,
+    pub tx_frames: u64,
+    /// Bytes and frames the decoder skipped (noise, CRC errors, unknown messages).
+    pub garbage_bytes: u64,
+    pub crc_errors: u64,
+}
+
+/// The daemon's state for `status`.
+#[derive(Debug, Clone, Serialize, Default, PartialEq)]
+pub struct DaemonStatus {
+    /// The mission's phase (`idle`, `explore`, `align`, `land`, `touchdown`, `abort`).
+    pub phase: Phase,
+    /// Time in the phase, s.
+    pub time_in_phase_s: f64,
+    /// `off`, `entering`, `engaged` or `leaving`: the daemon's hold on PX4's OFFBOARD mode.
+    pub offboard: &'static str,
+    pub link: LinkReport,
+    /// Armed, from the autopilot's heartbeat.
+    pub armed: Option<bool>,
+    /// The autopilot's mode (`AUTO.LOITER`, `OFFBOARD`, ...).
+    pub mode: Option<String>,
+    /// EXTENDED_SYS_STATE's landed state (`on_ground`, `in_air`, ...).
+    pub landed_state: Option<&'static str>,
+    /// Height above the deck, m, and where it came from.
+    pub height_m: Option<f64>,
+    pub height_source: HeightSource,
+    /// Target minus drone in the level frame, m.
+    pub target_level_m: Option<[f64; 3]>,
+    pub target_valid: bool,
+    pub target_age_s: Option<f64>,
+    pub horizontal_error_m: Option<f64>,
+    pub marker: MarkerUse,
+    /// Estimated boat ground speed, m/s, and velocity NED.
+    pub boat_speed_mps: Option<f64>,
+    pub boat_velocity_ned_mps: Option<[f64; 3]>,
+    /// The gains in use.
+    pub gains: Gains,
+    pub last_transition: Option<Transition>,
+    /// The last thing that went wrong (a refused command, link loss, OFFBOARD lost), if any.
+    pub last_error: Option<String>,
+    /// Seconds since the daemon started.
+    pub uptime_s: f64,
+    /// Control ticks run, and ticks skipped because the loop was late.
+    pub ticks: u64,
+    pub ticks_late: u64,
+    /// Setpoints sent by the OFFBOARD stream (all streams so far).
+    pub setpoints_sent: u64,
+}

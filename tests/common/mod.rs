@@ -1,0 +1,367 @@
+//! Test helpers for the daemon as a real process: a fake PX4 autopilot on 127.0.0.1:0 (a few
+//! PX4 rules: arming, take-off, OFFBOARD only after > 1 s of setpoints, hold, telemetry streams)
+//! speaking the link's own framing, and a daemon started with a config in a temporary
+//! directory. Every wait is bounded.
+
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader, Write};
+use std::net::SocketAddr;
+use std::os::unix::net::UnixStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use boatland::link::dialect::*;
+use boatland::link::frame::{Decoder, Encoder, LinkStats};
+use boatland::link::{MavMessage, Px4Mode};
+use tokio::net::UdpSocket;
+
+/// Longest any single wait may take before a test fails.
+pub const BOUND: Duration = Duration::from_secs(20);
+
+/// What the fake autopilot saw and does; shared with the test.
+#[derive(Debug, Default)]
+pub struct FakeState {
+    pub armed: bool,
+    pub mode: Option<Px4Mode>,
+    pub in_air: bool,
+    /// Stop sending anything (the autopilot "dies") while true.
+    pub silent: bool,
+    /// Refuse arming with TEMPORARILY_REJECTED.
+    pub refuse_arm: bool,
+    /// Every COMMAND_LONG received: (command id, params).
+    pub commands: Vec<(u32, [f32; 7])>,
+    /// Setpoints received, and when the current stream started / last one arrived.
+    pub setpoints: u64,
+    pub stream_start: Option<Instant>,
+    pub last_setpoint: Option<Instant>,
+    pub last_setpoint_v: [f32; 3],
+    /// COMMAND_ACKs received from the daemon (our GCS side): (command id, result).
+    pub acks: Vec<(u32, MavResult)>,
+}
+
+/// The fake autopilot: system 1, component 1, on a UDP socket.
+pub struct FakeAutopilot {
+    pub addr: SocketAddr,
+    pub state: Arc<Mutex<FakeState>>,
+    gcs_tx: tokio::sync::mpsc::UnboundedSender<MavMessage>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl Drop for FakeAutopilot {
+    fn drop(&mut self) {
+        self.task.abort();
+    }
+}
+
+fn heartbeat(s: &FakeState) -> MavMessage {
+    let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+    if s.armed {
+        base |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+    }
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: s.mode.unwrap_or(Px4Mode::HOLD).custom_mode(),
+        mavtype: MavType::MAV_TYPE_QUADROTOR,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+        base_mode: base,
+        system_status: MavState::MAV_STATE_STANDBY,
+        mavlink_version: 3,
+    })
+}
+
+impl FakeAutopilot {
+    /// Binds 127.0.0.1:0 and starts answering.
+    pub async fn start() -> Self {
+        let sock = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        let addr = sock.local_addr().unwrap();
+        let state = Arc::new(Mutex::new(FakeState { mode: Some(Px4Mode::HOLD), ..Default::default() }));
+        let (gcs_tx, gcs_rx) = tokio::sync::mpsc::unbounded_channel();
+        let task = tokio::spawn(run(sock, Arc::clone(&state), gcs_rx));
+        Self { addr, state, gcs_tx, task }
+    }
+
+    /// Sends `msg` as a ground station (system 255, component 190) on the same link.
+    pub fn send_as_gcs(&self, msg: MavMessage) {
+        self.gcs_tx.send(msg).unwrap();
+    }
+
+    pub fn with<R>(&self, f: impl FnOnce(&mut FakeState) -> R) -> R {
+        f(&mut self.state.lock().unwrap())
+    }
+
+    /// Waits until `f` holds (panics after [`BOUND`]).
+    pub async fn wait_for(&self, what: &str, f: impl Fn(&FakeState) -> bool) {
+        let t0 = Instant::now();
+        while !f(&self.state.lock().unwrap()) {
+            assert!(t0.elapsed() < BOUND, "fake autopilot: timed out waiting for {what}: {:?}", self.state.lock().unwrap());
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+}
+
+async fn run(sock: UdpSocket, state: Arc<Mutex<FakeState>>, mut gcs_rx: tokio::sync::mpsc::UnboundedReceiver<MavMessage>) {
+    let mut enc = Encoder::new(1, 1, None);
+    let mut gcs = Encoder::new(255, 190, None);
+    let mut dec = Decoder::new(Arc::new(LinkStats::default()), None);
+    let mut peer: Option<SocketAddr> = None;
+    let boot = Instant::now();
+    let mut buf = vec![0u8; 65_536];
+    let mut tick = tokio::time::interval(Duration::from_millis(20));
+    let mut n: u64 = 0;
+    loop {
+        let mut out: Vec<MavMessage> = Vec::new();
+        let mut out_gcs: Vec<MavMessage> = Vec::new();
+        tokio::select! {
+            r = sock.recv_from(&mut buf) => {
+                let Ok((len, from)) = r else { continue };
+                peer = Some(from);
+                let mut frames = Vec::new();
+                dec.push_datagram(&buf[..len], &mut frames);
+                let mut s = state.lock().unwrap();
+                if s.silent {
+                    continue;
+                }
+                for f in frames {
+                    handle(&mut s, f.message, &mut out);
+                }
+            }
+            Some(m) = gcs_rx.recv() => out_gcs.push(m),
+            _ = tick.tick() => {
+                n += 1;
+                let s = state.lock().unwrap();
+                if s.silent {
+                    continue;
+                }
+                let ms = boot.elapsed().as_millis() as u32;
+                if n % 10 == 0 {
+                    out.push(heartbeat(&s));
+                }
+                out.push(MavMessage::ATTITUDE(ATTITUDE_DATA { time_boot_ms: ms, ..Default::default() }));
+                if n % 2 == 0 {
+                    out.push(MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA { time_boot_ms: ms, z: if s.in_air { -4.0 } else { 0.0 }, ..Default::default() }));
+                }
+                if n % 5 == 0 {
+                    out.push(MavMessage::DISTANCE_SENSOR(DISTANCE_SENSOR_DATA {
+                        time_boot_ms: ms,
+                        min_distance: 5,
+                        max_distance: 4000,
+                        current_distance: if s.in_air { 400 } else { 7 },
+                        orientation: MavSensorOrientation::MAV_SENSOR_ROTATION_PITCH_270,
+                        ..Default::default()
+                    }));
+                    out.push(MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
+                        landed_state: if s.in_air { MavLandedState::MAV_LANDED_STATE_IN_AIR } else { MavLandedState::MAV_LANDED_STATE_ON_GROUND },
+                        ..Default::default()
+                    }));
+                }
+            }
+        }
+        if let Some(p) = peer {
+            for m in out {
+                let _ = sock.send_to(&enc.encode(&m), p).await;
+            }
+            for m in out_gcs {
+                let _ = sock.send_to(&gcs.encode(&m), p).await;
+            }
+        }
+    }
+}
+
+fn ack(command: MavCmd, result: MavResult) -> MavMessage {
+    MavMessage::COMMAND_ACK(COMMAND_ACK_DATA { command, result, target_system: 1, target_component: 191, ..Default::default() })
+}
+
+fn handle(s: &mut FakeState, msg: MavMessage, out: &mut Vec<MavMessage>) {
+    use MavResult::*;
+    match msg {
+        MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp) => {
+            let now = Instant::now();
+            if s.last_setpoint.is_none_or(|t| now - t > Duration::from_millis(500)) {
+                s.stream_start = Some(now);
+            }
+            s.last_setpoint = Some(now);
+            s.last_setpoint_v = [sp.vx, sp.vy, sp.vz];
+            s.setpoints += 1;
+        }
+        MavMessage::COMMAND_ACK(a) => s.acks.push((a.command as u32, a.result)),
+        MavMessage::COMMAND_LONG(c) if c.target_component == 1 => {
+            let p = [c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7];
+            s.commands.push((c.command as u32, p));
+            let result = match c.command {
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if c.param1 == 1.0 && s.refuse_arm => MAV_RESULT_TEMPORARILY_REJECTED,
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
+                    s.armed = c.param1 == 1.0;
+                    if !s.armed {
+                        s.in_air = false;
+                    }
+                    MAV_RESULT_ACCEPTED
+                }
+                MavCmd::MAV_CMD_NAV_TAKEOFF if s.armed => {
+                    s.in_air = true;
+                    s.mode = Some(Px4Mode { main: 4, sub: 2 });
+                    MAV_RESULT_ACCEPTED
+                }
+                MavCmd::MAV_CMD_NAV_TAKEOFF => MAV_RESULT_TEMPORARILY_REJECTED,
+                MavCmd::MAV_CMD_DO_SET_MODE => {
+                    let m = Px4Mode { main: c.param2 as u8, sub: c.param3 as u8 };
+                    let streaming = s.last_setpoint.is_some_and(|t| t.elapsed() < Duration::from_millis(500))
+                        && s.stream_start.is_some_and(|t| t.elapsed() > Duration::from_secs(1));
+                    if m.is_offboard() && !streaming {
+                        MAV_RESULT_TEMPORARILY_REJECTED
+                    } else {
+                        s.mode = Some(m);
+                        MAV_RESULT_ACCEPTED
+                    }
+                }
+                MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => MAV_RESULT_ACCEPTED,
+                _ => MAV_RESULT_UNSUPPORTED,
+            };
+            out.push(ack(c.command, result));
+            if result == MAV_RESULT_ACCEPTED && matches!(c.command, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM | MavCmd::MAV_CMD_DO_SET_MODE | MavCmd::MAV_CMD_NAV_TAKEOFF) {
+                out.push(heartbeat(s)); // PX4 sends one at once after a change
+            }
+        }
+        _ => {}
+    }
+}
+
+/// A daemon process with its own temporary directory.
+pub struct Daemon {
+    pub child: Child,
+    pub dir: PathBuf,
+    pub socket: PathBuf,
+    pub config: PathBuf,
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+pub fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_boatland")
+}
+
+/// A fresh temporary directory.
+pub fn temp_dir(tag: &str) -> PathBuf {
+    static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+    let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let d = std::env::temp_dir().join(format!("boatland-test-{tag}-{}-{n}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+impl Daemon {
+    /// Starts `boatland run` against `address` with `extra` TOML appended (sections of its own).
+    pub fn start(tag: &str, address: &str, extra: &str) -> Self {
+        Self::start_env(tag, address, extra, &[])
+    }
+
+    /// [`Daemon::start`] with environment variables for the process.
+    pub fn start_env(tag: &str, address: &str, extra: &str, env: &[(&str, &std::ffi::OsStr)]) -> Self {
+        let dir = temp_dir(tag);
+        let socket = dir.join("boatland.sock");
+        let config = dir.join("boatland.toml");
+        let text = format!(
+            "[link]\naddress = \"{address}\"\ntlog_dir = \"{d}/tlog\"\nlink_loss_timeout_s = 1.0\ncommand_ack_timeout_s = 0.3\n\n\
+             [socket]\npath = \"{s}\"\n\n[logs]\ndir = \"{d}/logs\"\nlevel = \"debug\"\n\n\
+             [mission]\ntakeoff_altitude = \"relative\"\n{extra}\n",
+            d = dir.display(),
+            s = socket.display()
+        );
+        std::fs::write(&config, text).unwrap();
+        let child = Command::new(bin())
+            .envs(env.iter().map(|(k, v)| (*k, *v)))
+            .args(["run", "--config"])
+            .arg(&config)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::from(std::fs::File::create(dir.join("stderr.log")).unwrap()))
+            .spawn()
+            .unwrap();
+        let d = Self { child, dir, socket, config };
+        let t0 = Instant::now();
+        while !d.socket.exists() {
+            assert!(t0.elapsed() < BOUND, "the daemon did not create its socket: {}", d.log());
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        d
+    }
+
+    pub fn log(&self) -> String {
+        std::fs::read_to_string(self.dir.join("stderr.log")).unwrap_or_default()
+    }
+
+    /// Runs the CLI with `args` (and `--socket`); returns (exit code, stdout, stderr).
+    pub fn cli(&self, args: &[&str]) -> (i32, String, String) {
+        cli(&self.socket, args)
+    }
+
+    /// One request on a fresh connection.
+    pub fn request(&self, line: &str) -> serde_json::Value {
+        let mut c = Conn::open(&self.socket);
+        c.send(line)
+    }
+
+    /// Waits until the status satisfies `f`.
+    pub fn wait_status(&self, what: &str, f: impl Fn(&serde_json::Value) -> bool) -> serde_json::Value {
+        let t0 = Instant::now();
+        loop {
+            let r = self.request(r#"{"cmd":"status"}"#);
+            if f(&r["status"]) {
+                return r["status"].clone();
+            }
+            assert!(t0.elapsed() < BOUND, "status: timed out waiting for {what}: {r}\n{}", self.log());
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// Sends SIGTERM and waits for the exit status.
+    pub fn terminate(&mut self) -> std::process::ExitStatus {
+        let ok = Command::new("kill").args(["-TERM", &self.child.id().to_string()]).status().unwrap();
+        assert!(ok.success());
+        let t0 = Instant::now();
+        loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                return s;
+            }
+            assert!(t0.elapsed() < BOUND, "the daemon did not exit after SIGTERM: {}", self.log());
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+/// Runs the CLI against `socket`.
+pub fn cli(socket: &Path, args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(bin()).args(args).arg("--socket").arg(socket).arg("--timeout").arg("15").output().unwrap();
+    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+/// A raw connection to the control socket.
+pub struct Conn {
+    r: BufReader<UnixStream>,
+    w: UnixStream,
+}
+
+impl Conn {
+    pub fn open(path: &Path) -> Self {
+        let s = UnixStream::connect(path).unwrap();
+        s.set_read_timeout(Some(BOUND)).unwrap();
+        Self { w: s.try_clone().unwrap(), r: BufReader::new(s) }
+    }
+
+    /// Sends one line (a newline is added) and reads one reply line.
+    pub fn send(&mut self, line: &str) -> serde_json::Value {
+        self.w.write_all(line.as_bytes()).unwrap();
+        self.w.write_all(b"\n").unwrap();
+        let mut reply = String::new();
+        self.r.read_line(&mut reply).expect("a reply line in time");
+        serde_json::from_str(&reply).unwrap_or_else(|e| panic!("reply is not JSON ({e}): {reply:?}"))
+    }
+}

@@ -1,0 +1,176 @@
+//! The daemon as a real process commanding a fake PX4 autopilot (tests/common): arm, take-off,
+//! land (OFFBOARD entry after the stream), abort (Hold), refusals with the autopilot's reason,
+//! the ground station's MAV_CMD_BOATLAND_LANDING, link loss and recovery, SIGTERM in OFFBOARD.
+//! Every wait is bounded.
+
+mod common;
+
+use std::time::Duration;
+
+use boatland::link::dialect::*;
+use boatland::link::{MavMessage, Px4Mode};
+use common::{Daemon, FakeAutopilot};
+
+const TAKEOFF: u32 = 22;
+const SET_MODE: u32 = 176;
+const LANDING: u32 = 42100;
+
+fn modes(fake: &FakeAutopilot) -> Vec<Px4Mode> {
+    fake.with(|s| s.commands.iter().filter(|c| c.0 == SET_MODE).map(|c| Px4Mode { main: c.1[1] as u8, sub: c.1[2] as u8 }).collect())
+}
+
+async fn blocking<R: Send + 'static>(f: impl FnOnce() -> R + Send + 'static) -> R {
+    tokio::task::spawn_blocking(f).await.unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn arm_takeoff_land_abort() {
+    let fake = FakeAutopilot::start().await;
+    let d = std::sync::Arc::new(Daemon::start("fly", &format!("udpout:{}", fake.addr), ""));
+    d.wait_status("link up", |s| s["link"]["status"] == "up");
+
+    // Before arming: take-off and land are refused, with the reason.
+    let (code, _, err) = d.cli(&["takeoff", "--alt", "3"]);
+    assert_eq!(code, 1);
+    assert_eq!(err.trim(), "boatland: takeoff to 3 m refused by the autopilot: refused (TEMPORARILY_REJECTED)");
+    let (code, _, err) = d.cli(&["land"]);
+    assert_eq!((code, err.trim()), (1, "boatland: land: the vehicle is not armed (arm and take off first)"));
+    fake.with(|s| s.refuse_arm = true);
+    let (code, _, err) = d.cli(&["arm"]);
+    assert_eq!((code, err.trim()), (1, "boatland: arm refused by the autopilot: refused (TEMPORARILY_REJECTED)"));
+    fake.with(|s| s.refuse_arm = false);
+
+    let (code, out, err) = d.cli(&["arm"]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(out.trim(), "arm: accepted");
+    let (code, out, err) = d.cli(&["takeoff", "--alt", "3.5"]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(out.trim(), "takeoff to 3.5 m: accepted");
+    let p7 = fake.with(|s| s.commands.iter().rev().find(|c| c.0 == TAKEOFF).unwrap().1[6]);
+    assert_eq!(p7, 3.5, "relative take-off altitude in param7");
+    d.wait_status("in air", |s| s["landed_state"] == "in_air" && s["armed"] == true);
+
+    // land: the stream runs > 1 s before DO_SET_MODE OFFBOARD, then the mission starts.
+    let d2 = d.clone();
+    let t0 = std::time::Instant::now();
+    let (code, out, err) = blocking(move || d2.cli(&["land"])).await;
+    assert_eq!(code, 0, "{err}\n{}", d.log());
+    assert_eq!(out.trim(), "landing mission started (OFFBOARD engaged)");
+    assert!(t0.elapsed() >= Duration::from_millis(1200), "{:?}", t0.elapsed());
+    let (sent, start) = fake.with(|s| (s.setpoints, s.stream_start.unwrap()));
+    assert!(sent >= 20, "{sent} setpoints before OFFBOARD");
+    assert!(start.elapsed() >= Duration::from_millis(1200));
+    assert_eq!(modes(&fake), vec![Px4Mode::OFFBOARD]);
+    let s = d.wait_status("mission running", |s| s["offboard"] == "engaged" && s["phase"] == "explore");
+    assert_eq!(s["mode"], "OFFBOARD");
+    // Explore climbs (no target): the stream carries the core's setpoint (up = negative z).
+    fake.wait_for("a climb setpoint", |s| s.last_setpoint_v[2] < -0.1).await;
+    // land again while running: accepted, nothing changes.
+    let (code, out, _) = d.cli(&["land"]);
+    assert_eq!((code, out.trim()), (0, "the landing mission is already running"));
+
+    // abort: Hold, then the stream stops.
+    let (code, out, err) = d.cli(&["abort"]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(out.trim(), "landing mission stopped; the vehicle is in Hold (AUTO.LOITER)");
+    assert_eq!(modes(&fake), vec![Px4Mode::OFFBOARD, Px4Mode::HOLD]);
+    let s = d.wait_status("aborted", |s| s["phase"] == "abort" && s["offboard"] == "off");
+    assert_eq!(s["mode"], "AUTO.LOITER");
+    let n = fake.with(|s| s.setpoints);
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert!(fake.with(|s| s.setpoints) <= n + 1, "the stream stopped after Hold");
+    let (code, out, _) = d.cli(&["abort"]);
+    assert_eq!((code, out.trim()), (0, "landing mission stopped"));
+
+    let (code, out, err) = d.cli(&["disarm"]);
+    assert_eq!((code, out.trim()), (0, "disarm: accepted"), "{err}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn ground_station_starts_and_aborts_the_landing() {
+    let fake = FakeAutopilot::start().await;
+    let d = Daemon::start("gcs", &format!("udpout:{}", fake.addr), "");
+    d.wait_status("link up", |s| s["link"]["status"] == "up");
+    let landing = |action: f32, target_component: u8| {
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_BOATLAND_LANDING,
+            param1: action,
+            target_system: 1,
+            target_component,
+            ..Default::default()
+        })
+    };
+    // Not armed: IN_PROGRESS, then TEMPORARILY_REJECTED.
+    fake.send_as_gcs(landing(1.0, 191));
+    fake.wait_for("a final ack", |s| s.acks.iter().any(|a| a.0 == LANDING && a.1 == MavResult::MAV_RESULT_TEMPORARILY_REJECTED)).await;
+    assert_eq!(fake.with(|s| s.acks[0]), (LANDING, MavResult::MAV_RESULT_IN_PROGRESS));
+    // A bad action is denied; another command to us is unsupported.
+    fake.send_as_gcs(landing(7.0, 191));
+    fake.wait_for("DENIED", |s| s.acks.iter().any(|a| a.1 == MavResult::MAV_RESULT_DENIED)).await;
+    fake.send_as_gcs(MavMessage::COMMAND_LONG(COMMAND_LONG_DATA { command: MavCmd::MAV_CMD_DO_SET_MODE, target_system: 1, target_component: 191, ..Default::default() }));
+    fake.wait_for("UNSUPPORTED", |s| s.acks.iter().any(|a| a.1 == MavResult::MAV_RESULT_UNSUPPORTED)).await;
+
+    assert_eq!(d.cli(&["arm"]).0, 0);
+    assert_eq!(d.cli(&["takeoff"]).0, 0);
+    d.wait_status("in air", |s| s["landed_state"] == "in_air");
+    fake.with(|s| s.acks.clear());
+    fake.send_as_gcs(landing(1.0, 191));
+    fake.wait_for("ACCEPTED", |s| s.acks.iter().any(|a| a.0 == LANDING && a.1 == MavResult::MAV_RESULT_ACCEPTED)).await;
+    d.wait_status("engaged", |s| s["offboard"] == "engaged" && s["phase"] == "explore");
+    fake.with(|s| s.acks.clear());
+    fake.send_as_gcs(landing(0.0, 0)); // broadcast to component 0 is ours for this command
+    fake.wait_for("ACCEPTED", |s| s.acks.iter().any(|a| a.0 == LANDING && a.1 == MavResult::MAV_RESULT_ACCEPTED)).await;
+    d.wait_status("aborted", |s| s["phase"] == "abort" && s["offboard"] == "off" && s["mode"] == "AUTO.LOITER");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn link_loss_stops_the_mission_and_the_daemon_recovers() {
+    let fake = FakeAutopilot::start().await;
+    let d = std::sync::Arc::new(Daemon::start("loss", &format!("udpout:{}", fake.addr), ""));
+    d.wait_status("link up", |s| s["link"]["status"] == "up");
+    assert_eq!(d.cli(&["arm"]).0, 0);
+    assert_eq!(d.cli(&["takeoff"]).0, 0);
+    d.wait_status("in air", |s| s["landed_state"] == "in_air");
+    let d2 = d.clone();
+    assert_eq!(blocking(move || d2.cli(&["land"])).await.0, 0);
+    d.wait_status("engaged", |s| s["offboard"] == "engaged");
+
+    // The autopilot goes silent: after link_loss_timeout_s (1 s) the mission stops, the stream too.
+    fake.with(|s| s.silent = true);
+    let s = d.wait_status("link lost", |s| s["link"]["status"] == "lost" && s["phase"] == "abort" && s["offboard"] == "off");
+    assert!(s["last_error"].as_str().unwrap().contains("link to the autopilot lost"), "{s}");
+    let (code, _, err) = d.cli(&["arm"]);
+    assert_eq!(code, 1);
+    assert!(err.contains("the link to the autopilot is lost"), "{err}");
+
+    // It comes back: the daemon is still there and commands work again.
+    fake.with(|s| s.silent = false);
+    d.wait_status("link up again", |s| s["link"]["status"] == "up");
+    let (code, out, err) = d.cli(&["disarm"]);
+    assert_eq!((code, out.trim()), (0, "disarm: accepted"), "{err}");
+    assert!(d.log().contains("autopilot heard again"), "{}", d.log());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn sigterm_in_offboard_hands_the_vehicle_to_hold() {
+    let fake = FakeAutopilot::start().await;
+    let d = std::sync::Arc::new(Daemon::start("termfly", &format!("udpout:{}", fake.addr), ""));
+    d.wait_status("link up", |s| s["link"]["status"] == "up");
+    assert_eq!(d.cli(&["arm"]).0, 0);
+    assert_eq!(d.cli(&["takeoff"]).0, 0);
+    d.wait_status("in air", |s| s["landed_state"] == "in_air");
+    let d2 = d.clone();
+    assert_eq!(blocking(move || d2.cli(&["land"])).await.0, 0);
+    d.wait_status("engaged", |s| s["offboard"] == "engaged");
+    let mut d = std::sync::Arc::into_inner(d).expect("the only handle");
+    let status = blocking(move || {
+        let s = d.terminate();
+        (s, d)
+    })
+    .await;
+    assert!(status.0.success(), "{}", status.1.log());
+    assert_eq!(modes(&fake), vec![Px4Mode::OFFBOARD, Px4Mode::HOLD]);
+    assert!(!status.1.socket.exists());
+    let log = status.1.log();
+    assert!(log.contains("shutdown: the vehicle is in Hold (AUTO.LOITER)"), "{log}");
+}
