@@ -450,19 +450,19 @@ pub enum ConfigError {
     },
 }
 
-/// A range violation before it is attached to a file name.
-struct Bad {
-    key: String,
-    value: String,
-    problem: String,
+/// A range violation before it is attached to a file name (shared with the daemon's config).
+pub(crate) struct Bad {
+    pub(crate) key: String,
+    pub(crate) value: String,
+    pub(crate) problem: String,
 }
 
-fn bad(key: &str, value: impl std::fmt::Display, problem: impl Into<String>) -> Bad {
+pub(crate) fn bad(key: &str, value: impl std::fmt::Display, problem: impl Into<String>) -> Bad {
     Bad { key: key.to_string(), value: value.to_string(), problem: problem.into() }
 }
 
 /// `lo <= v <= hi` and finite.
-fn range(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), Bad> {
+pub(crate) fn range(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), Bad> {
     if v.is_finite() && v >= lo && v <= hi {
         Ok(())
     } else {
@@ -470,8 +470,9 @@ fn range(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), Bad> {
     }
 }
 
-fn range_usize(key: &str, v: usize, lo: usize, hi: usize) -> Result<(), Bad> {
-    if (lo..=hi).contains(&v) {
+/// `lo <= v <= hi` for an integer.
+pub(crate) fn range_int<T: PartialOrd + std::fmt::Display + Copy>(key: &str, v: T, lo: T, hi: T) -> Result<(), Bad> {
+    if v >= lo && v <= hi {
         Ok(())
     } else {
         Err(bad(key, v, format!("must be within {lo}..={hi}")))
@@ -553,8 +554,8 @@ impl ControllerConfig {
         range("gains.beta_s", g.beta_s, 0.0, 60.0)?;
 
         let e = &self.estimate;
-        range_usize("estimate.velocity_window_n", e.velocity_window_n, 1, 200)?;
-        range_usize("estimate.min_velocity_samples", e.min_velocity_samples, 1, e.velocity_window_n)?;
+        range_int("estimate.velocity_window_n", e.velocity_window_n, 1, 200)?;
+        range_int("estimate.min_velocity_samples", e.min_velocity_samples, 1, e.velocity_window_n)?;
         range("estimate.max_sample_dt_s", e.max_sample_dt_s, 0.002, 5.0)?;
         range("estimate.min_sample_dt_s", e.min_sample_dt_s, 0.001, e.max_sample_dt_s)?;
         if e.min_sample_dt_s >= e.max_sample_dt_s {
@@ -565,7 +566,7 @@ impl ControllerConfig {
             return Err(bad("estimate.max_consecutive_rejections", e.max_consecutive_rejections, "must be within 1..=100"));
         }
         range("estimate.reset_timeout_s", e.reset_timeout_s, 0.1, 60.0)?;
-        range_usize("estimate.telemetry_history_len", e.telemetry_history_len, 10, 10_000)?;
+        range_int("estimate.telemetry_history_len", e.telemetry_history_len, 10, 10_000)?;
         range("estimate.max_telemetry_gap_s", e.max_telemetry_gap_s, 0.0, 1.0)?;
         range("estimate.telemetry_timeout_s", e.telemetry_timeout_s, 0.01, 5.0)?;
         range("estimate.range_depth_min_m", e.range_depth_min_m, 0.0, 100.0)?;

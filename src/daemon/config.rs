@@ -15,7 +15,7 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ConfigError, ControllerConfig};
+use crate::config::{bad, range, range_int, Bad, ConfigError, ControllerConfig};
 use crate::link::command::CommandConfig;
 use crate::link::{Address, LinkConfig, SetpointFrame, SigningKey};
 
@@ -221,33 +221,6 @@ pub struct Resolved {
     pub source_name: String,
 }
 
-/// A range violation before it is attached to a file name.
-struct Bad {
-    key: String,
-    value: String,
-    problem: String,
-}
-
-fn bad(key: &str, value: impl std::fmt::Display, problem: impl Into<String>) -> Bad {
-    Bad { key: key.to_string(), value: value.to_string(), problem: problem.into() }
-}
-
-fn range(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), Bad> {
-    if v.is_finite() && v >= lo && v <= hi {
-        Ok(())
-    } else {
-        Err(bad(key, v, format!("must be within {lo}..={hi}")))
-    }
-}
-
-fn range_u64(key: &str, v: u64, lo: u64, hi: u64) -> Result<(), Bad> {
-    if (lo..=hi).contains(&v) {
-        Ok(())
-    } else {
-        Err(bad(key, v, format!("must be within {lo}..={hi}")))
-    }
-}
-
 impl DaemonConfig {
     /// The embedded bench config (`config/sitl.toml`).
     ///
@@ -329,17 +302,17 @@ impl DaemonConfig {
         if (l.system_id, l.component_id) == (l.autopilot_system_id, l.autopilot_component_id) {
             return Err(bad("link.component_id", l.component_id, "must differ from the autopilot's (system, component)"));
         }
-        range_u64("link.tlog_max_files", l.tlog_max_files as u64, 1, 10_000)?;
+        range_int("link.tlog_max_files", l.tlog_max_files as u64, 1, 10_000)?;
         range("link.heartbeat_period_s", l.heartbeat_period_s, 0.1, 5.0)?;
         range("link.link_loss_timeout_s", l.link_loss_timeout_s, 0.5, 60.0)?;
         range("link.command_ack_timeout_s", l.command_ack_timeout_s, 0.05, 10.0)?;
-        range_u64("link.command_retries", l.command_retries as u64, 0, 10)?;
+        range_int("link.command_retries", l.command_retries as u64, 0, 10)?;
         range("link.setpoint_rate_hz", l.setpoint_rate_hz, 10.0, 50.0)?;
 
         if self.socket.path.as_os_str().is_empty() {
             return Err(bad("socket.path", "\"\"", "must not be empty"));
         }
-        range_u64("socket.max_clients", self.socket.max_clients as u64, 1, 1024)?;
+        range_int("socket.max_clients", self.socket.max_clients as u64, 1, 1024)?;
 
         let g = &self.logs;
         if !["error", "warn", "info", "debug", "trace"].contains(&g.level.as_str()) {
@@ -348,8 +321,8 @@ impl DaemonConfig {
         if g.csv && g.dir.as_os_str().is_empty() {
             return Err(bad("logs.dir", "\"\"", "must not be empty while logs.csv is true"));
         }
-        range_u64("logs.csv_max_file_bytes", g.csv_max_file_bytes, 10_000, 10_000_000_000)?;
-        range_u64("logs.csv_max_files", g.csv_max_files as u64, 1, 1000)?;
+        range_int("logs.csv_max_file_bytes", g.csv_max_file_bytes, 10_000, 10_000_000_000)?;
+        range_int("logs.csv_max_files", g.csv_max_files as u64, 1, 1000)?;
 
         let m = &self.mission;
         range("mission.takeoff_alt_m", m.takeoff_alt_m, 0.5, 100.0)?;
