@@ -27,7 +27,7 @@ eval: build
 	$(CARGO) run --release -p boatland-hil --bin boatland-sim -- eval --suite paper-table
 
 bench: setup
-	$(CARGO) bench -p boatland-hil --bench sim
+	$(CARGO) bench -p boatland-hil --bench sim --bench link
 
 clean:
 	$(CARGO) clean
