@@ -32,9 +32,9 @@ bench: setup
 clean:
 	$(CARGO) clean
 
-# The main job. Until the MAVLink mock autopilot and the daemon land (issues 3 and 4), the demo
-# flies one landing in-process: the controller core against the simulated world, a boat at
-# 0.2 m/s, the paper's dual marker, and prints the touchdown report as JSON.
+# The main job: the mock PX4 autopilot and the daemon as real processes on loopback UDP; arms,
+# takes off from the deck of a boat going 1 m/s, triggers the landing through the control socket
+# and prints the touchdown report (`--json` for one JSON line; `--scenario` picks another).
 .PHONY: demo
 demo: build
-	$(CARGO) run --release -q -p boatland-hil --bin boatland-sim -- episode --suite paper-table --scenario linear-0.2/dual
+	$(CARGO) run --release -q -p boatland-hil --bin boatland-sim -- demo

@@ -9,10 +9,14 @@
 //! - [`train`]: PSO over episodes and the neural-network gain schedule.
 //! - [`autopilot`]: the mock PX4 autopilot: the world in real time behind MAVLink (the only
 //!   module of this crate that does network I/O).
+//! - [`demo`]: `boatland-sim demo`: the mock autopilot and the daemon `boatland` as child
+//!   processes with UDP between them, one landing driven over the daemon's control socket (its
+//!   only I/O: processes, pipes, a Unix socket, a temporary directory).
 //!
 //! This crate depends on `boatland`, never the reverse.
 
 pub mod autopilot;
+pub mod demo;
 pub mod episode;
 pub mod eval;
 pub mod scenario;

@@ -1,7 +1,8 @@
 //! `boatland-sim`: the simulator's command line. Subcommands: `eval` (run a scenario suite in
 //! simulated time and report the paper's figures), `episode` (fly one episode and trace it),
 //! `suites` (list the built-in suites and their scenarios), `autopilot` (the mock PX4 autopilot:
-//! the world in real time behind MAVLink).
+//! the world in real time behind MAVLink), `demo` (the mock and the daemon as real processes:
+//! one landing on the moving boat, through the daemon's control socket).
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -82,6 +83,29 @@ enum Command {
     /// Prints `listening ADDRESS` once the endpoint is open, then (with --stats-every) one JSON
     /// summary line per period, and a last one at exit (SIGINT, SIGTERM or --duration).
     Autopilot(AutopilotArgs),
+    /// The whole system: the mock autopilot and the daemon as real processes on loopback UDP;
+    /// arms, takes off from the moving deck, triggers the landing over the control socket and
+    /// prints the touchdown report.
+    Demo {
+        /// Print the report as one JSON object on the last line.
+        #[arg(long)]
+        json: bool,
+        /// A built-in suite to take the scenario from (default: the mock's built-in scenario).
+        #[arg(long, requires = "scenario")]
+        suite: Option<String>,
+        /// The scenario (default `deck-linear-1.0`: on the deck of a boat going north at 1 m/s).
+        #[arg(long)]
+        scenario: Option<String>,
+        /// Seed of the mock's world.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Give up after this many seconds.
+        #[arg(long, default_value_t = 120.0)]
+        timeout: f64,
+        /// The daemon binary (default: `boatland` next to this executable).
+        #[arg(long)]
+        boatland: Option<PathBuf>,
+    },
 }
 
 #[derive(Args)]
@@ -257,6 +281,27 @@ fn main() -> anyhow::Result<()> {
             println!("{}", serde_json::to_string_pretty(&result)?);
         }
         Command::Autopilot(a) => autopilot(a)?,
+        Command::Demo { json, suite, scenario, seed, timeout, boatland } => {
+            if !(timeout.is_finite() && timeout > 0.0 && timeout <= 3600.0) {
+                bail!("--timeout {timeout}: seconds within (0, 3600]");
+            }
+            let opts = boatland_hil::demo::DemoOptions {
+                suite,
+                scenario,
+                seed,
+                timeout: std::time::Duration::from_secs_f64(timeout),
+                boatland,
+                ..Default::default()
+            };
+            let report = boatland_hil::demo::run(&opts)?;
+            print!("{}", report.text());
+            if json {
+                println!("{}", serde_json::to_string(&report)?);
+            }
+            if !report.success {
+                std::process::exit(1);
+            }
+        }
         Command::Suites => {
             for (name, _) in BUILTIN_SUITES {
                 let s = Suite::builtin(name)?;

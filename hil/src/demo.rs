@@ -1,0 +1,551 @@
+//! `boatland-sim demo`: the whole system, as on the bench, in one command.
+//!
+//! It starts two real processes with real UDP between them: the mock PX4 autopilot (this same
+//! binary, `autopilot --listen udpin:127.0.0.1:0`; its `listening ADDR` line gives the port the
+//! kernel picked) and the daemon (`boatland run`, found next to this binary in the same target
+//! directory, with a temporary config: `config/sitl.toml` with the link pointed at the mock's
+//! port and the socket, tlogs and logs in a temporary directory). Then, over the daemon's control
+//! socket (line-delimited JSON), it arms, takes off to 4 m from the deck of the moving boat and
+//! starts the landing mission, polling `status` all along for the phases. The result is the
+//! mock's own measurement: its summary line (`--stats-every`) carries the world's `touchdown`
+//! and the `touchdown_success` of its BOATLAND_TOUCHDOWN message.
+//!
+//! # When `land` is sent, and why
+//! `land` is sent at the first status poll (every 100 ms) after the take-off command where the
+//! autopilot reports `landed_state` `takeoff` or `in_air`, the height is at least
+//! [`LAND_MIN_HEIGHT_M`] and the daemon's `target_valid` is true (the camera sees the board), or
+//! [`LAND_AT_LATEST_S`] after the take-off command, whichever comes first. On the default
+//! scenario that is about 2.2 s after the take-off command, at about 0.6 m, while climbing.
+//! Why so early: in PX4's take-off the drone climbs straight up while the boat at 1 m/s drives
+//! on under it; measured, the board stays valid in the daemon's status only from ~1.6 s to
+//! ~2.7 s after the take-off command (1.4 m up, 1.5 m of horizontal error); after a full
+//! take-off to 4 m the boat is several metres ahead, the board is out of view and Explore has no
+//! search pattern (it only climbs or chases a predicted target), so the mission depends on
+//! luck to find the deck again. Sent while the board is in view, the mission (OFFBOARD after
+//! its 1.2 s of setpoints) goes Explore → Align → Land without losing it. The take-off's 4 m
+//! target is what the vehicle is climbing to when the mission takes over. The fallback at
+//! [`LAND_AT_LATEST_S`] is for scenarios where the board is never seen in the climb (it landed
+//! too in trials, after an Explore → Align → Explore detour).
+//!
+//! Every wait is bounded ([`DemoOptions::timeout`] for the whole flight) and both children are
+//! killed on every exit path (a guard's `Drop`), the temporary directory removed.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::os::unix::net::UnixStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{mpsc, Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, bail, Context};
+use serde::Serialize;
+
+use crate::autopilot::{default_scenario, DEFAULT_SCENARIO};
+use crate::scenario::{Scenario, Suite};
+
+/// `land` is not sent below this height above the deck, m: the drone must be clear of it.
+pub const LAND_MIN_HEIGHT_M: f64 = 0.5;
+/// `land` is sent at the latest this long after the take-off command, s, target or not.
+pub const LAND_AT_LATEST_S: f64 = 4.0;
+
+/// The config the daemon's own bench config starts from.
+const SITL_TOML: &str = include_str!("../../config/sitl.toml");
+
+/// What to fly.
+#[derive(Debug, Clone)]
+pub struct DemoOptions {
+    /// A built-in suite to take the scenario from (`None`: the mock's built-in default).
+    pub suite: Option<String>,
+    /// The scenario's name (`None`: `deck-linear-1.0`).
+    pub scenario: Option<String>,
+    /// Seed of the mock's world.
+    pub seed: u64,
+    /// Take-off altitude, m.
+    pub takeoff_alt_m: f64,
+    /// Bound on the whole demo from the start of the processes.
+    pub timeout: Duration,
+    /// The `boatland` binary (`None`: next to this executable).
+    pub boatland: Option<PathBuf>,
+}
+
+impl Default for DemoOptions {
+    fn default() -> Self {
+        Self { suite: None, scenario: None, seed: 1, takeoff_alt_m: 4.0, timeout: Duration::from_secs(120), boatland: None }
+    }
+}
+
+/// The touchdown report.
+#[derive(Debug, Clone, Serialize)]
+pub struct DemoReport {
+    /// The mock's BOATLAND_TOUCHDOWN verdict (SPEC: on the deck, |vz| ≤ 1 m/s, tilt ≤ 25°, in time).
+    pub success: bool,
+    /// Horizontal distance from the board's origin at touchdown, m.
+    pub landing_error_m: f64,
+    /// Vertical speed relative to the deck at touchdown, m/s, positive down.
+    pub touchdown_vz_mps: f64,
+    /// The scenario's nominal boat speed, m/s.
+    pub boat_speed_mps: f64,
+    /// From the take-off command (or, for a scenario that starts in the air, from the start of
+    /// the mission) to the touchdown, s (the mock's clock).
+    pub flight_time_s: f64,
+    /// Mission phases the daemon's status went through, in order.
+    pub phases: Vec<String>,
+    /// From the `land` command to the touchdown, s.
+    pub land_to_touchdown_s: f64,
+    /// From the take-off command to the `land` command, s.
+    pub land_sent_after_takeoff_s: f64,
+    /// Height above the deck when `land` was sent, m.
+    pub land_sent_at_height_m: Option<f64>,
+    /// The daemon's last boat-speed estimate before the touchdown, m/s.
+    pub boat_speed_estimate_mps: Option<f64>,
+    pub touchdown_tilt_deg: f64,
+    pub on_deck: bool,
+    /// The scenario starts in the air: no arm nor take-off, `land` at once.
+    pub started_in_air: bool,
+    pub scenario: String,
+    pub seed: u64,
+}
+
+impl DemoReport {
+    /// A few human lines.
+    pub fn text(&self) -> String {
+        format!(
+            "scenario {} (seed {}), boat at {:.2} m/s\n\
+             phases: {}\n\
+             {} at {} above the deck\n\
+             touchdown: {} — error {:.4} m, vz {:.2} m/s, tilt {:.1}°, {}\n\
+             flight {:.2} s, land → touchdown {:.2} s, boat speed estimate {}\n",
+            self.scenario,
+            self.seed,
+            self.boat_speed_mps,
+            self.phases.join(" → "),
+            if self.started_in_air { "started in the air: land sent at once".to_string() } else { format!("land sent {:.2} s after the take-off command", self.land_sent_after_takeoff_s) },
+            self.land_sent_at_height_m.map_or("?".into(), |h| format!("{h:.2} m")),
+            if self.success { "SUCCESS" } else { "FAILED" },
+            self.landing_error_m,
+            self.touchdown_vz_mps,
+            self.touchdown_tilt_deg,
+            if self.on_deck { "on the deck" } else { "not on the deck" },
+            self.flight_time_s,
+            self.land_to_touchdown_s,
+            self.boat_speed_estimate_mps.map_or("-".into(), |v| format!("{v:.2} m/s")),
+        )
+    }
+}
+
+/// The scenario the mock flies for `suite`/`name` (the built-in default when both are `None`).
+///
+/// # Errors
+/// An unknown suite or scenario.
+pub fn scenario_for(suite: Option<&str>, suite_file: Option<&Path>, name: Option<&str>) -> anyhow::Result<Scenario> {
+    let name = name.unwrap_or(DEFAULT_SCENARIO);
+    let suite = match (suite, suite_file) {
+        (_, Some(f)) => Suite::load(f)?,
+        (Some(n), None) => Suite::builtin(n)?,
+        (None, None) if name == DEFAULT_SCENARIO => return Ok(default_scenario()),
+        (None, None) => bail!("--scenario {name} needs --suite NAME (see `boatland-sim suites`)"),
+    };
+    let Some(s) = suite.scenarios.iter().find(|s| s.name == name) else {
+        let names: Vec<_> = suite.scenarios.iter().map(|s| s.name.as_str()).collect();
+        bail!("suite {} has no scenario '{name}' (it has: {})", suite.name, names.join(", "));
+    };
+    Ok(s.clone())
+}
+
+/// The `boatland` binary next to the current executable.
+///
+/// # Errors
+/// When it is not there (build it: `cargo build --release --workspace`).
+pub fn find_boatland() -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating the current executable")?;
+    let dir = exe.parent().ok_or_else(|| anyhow!("{} has no parent directory", exe.display()))?;
+    // Integration tests run from target/<profile>/deps; the binaries are one level up.
+    for d in [dir, dir.parent().unwrap_or(dir)] {
+        let p = d.join("boatland");
+        if p.is_file() {
+            return Ok(p);
+        }
+    }
+    bail!("the daemon binary `boatland` is not next to {} (build it: cargo build --release --workspace)", exe.display())
+}
+
+/// Kills the children and removes the temporary directory on every exit path: `Drop` for
+/// returns, errors and panics; a signal thread for SIGINT and SIGTERM sent to the demo.
+struct Guard {
+    children: Vec<(&'static str, Child)>,
+    dir: PathBuf,
+    /// Live children's pids, for the signal thread; locked while a child is being reaped so that
+    /// the thread never signals a reaped (reusable) pid.
+    pids: Arc<Mutex<Vec<u32>>>,
+}
+
+impl Drop for Guard {
+    fn drop(&mut self) {
+        let mut pids = self.pids.lock().unwrap_or_else(|e| e.into_inner());
+        for (_, c) in &mut self.children {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        pids.clear();
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+impl Guard {
+    fn new(dir: PathBuf) -> Self {
+        let pids: Arc<Mutex<Vec<u32>>> = Arc::new(Mutex::new(Vec::new()));
+        let (p, d) = (Arc::clone(&pids), dir.clone());
+        std::thread::spawn(move || {
+            let Ok(rt) = tokio::runtime::Builder::new_current_thread().enable_all().build() else { return };
+            rt.block_on(async {
+                let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {}
+                    _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending::<()>().await } } => {}
+                }
+            });
+            let pids = p.lock().unwrap_or_else(|e| e.into_inner());
+            for pid in pids.iter() {
+                let _ = Command::new("kill").args(["-KILL", &pid.to_string()]).stderr(Stdio::null()).status();
+            }
+            let _ = std::fs::remove_dir_all(&d);
+            eprintln!("boatland-sim demo: interrupted; the mock autopilot and the daemon are stopped");
+            std::process::exit(130);
+        });
+        Self { children: Vec::new(), dir, pids }
+    }
+
+    fn add(&mut self, name: &'static str, child: Child) {
+        self.pids.lock().unwrap_or_else(|e| e.into_inner()).push(child.id());
+        self.children.push((name, child));
+    }
+
+    /// SIGTERM, then SIGKILL after `bound`.
+    fn terminate(&mut self, which: &str, bound: Duration) {
+        let Some((_, c)) = self.children.iter_mut().find(|(n, _)| *n == which) else { return };
+        let mut pids = self.pids.lock().unwrap_or_else(|e| e.into_inner());
+        let _ = Command::new("kill").args(["-TERM", &c.id().to_string()]).stderr(Stdio::null()).status();
+        let t0 = Instant::now();
+        while t0.elapsed() < bound && !matches!(c.try_wait(), Ok(Some(_))) {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = c.kill();
+        let _ = c.wait();
+        let id = c.id();
+        pids.retain(|p| *p != id);
+    }
+
+    fn daemon_log_tail(&self) -> String {
+        let text = std::fs::read_to_string(self.dir.join("daemon.log")).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().collect();
+        lines[lines.len().saturating_sub(15)..].join("\n")
+    }
+}
+
+/// One connection to the daemon's control socket.
+struct Conn {
+    r: BufReader<UnixStream>,
+    w: UnixStream,
+}
+
+impl Conn {
+    fn open(path: &Path, timeout: Duration) -> anyhow::Result<Self> {
+        let s = UnixStream::connect(path).with_context(|| format!("connecting to {}", path.display()))?;
+        s.set_read_timeout(Some(timeout))?;
+        s.set_write_timeout(Some(timeout))?;
+        Ok(Self { w: s.try_clone()?, r: BufReader::new(s) })
+    }
+
+    fn request(&mut self, line: &str) -> anyhow::Result<serde_json::Value> {
+        self.w.write_all(line.as_bytes())?;
+        self.w.write_all(b"\n")?;
+        let mut reply = String::new();
+        self.r.read_line(&mut reply).with_context(|| format!("no reply to {line}"))?;
+        serde_json::from_str(&reply).with_context(|| format!("reply to {line} is not JSON: {reply:?}"))
+    }
+
+    /// A request that must succeed.
+    fn command(&mut self, line: &str) -> anyhow::Result<()> {
+        let r = self.request(line)?;
+        if r["ok"] != true {
+            bail!("{line} refused: {}", r["error"].as_str().unwrap_or(&r.to_string()));
+        }
+        Ok(())
+    }
+}
+
+fn wait_line(rx: &mpsc::Receiver<String>, deadline: Instant, what: &str, f: impl Fn(&str) -> bool) -> anyhow::Result<String> {
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match rx.recv_timeout(left) {
+            Ok(l) if f(&l) => return Ok(l),
+            Ok(_) => {}
+            Err(mpsc::RecvTimeoutError::Timeout) => bail!("timed out waiting for {what}"),
+            Err(mpsc::RecvTimeoutError::Disconnected) => bail!("the mock autopilot exited before {what}"),
+        }
+    }
+}
+
+/// The daemon's config: `config/sitl.toml` pointed at `port`, with its files under `dir`.
+fn daemon_config(port: u16, dir: &Path) -> anyhow::Result<String> {
+    let mut v: toml::Table = SITL_TOML.parse().context("parsing the embedded config/sitl.toml")?;
+    fn section<'a>(v: &'a mut toml::Table, name: &str) -> anyhow::Result<&'a mut toml::Table> {
+        v.entry(name).or_insert_with(|| toml::Value::Table(Default::default())).as_table_mut().ok_or_else(|| anyhow!("[{name}] is not a table"))
+    }
+    let d = |p: &str| toml::Value::String(dir.join(p).display().to_string());
+    let link = section(&mut v, "link")?;
+    link.insert("address".into(), toml::Value::String(format!("udpout:127.0.0.1:{port}")));
+    link.insert("tlog_dir".into(), d("tlog"));
+    section(&mut v, "socket")?.insert("path".into(), d("boatland.sock"));
+    section(&mut v, "logs")?.insert("dir".into(), d("logs"));
+    Ok(toml::to_string(&v)?)
+}
+
+/// Flies the demo; see the module's documentation.
+///
+/// # Errors
+/// A process that cannot start, a command refused, no touchdown within the time bound.
+pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
+    let scenario = scenario_for(opts.suite.as_deref(), None, opts.scenario.as_deref())?;
+    let boatland = match &opts.boatland {
+        Some(p) => p.clone(),
+        None => find_boatland()?,
+    };
+    let t_start = Instant::now();
+    let deadline = t_start + opts.timeout;
+    let dir = std::env::temp_dir().join(format!("boatland-demo-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut guard = Guard::new(dir.clone());
+
+    // The mock autopilot.
+    let exe = std::env::current_exe().context("locating the current executable")?;
+    let mut cmd = Command::new(&exe);
+    cmd.args(["autopilot", "--listen", "udpin:127.0.0.1:0", "--stats-every", "0.2", "--seed", &opts.seed.to_string()]);
+    if let Some(s) = &opts.suite {
+        cmd.args(["--suite", s]);
+    }
+    if let Some(s) = &opts.scenario {
+        cmd.args(["--scenario", s]);
+    }
+    let mut mock = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::from(std::fs::File::create(dir.join("mock.log"))?))
+        .spawn()
+        .with_context(|| format!("starting the mock autopilot {}", exe.display()))?;
+    let stdout = mock.stdout.take().expect("piped");
+    guard.add("mock", mock);
+    let (tx, lines) = mpsc::channel::<String>();
+    std::thread::spawn(move || {
+        let mut r = BufReader::new(stdout);
+        let mut line = String::new();
+        while r.read_line(&mut line).is_ok_and(|n| n > 0) {
+            if tx.send(line.trim_end().to_string()).is_err() {
+                // The demo is done: keep draining so the mock never blocks on a full pipe.
+                let _ = std::io::copy(&mut r.by_ref(), &mut std::io::sink());
+                return;
+            }
+            line.clear();
+        }
+    });
+    let listening = wait_line(&lines, t_start + Duration::from_secs(10), "the mock's `listening` line", |l| l.starts_with("listening "))?;
+    let mock_boot = Instant::now();
+    let addr: std::net::SocketAddr = listening["listening ".len()..]
+        .trim()
+        .parse()
+        .with_context(|| format!("the mock's address in {listening:?}"))?;
+
+    // The daemon.
+    let config = dir.join("boatland.toml");
+    std::fs::write(&config, daemon_config(addr.port(), &dir)?)?;
+    let socket = dir.join("boatland.sock");
+    let daemon = Command::new(&boatland)
+        .args(["run", "--config"])
+        .arg(&config)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::from(std::fs::File::create(dir.join("daemon.log"))?))
+        .spawn()
+        .with_context(|| format!("starting the daemon {}", boatland.display()))?;
+    guard.add("daemon", daemon);
+    let fail = |guard: &Guard, e: anyhow::Error| -> anyhow::Error { e.context(format!("daemon log (last lines):\n{}", guard.daemon_log_tail())) };
+
+    let flown = fly(opts, &socket, &lines, mock_boot, deadline, &mut guard);
+    let flown = match flown {
+        Ok(f) => f,
+        Err(e) => return Err(fail(&guard, e)),
+    };
+    guard.terminate("daemon", Duration::from_secs(5));
+    guard.terminate("mock", Duration::from_secs(5));
+    let td = flown.touchdown;
+    let num = |k: &str| td[k].as_f64().ok_or_else(|| anyhow!("touchdown.{k} missing in {td}"));
+    let t_td = num("time_s")?;
+    Ok(DemoReport {
+        success: flown.success,
+        landing_error_m: num("error_m")?,
+        touchdown_vz_mps: num("vz_rel_mps")?,
+        boat_speed_mps: scenario.world.boat.motion.nominal_speed_mps(),
+        flight_time_s: t_td - flown.takeoff_s,
+        phases: flown.phases,
+        land_to_touchdown_s: t_td - flown.land_s,
+        land_sent_after_takeoff_s: flown.land_s - flown.takeoff_s,
+        land_sent_at_height_m: flown.land_height_m,
+        boat_speed_estimate_mps: flown.boat_speed_estimate_mps,
+        touchdown_tilt_deg: num("tilt_deg")?,
+        on_deck: td["on_deck"].as_bool().unwrap_or(false),
+        started_in_air: flown.started_in_air,
+        scenario: scenario.name,
+        seed: opts.seed,
+    })
+}
+
+struct Flown {
+    touchdown: serde_json::Value,
+    success: bool,
+    phases: Vec<String>,
+    /// On the mock's clock (s since its `listening` line), as the touchdown's `time_s`.
+    takeoff_s: f64,
+    land_s: f64,
+    land_height_m: Option<f64>,
+    boat_speed_estimate_mps: Option<f64>,
+    started_in_air: bool,
+}
+
+fn fly(
+    opts: &DemoOptions,
+    socket: &Path,
+    lines: &mpsc::Receiver<String>,
+    mock_boot: Instant,
+    deadline: Instant,
+    guard: &mut Guard,
+) -> anyhow::Result<Flown> {
+    let step = Duration::from_millis(100);
+    let alive = |guard: &mut Guard| -> anyhow::Result<()> {
+        for (name, c) in &mut guard.children {
+            if let Ok(Some(s)) = c.try_wait() {
+                bail!("the {name} exited early ({s})");
+            }
+        }
+        Ok(())
+    };
+    while !socket.exists() {
+        alive(guard)?;
+        if Instant::now() > deadline.min(Instant::now() + Duration::from_secs(10)) {
+            bail!("the daemon did not create its socket {}", socket.display());
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut conn = Conn::open(socket, Duration::from_secs(15))?;
+    let status = |conn: &mut Conn| -> anyhow::Result<serde_json::Value> {
+        let r = conn.request(r#"{"cmd":"status"}"#)?;
+        Ok(r["status"].clone())
+    };
+    // The link up and the vehicle on the deck, ready.
+    let ready_by = Instant::now() + Duration::from_secs(15);
+    loop {
+        alive(guard)?;
+        let s = status(&mut conn)?;
+        if s["link"]["status"] == "up" && s["armed"].is_boolean() && s["landed_state"].is_string() && s["height_m"].is_number() {
+            break;
+        }
+        if Instant::now() > ready_by.min(deadline) {
+            bail!("the daemon never saw the autopilot: {s}");
+        }
+        std::thread::sleep(step);
+    }
+    let mut phases: Vec<String> = Vec::new();
+    let note = |s: &serde_json::Value, phases: &mut Vec<String>| {
+        if let Some(p) = s["phase"].as_str() {
+            if phases.last().map(String::as_str) != Some(p) {
+                phases.push(p.to_string());
+            }
+        }
+    };
+    let clock = |t: Instant| t.duration_since(mock_boot).as_secs_f64();
+
+    let in_air = status(&mut conn)?["landed_state"] == "in_air";
+    let takeoff_at = Instant::now();
+    if !in_air {
+        conn.command(r#"{"cmd":"arm"}"#)?;
+        conn.command(&format!(r#"{{"cmd":"takeoff","alt_m":{}}}"#, opts.takeoff_alt_m))?;
+    }
+    let takeoff_s = clock(takeoff_at);
+
+    // Take-off: send `land` once airborne, clear of the deck, with the board in view (see the
+    // module's documentation), or at the latest LAND_AT_LATEST_S after the take-off command.
+    let land_height_m;
+    loop {
+        alive(guard)?;
+        let s = status(&mut conn)?;
+        note(&s, &mut phases);
+        let h = s["height_m"].as_f64();
+        let airborne = (s["landed_state"] == "takeoff" || s["landed_state"] == "in_air") && h.is_some_and(|h| h >= LAND_MIN_HEIGHT_M);
+        if (airborne && s["target_valid"] == true) || takeoff_at.elapsed().as_secs_f64() >= LAND_AT_LATEST_S {
+            land_height_m = h;
+            break;
+        }
+        if Instant::now() > deadline {
+            bail!("timed out in the take-off: {s}");
+        }
+        std::thread::sleep(step);
+    }
+    // The reply comes once OFFBOARD is engaged: on its own connection, while this one polls.
+    let land_at = Instant::now();
+    let land_s = clock(land_at);
+    let sock = socket.to_path_buf();
+    let land = std::thread::spawn(move || -> anyhow::Result<()> { Conn::open(&sock, Duration::from_secs(15))?.command(r#"{"cmd":"land"}"#) });
+    let mut land = Some(land);
+    let mut boat_speed_estimate_mps = None;
+    let summary = loop {
+        if land.as_ref().is_some_and(|h| h.is_finished()) {
+            land.take().unwrap().join().map_err(|_| anyhow!("the land request panicked"))??;
+        }
+        let s = status(&mut conn)?;
+        note(&s, &mut phases);
+        if let Some(v) = s["boat_speed_mps"].as_f64() {
+            boat_speed_estimate_mps = Some(v);
+        }
+        let mut found = None;
+        while let Ok(l) = lines.try_recv() {
+            if let Ok(v) = serde_json::from_str::<serde_json::Value>(&l) {
+                if !v["touchdown"].is_null() {
+                    found = Some(v);
+                }
+            }
+        }
+        if let Some(v) = found {
+            break v;
+        }
+        alive(guard)?;
+        if Instant::now() > deadline {
+            bail!("no touchdown within {:?}: last status {s}", opts.timeout);
+        }
+        std::thread::sleep(step);
+    };
+    // A few more polls for the phases after the touchdown (Touchdown, then Idle once disarmed).
+    let until = (Instant::now() + Duration::from_secs(3)).min(deadline);
+    while Instant::now() < until {
+        let s = status(&mut conn)?;
+        note(&s, &mut phases);
+        if s["phase"] == "idle" && phases.iter().any(|p| p == "touchdown") {
+            break;
+        }
+        std::thread::sleep(step);
+    }
+    if let Some(h) = land {
+        if h.is_finished() {
+            h.join().map_err(|_| anyhow!("the land request panicked"))??;
+        }
+    }
+    Ok(Flown {
+        success: summary["touchdown_success"].as_bool().unwrap_or(false),
+        touchdown: summary["touchdown"].clone(),
+        phases,
+        takeoff_s,
+        land_s,
+        land_height_m,
+        boat_speed_estimate_mps,
+        started_in_air: in_air,
+    })
+}
