@@ -46,6 +46,7 @@ pub mod setpoint;
 pub mod state;
 pub mod tlog;
 mod transport;
+pub use transport::open_serial;
 
 pub use address::{Address, AddressError};
 pub use command::{Command, CommandConfig, CommandOutcome};

@@ -77,14 +77,7 @@ pub(crate) async fn open(address: &Address) -> io::Result<(Reader, Writer, Optio
             Ok((Reader::Stream(Box::new(r)), Writer::Stream(Box::new(w)), None))
         }
         Address::Serial { device, baud } => {
-            use tokio_serial::SerialPortBuilderExt;
-            let port = tokio_serial::new(device.as_str(), *baud)
-                .data_bits(tokio_serial::DataBits::Eight)
-                .parity(tokio_serial::Parity::None)
-                .stop_bits(tokio_serial::StopBits::One)
-                .flow_control(tokio_serial::FlowControl::None)
-                .open_native_async()
-                .map_err(io::Error::from)?;
+            let port = open_serial(device, *baud)?;
             let (r, w) = from_stream(port);
             Ok((r, w, None))
         }
@@ -92,6 +85,22 @@ pub(crate) async fn open(address: &Address) -> io::Result<(Reader, Writer, Optio
 }
 
 /// Halves of any byte stream (a pty, a `tokio::io::duplex` in tests, an already-open device).
+/// Opens a serial port as MAVLink wants it: 8 data bits, no parity, 1 stop bit, no flow control.
+/// Shared by the link and the mock autopilot's serial endpoint.
+///
+/// # Errors
+/// The device cannot be opened or configured.
+pub fn open_serial(device: &str, baud: u32) -> io::Result<tokio_serial::SerialStream> {
+    use tokio_serial::SerialPortBuilderExt;
+    tokio_serial::new(device, baud)
+        .data_bits(tokio_serial::DataBits::Eight)
+        .parity(tokio_serial::Parity::None)
+        .stop_bits(tokio_serial::StopBits::One)
+        .flow_control(tokio_serial::FlowControl::None)
+        .open_native_async()
+        .map_err(io::Error::from)
+}
+
 pub(crate) fn from_stream<S>(stream: S) -> (Reader, Writer)
 where
     S: AsyncRead + AsyncWrite + Send + 'static,

@@ -127,14 +127,7 @@ impl Endpoint {
                 tokio::spawn(udp_writer(socket, peer, out_rx, Arc::clone(&stats)));
             }
             Address::Serial { device, baud } => {
-                use tokio_serial::SerialPortBuilderExt;
-                let port = tokio_serial::new(device.as_str(), *baud)
-                    .data_bits(tokio_serial::DataBits::Eight)
-                    .parity(tokio_serial::Parity::None)
-                    .stop_bits(tokio_serial::StopBits::One)
-                    .flow_control(tokio_serial::FlowControl::None)
-                    .open_native_async()
-                    .map_err(|e| open_err(io::Error::from(e)))?;
+                let port = boatland::link::open_serial(device, *baud).map_err(open_err)?;
                 let (r, w) = tokio::io::split(port);
                 tokio::spawn(stream_reader(r, Decoder::new(Arc::clone(&decoder_stats), None), in_tx, Arc::clone(&stats), faults, rng(11)));
                 tokio::spawn(stream_writer(w, out_rx, Arc::clone(&stats)));
