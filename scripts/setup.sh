@@ -6,10 +6,13 @@ set -euo pipefail
 
 # Debian packages the build and the tests use:
 #   build-essential  the C linker and libc headers cargo's link step needs
-#   pkg-config       locating system libraries (the vision issue adds libapriltag, OpenCV)
+#   pkg-config       locating system libraries (libapriltag, OpenCV)
+#   libapriltag-dev  Debian's AprilTag 3 library: the daemon's tag detector, the renderer's code table
+#   libopencv-dev    OpenCV 4.6: solvePnP and camera calibration in the daemon
+#   clang libclang-dev  the opencv crate generates its bindings with libclang at build time
 #   socat            a pseudo-terminal pair for the serial end-to-end tests
 #   python3-venv     the venv of the interop tests' Python peers (scripts/setup-interop.sh)
-PACKAGES=(build-essential pkg-config socat python3-venv)
+PACKAGES=(build-essential pkg-config socat python3-venv libapriltag-dev libopencv-dev clang libclang-dev)
 
 missing=()
 for p in "${PACKAGES[@]}"; do

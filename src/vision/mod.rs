@@ -6,4 +6,5 @@
 
 pub mod board;
 pub mod camera;
+pub mod frame;
 pub mod pose;
