@@ -9,11 +9,13 @@
 //!
 //! This module reads a file only in [`ControllerConfig::load`]; everything else is pure.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
-use crate::control::schedule::Gains;
+use crate::control::schedule::{ConstantSchedule, GainSchedule, Gains};
+use crate::gains::GainsFile;
 use crate::vision::board::BoardLayout;
 use crate::vision::camera::{CameraModel, CameraMount};
 
@@ -33,6 +35,15 @@ pub struct ControllerConfig {
     /// step as slowly as PX4's SIH does; the paper's best PSO gains ([`Gains::paper`], kp 1.565,
     /// ki 0.121, kd 0.245) were found for the paper's Gazebo drone and land 2–3 times wider here.
     pub gains: Gains,
+    /// A trained gain schedule (`boatland-sim train`'s gains file, e.g.
+    /// `config/gains/trained.toml`) to fly instead of the constant `gains`. Default none. A
+    /// relative path is relative to the directory of the config file that names it. When set,
+    /// the file's network gives Kp, Ki, Kd and beta at every tick from the height and the boat
+    /// speed, and its trained `descent.alpha` replaces this config's; `gains` remain the
+    /// fallback for a non-finite output. The file is read and checked at load: a missing or
+    /// invalid file is a config error naming this key.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gains_file: Option<PathBuf>,
     /// Target and boat-velocity estimation.
     pub estimate: EstimateConfig,
     /// Explore / Align / Land rules and thresholds.
@@ -56,6 +67,7 @@ impl Default for ControllerConfig {
             descent: Default::default(),
             ramp: Default::default(),
             gains: Gains::tuned_sim(),
+            gains_file: None,
             estimate: Default::default(),
             mission: Default::default(),
             limits: Default::default(),
@@ -505,7 +517,46 @@ impl ControllerConfig {
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let name = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|error| ConfigError::Read { source_name: name.clone(), error })?;
-        Self::from_toml_str(&text, &name)
+        let mut cfg = Self::from_toml_str(&text, &name)?;
+        cfg.rebase_paths(path.parent().unwrap_or(Path::new("")));
+        Ok(cfg)
+    }
+
+    /// Makes a relative `gains_file` relative to `base_dir` (the directory of the file that
+    /// named it).
+    pub fn rebase_paths(&mut self, base_dir: &Path) {
+        if let Some(p) = &self.gains_file {
+            if p.is_relative() {
+                self.gains_file = Some(base_dir.join(p));
+            }
+        }
+    }
+
+    /// Reads and checks `gains_file`, if set, and applies its trained descent alpha to this
+    /// config. `source_name` is the config file's name and `key_prefix` the dotted prefix of
+    /// this config in it (`"controller."` in the daemon's file), both for the error.
+    ///
+    /// # Errors
+    /// [`ConfigError::Invalid`] naming `gains_file` (the file, what is wrong in it).
+    pub fn load_gains_file(&mut self, source_name: &str, key_prefix: &str) -> Result<Option<Arc<GainsFile>>, ConfigError> {
+        let Some(path) = &self.gains_file else { return Ok(None) };
+        let g = GainsFile::load(path).map_err(|e| ConfigError::Invalid {
+            source_name: source_name.to_string(),
+            key: format!("{key_prefix}gains_file"),
+            value: format!("{:?}", path.display().to_string()),
+            problem: e.to_string(),
+        })?;
+        self.descent.alpha = g.descent.alpha;
+        Ok(Some(Arc::new(g)))
+    }
+
+    /// The gain schedule to fly: the gains file's network when one is loaded, otherwise the
+    /// constant `gains`.
+    pub fn schedule(&self, gains_file: Option<&GainsFile>) -> Box<dyn GainSchedule> {
+        match gains_file {
+            Some(g) => Box::new(g.network.clone()),
+            None => Box::new(ConstantSchedule::new(self.gains)),
+        }
     }
 
     /// Checks every field's range (and the camera and board through their own checks).
@@ -726,6 +777,28 @@ mod tests {
         assert!(matches!(e, ConfigError::Read { .. }));
         assert!(e.to_string().contains("/nonexistent/boatland.toml"));
         let _: &dyn std::error::Error = &e;
+    }
+
+    #[test]
+    fn gains_file_is_relative_to_the_config_and_checked() {
+        let dir = std::env::temp_dir().join(format!("boatland-gains-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("sub")).unwrap();
+        let cfg_path = dir.join("sub/ctl.toml");
+        std::fs::write(&cfg_path, "gains_file = \"../g.toml\"\n").unwrap();
+        let mut c = ControllerConfig::load(&cfg_path).unwrap();
+        assert_eq!(c.gains_file.as_deref(), Some(dir.join("sub/../g.toml").as_path()));
+        // Missing file: the error names the config, the key and the gains file.
+        let e = c.load_gains_file("ctl.toml", "").unwrap_err().to_string();
+        assert!(e.starts_with("ctl.toml: gains_file = ") && e.contains("g.toml"), "{e}");
+        // An invalid one: what is wrong in it.
+        std::fs::write(dir.join("g.toml"), "format = \"boatland-gains/9\"\n").unwrap();
+        let e = c.load_gains_file("ctl.toml", "controller.").unwrap_err().to_string();
+        assert!(e.contains("controller.gains_file") && e.contains("g.toml"), "{e}");
+        // None: the constant gains.
+        let mut plain = ControllerConfig::default();
+        assert!(plain.load_gains_file("x", "").unwrap().is_none());
+        assert_eq!(plain.schedule(None).gains(1.0, 1.0), Gains::tuned_sim());
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]

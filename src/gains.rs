@@ -125,7 +125,7 @@ impl GainsFile {
     /// # Errors
     /// Serialisation failure (not expected for valid values).
     pub fn to_toml_string(&self) -> Result<String, toml::ser::Error> {
-        toml::to_string_pretty(self)
+        toml::to_string(self)
     }
 }
 

@@ -191,17 +191,20 @@ fn check_config(file: &Path, controller: bool) -> Result<(), Failure> {
         let top: Option<toml::Table> = toml::from_str(&text).ok();
         top.is_some_and(|t| {
             let daemon_keys = ["link", "controller", "socket", "logs"];
-            let core_only = ["control", "descent", "ramp", "gains", "estimate", "limits", "range", "camera", "mount", "board"];
+            let core_only = ["control", "descent", "ramp", "gains", "gains_file", "estimate", "limits", "range", "camera", "mount", "board"];
             !t.keys().any(|k| daemon_keys.contains(&k.as_str())) && t.keys().any(|k| core_only.contains(&k.as_str()))
         })
     };
     let name = file.display().to_string();
     let out = if looks_like_controller {
-        let cfg = ControllerConfig::from_toml_str(&text, &name).map_err(|e| fail(2, e.to_string()))?;
+        let mut cfg = ControllerConfig::from_toml_str(&text, &name).map_err(|e| fail(2, e.to_string()))?;
+        cfg.rebase_paths(file.parent().unwrap_or(Path::new("")));
+        cfg.load_gains_file(&name, "").map_err(|e| fail(2, e.to_string()))?;
         eprintln!("{name}: a valid controller config");
         toml::to_string_pretty(&cfg)
     } else {
-        let cfg = DaemonConfig::from_toml_str(&text, &name).map_err(|e| fail(2, e.to_string()))?;
+        let mut cfg = DaemonConfig::from_toml_str(&text, &name).map_err(|e| fail(2, e.to_string()))?;
+        cfg.controller.rebase_paths(file.parent().unwrap_or(Path::new("")));
         let cfg = cfg.resolve(&name).map_err(|e| fail(2, e.to_string()))?.config;
         eprintln!("{name}: a valid daemon config");
         toml::to_string_pretty(&cfg)

@@ -73,9 +73,18 @@ pub struct EvalOptions {
 /// Makes the gain schedule an episode flies; called once per episode, from any thread.
 pub type ScheduleFactory<'a> = &'a (dyn Fn(&Scenario) -> Box<dyn GainSchedule> + Sync);
 
-/// The schedule of the scenario's own controller config: the constant gains it names.
+/// The schedule the scenario names: its gains file's network when it has one
+/// (`controller.gains_file`), otherwise its controller config's constant gains.
+pub fn schedule_of(s: &Scenario) -> Box<dyn GainSchedule> {
+    match &s.gains {
+        Some(g) => Box::new(g.network.clone()),
+        None => Box::new(ConstantSchedule::new(s.controller.gains)),
+    }
+}
+
+/// [`schedule_of`] (the old name).
 pub fn constant_from_config(s: &Scenario) -> Box<dyn GainSchedule> {
-    Box::new(ConstantSchedule::new(s.controller.gains))
+    schedule_of(s)
 }
 
 /// Runs every scenario of `suite` and returns one report per scenario, in suite order.

@@ -76,6 +76,34 @@ enum Command {
         #[arg(long)]
         trace: Option<PathBuf>,
     },
+    /// Train the gain schedule (the paper's NN-PSO): PSO for the descent and at 25 grid points
+    /// of (height, boat speed), then the neural network over them; writes the gains file.
+    ///
+    /// Prints the campaign's wall time and episodes per second. The same seed gives the same
+    /// weights, whatever the thread count.
+    Train {
+        /// Seed of the whole campaign.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Where to write the gains file.
+        #[arg(long, default_value = "config/gains/trained.toml")]
+        out: PathBuf,
+        /// Also draw the PNG plots (Fig. 4, Table I, the network's surfaces) into this directory.
+        #[arg(long)]
+        plots: Option<PathBuf>,
+        /// A smoke-test campaign (2 x 2 grid, 4 iterations, one episode per cost): seconds.
+        #[arg(long)]
+        quick: bool,
+        /// Episodes averaged per cost evaluation (default 3, quick 1).
+        #[arg(long)]
+        episodes: Option<u32>,
+        /// PSO iterations (default 100, quick 4).
+        #[arg(long)]
+        iterations: Option<usize>,
+        /// Worker threads (default: one per core).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
     /// List the built-in suites and their scenarios.
     Suites,
     /// The mock PX4 autopilot: the world in real time behind a MAVLink 2 endpoint.
@@ -230,6 +258,112 @@ fn autopilot(a: AutopilotArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `git describe --always --dirty` of the source tree this binary was run from, or "unknown".
+fn code_revision() -> String {
+    std::process::Command::new("git")
+        .args(["describe", "--always", "--dirty", "--abbrev=12"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_else(|| "unknown".into())
+}
+
+/// Now as RFC 3339 UTC (seconds), from the system clock (the civil-from-days algorithm).
+fn utc_now() -> String {
+    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs() as i64).unwrap_or(0);
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!("{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z", rem / 3600, rem % 3600 / 60, rem % 60)
+}
+
+fn train(
+    seed: u64,
+    out: PathBuf,
+    plots: Option<PathBuf>,
+    quick: bool,
+    episodes: Option<u32>,
+    iterations: Option<usize>,
+    threads: Option<usize>,
+) -> anyhow::Result<()> {
+    use boatland_hil::train::campaign::{self, CampaignConfig};
+    use std::io::IsTerminal;
+    if let Some(n) = threads {
+        rayon::ThreadPoolBuilder::new().num_threads(n).build_global().context("starting the thread pool")?;
+    }
+    let mut cfg = if quick { CampaignConfig::quick(seed) } else { CampaignConfig::full(seed) };
+    if let Some(k) = episodes {
+        if !(1..=100).contains(&k) {
+            bail!("--episodes {k}: within 1..=100");
+        }
+        cfg.episodes_per_cost = k;
+    }
+    if let Some(n) = iterations {
+        if !(1..=10_000).contains(&n) {
+            bail!("--iterations {n}: within 1..=10000");
+        }
+        cfg.iterations = n;
+    }
+    let total = cfg.total_episodes();
+    let bar = if std::io::stderr().is_terminal() {
+        indicatif::ProgressBar::new(total)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} episodes ({per_sec}, eta {eta})")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
+    let started = std::time::Instant::now();
+    let result = campaign::run(&cfg, &|n| bar.inc(n)).map_err(anyhow::Error::msg)?;
+    bar.finish_and_clear();
+    let wall = started.elapsed().as_secs_f64();
+    let argv: Vec<String> = std::env::args().collect();
+    let command = format!("boatland-sim {}", argv.iter().skip(1).cloned().collect::<Vec<_>>().join(" "));
+    let file = result.gains_file(utc_now(), code_revision(), command);
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let text = format!(
+        "# The trained gain schedule (NN-PSO). Written by `boatland-sim train`; reproduce with the\n# command in provenance.command (same seed: bit-identical [network] and [descent]).\n{}",
+        file.to_toml_string()?
+    );
+    std::fs::write(&out, text).with_context(|| format!("writing {}", out.display()))?;
+    println!(
+        "campaign (seed {seed}{}): {} episodes in {wall:.1} s wall ({:.0} episodes/s, {} threads)",
+        if quick { ", quick" } else { "" },
+        result.episodes,
+        result.episodes as f64 / wall,
+        rayon::current_num_threads()
+    );
+    let d = &result.descent;
+    println!("descent: Kp {:.3} Ki {:.3} Kd {:.3} alpha {:.3}, cost {:.3}", d.best[0], d.best[1], d.best[2], d.best[3], d.best_cost);
+    println!("{:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8}", "h m", "v m/s", "Kp", "Ki", "Kd", "beta s", "cost");
+    for c in &result.cells {
+        let b = &c.pso.best;
+        println!("{:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>8.3}", c.height_m, c.boat_speed_mps, b[0], b[1], b[2], b[3], c.pso.best_cost);
+    }
+    let r = result.fit_rms;
+    println!("network fit RMS at the grid: Kp {:.4} Ki {:.4} Kd {:.4} beta {:.4}", r[0], r[1], r[2], r[3]);
+    println!("wrote {}", out.display());
+    if let Some(dir) = plots {
+        for f in boatland_hil::train::plots::write_all(&dir, &result).map_err(anyhow::Error::msg)? {
+            println!("wrote {}", f.display());
+        }
+    }
+    Ok(())
+}
+
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Eval { suite, seed, runs, json, threads } => {
@@ -302,6 +436,7 @@ fn main() -> anyhow::Result<()> {
                 std::process::exit(1);
             }
         }
+        Command::Train { seed, out, plots, quick, episodes, iterations, threads } => train(seed, out, plots, quick, episodes, iterations, threads)?,
         Command::Suites => {
             for (name, _) in BUILTIN_SUITES {
                 let s = Suite::builtin(name)?;

@@ -19,9 +19,12 @@
 //! speed_mps = 0.2
 //! ```
 
-use std::path::Path;
+use std::path::{Component, Path, PathBuf};
+use std::sync::Arc;
 
 use boatland::config::ControllerConfig;
+use boatland::control::schedule::Gains;
+use boatland::gains::GainsFile;
 use boatland::vision::board::BoardLayout;
 use serde::{Deserialize, Serialize};
 
@@ -34,6 +37,45 @@ pub const BUILTIN_SUITES: &[(&str, &str)] = &[
     ("descent", include_str!("../../config/suites/descent.toml")),
     ("fast-boat", include_str!("../../config/suites/fast-boat.toml")),
 ];
+
+/// The gains files under `config/gains/` that built-in suites may name, embedded with them:
+/// a built-in suite's `controller.gains_file` resolves here, never on the disk.
+pub const BUILTIN_GAINS: &[(&str, &str)] = &[("config/gains/trained.toml", include_str!("../../config/gains/trained.toml"))];
+
+/// Which schedule every controller scenario of a suite flies instead of its own (`eval
+/// --gains`, `--gains-file`).
+#[derive(Debug, Clone)]
+pub enum ScheduleOverride {
+    /// Constant gains (the gains file, if any, is dropped).
+    Constant(Gains),
+    /// A trained gains file: its network and its descent alpha.
+    File(PathBuf, Arc<GainsFile>),
+}
+
+/// `a/b/../c` → `a/c`, textually (for the embedded files' names).
+fn normalize(p: &Path) -> PathBuf {
+    let mut out = PathBuf::new();
+    for c in p.components() {
+        match c {
+            Component::ParentDir => {
+                if !out.pop() {
+                    out.push("..");
+                }
+            }
+            Component::CurDir => {}
+            other => out.push(other),
+        }
+    }
+    out
+}
+
+/// Where a suite's relative paths point.
+enum Base<'a> {
+    /// A built-in suite: paths resolve among the embedded files.
+    Builtin,
+    /// A suite file on disk: paths are relative to its directory.
+    Dir(&'a Path),
+}
 
 /// Which marker board is on the deck (and in the controller's config).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -147,6 +189,10 @@ pub struct Scenario {
     pub start_jitter_m: f64,
     pub world: WorldConfig,
     pub controller: ControllerConfig,
+    /// The trained schedule of `controller.gains_file`, when the scenario names one (its alpha
+    /// is already in `controller.descent.alpha`); otherwise the scenario flies
+    /// `controller.gains`, constant.
+    pub gains: Option<Arc<GainsFile>>,
     /// The paper's landing error for this row, metres; `Some(None)` when the paper failed it.
     pub paper_error_m: Option<Option<f64>>,
 }
@@ -193,7 +239,7 @@ impl Suite {
         let (_, text) = BUILTIN_SUITES.iter().find(|(n, _)| *n == name).ok_or_else(|| {
             SuiteError::Unknown(name.into(), BUILTIN_SUITES.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", "))
         })?;
-        Suite::parse(text, &format!("config/suites/{name}.toml"))
+        Suite::parse_with(text, &format!("config/suites/{name}.toml"), Base::Builtin)
     }
 
     /// A suite from a file.
@@ -203,7 +249,25 @@ impl Suite {
     pub fn load(path: &Path) -> Result<Suite, SuiteError> {
         let file = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|source| SuiteError::Io { file: file.clone(), source })?;
-        Suite::parse(&text, &file)
+        Suite::parse_with(&text, &file, Base::Dir(path.parent().unwrap_or(Path::new(""))))
+    }
+
+    /// Every controller scenario flies `o` instead of its own schedule.
+    pub fn override_schedule(&mut self, o: &ScheduleOverride) {
+        for s in &mut self.scenarios {
+            match o {
+                ScheduleOverride::Constant(g) => {
+                    s.controller.gains = *g;
+                    s.controller.gains_file = None;
+                    s.gains = None;
+                }
+                ScheduleOverride::File(path, g) => {
+                    s.controller.gains_file = Some(path.clone());
+                    s.controller.descent.alpha = g.descent.alpha;
+                    s.gains = Some(Arc::clone(g));
+                }
+            }
+        }
     }
 
     /// A suite from TOML text; `file` names it in errors.
@@ -211,6 +275,10 @@ impl Suite {
     /// # Errors
     /// [`SuiteError::Invalid`] naming the file, the scenario and the key.
     pub fn parse(text: &str, file: &str) -> Result<Suite, SuiteError> {
+        Suite::parse_with(text, file, Base::Dir(Path::new(file).parent().unwrap_or(Path::new(""))))
+    }
+
+    fn parse_with(text: &str, file: &str, base: Base) -> Result<Suite, SuiteError> {
         let invalid = |message: String| SuiteError::Invalid { file: file.to_string(), message };
         let raw: SuiteFile = toml::from_str(text).map_err(|e| invalid(e.to_string()))?;
         if raw.scenario.is_empty() {
@@ -241,8 +309,32 @@ impl Suite {
                     easier.join(", ")
                 )));
             }
-            let controller: ControllerConfig =
+            let mut controller: ControllerConfig =
                 toml::Value::Table(controller).try_into().map_err(|e| at(format!("controller: {e}")))?;
+            // A gains file: relative to the suite's directory (built-in suites: embedded).
+            let gains = match controller.gains_file.clone() {
+                None => None,
+                Some(path) => {
+                    let g = match &base {
+                        Base::Builtin => {
+                            let name = normalize(&Path::new("config/suites").join(&path));
+                            let (_, text) = BUILTIN_GAINS.iter().find(|(n, _)| Path::new(n) == name).ok_or_else(|| {
+                                at(format!("controller.gains_file = {:?}: not an embedded gains file (built-in suites may name {})",
+                                    path.display().to_string(), BUILTIN_GAINS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")))
+                            })?;
+                            controller.gains_file = Some(name.clone());
+                            GainsFile::from_toml_str(text, &name.display().to_string())
+                        }
+                        Base::Dir(dir) => {
+                            controller.rebase_paths(dir);
+                            GainsFile::load(controller.gains_file.as_deref().expect("set"))
+                        }
+                    }
+                    .map_err(|e| at(format!("controller.gains_file: {e}")))?;
+                    controller.descent.alpha = g.descent.alpha;
+                    Some(Arc::new(g))
+                }
+            };
             let runs = s.runs.unwrap_or(raw.runs);
             let time_limit_s = s.time_limit_s.unwrap_or(raw.time_limit_s);
             let start_jitter_m = s.start_jitter_m.unwrap_or(raw.start_jitter_m);
@@ -288,6 +380,7 @@ impl Suite {
                         start_jitter_m,
                         world: world.clone(),
                         controller,
+                        gains: gains.clone(),
                     });
                 }
             }
@@ -328,6 +421,27 @@ mod tests {
         assert!(e.contains("wind.still") && e.contains("calm"), "{e}");
         assert!(Suite::parse(&text("static-calm"), "s.toml").is_ok());
         assert!(Suite::parse(&text("ideal"), "s.toml").is_ok());
+    }
+
+    #[test]
+    fn scenarios_choose_their_schedule() {
+        let text = "name = \"x\"\n[[scenario]]\nname = \"a\"\n[scenario.controller.gains]\nkp = 1.5\n\
+                    [[scenario]]\nname = \"b\"\n[scenario.controller]\ngains_file = \"../gains/trained.toml\"\n";
+        // Built in: the embedded gains file.
+        let s = Suite::parse_with(text, "config/suites/x.toml", Base::Builtin).unwrap();
+        assert!(s.scenarios[0].gains.is_none());
+        assert_eq!(s.scenarios[0].controller.gains.kp, 1.5);
+        let g = s.scenarios[1].gains.as_ref().expect("the trained schedule");
+        assert_eq!(s.scenarios[1].controller.descent.alpha, g.descent.alpha);
+        // On disk: relative to the suite's directory (this crate's `../config/suites`).
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/suites/x.toml");
+        let s = Suite::parse(text, &dir.display().to_string()).unwrap();
+        assert_eq!(s.scenarios[1].gains.as_deref(), Some(&**g));
+        // A missing one names the scenario and the key.
+        let e = Suite::parse(text, "/nonexistent/x.toml").unwrap_err().to_string();
+        assert!(e.contains("'b'") && e.contains("controller.gains_file") && e.contains("/nonexistent/x/../gains/trained.toml") || e.contains("/nonexistent/../gains/trained.toml"), "{e}");
+        let e = Suite::parse_with(&text.replace("../gains/trained.toml", "other.toml"), "config/suites/x.toml", Base::Builtin).unwrap_err().to_string();
+        assert!(e.contains("not an embedded gains file"), "{e}");
     }
 
     #[test]

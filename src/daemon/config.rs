@@ -217,6 +217,8 @@ pub struct Resolved {
     pub config: DaemonConfig,
     pub address: Address,
     pub signing: Option<SigningKey>,
+    /// The controller's trained gain schedule (`controller.gains_file`), loaded and checked.
+    pub gains: Option<std::sync::Arc<crate::gains::GainsFile>>,
     /// Where the config came from (for logs).
     pub source_name: String,
 }
@@ -261,7 +263,9 @@ impl DaemonConfig {
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let name = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|error| ConfigError::Read { source_name: name.clone(), error })?;
-        Self::from_toml_str(&text, &name)
+        let mut cfg = Self::from_toml_str(&text, &name)?;
+        cfg.controller.rebase_paths(path.parent().unwrap_or(Path::new("")));
+        Ok(cfg)
     }
 
     /// Checks every field's range (the controller through [`ControllerConfig::validate_named`]).
@@ -331,13 +335,16 @@ impl DaemonConfig {
         Ok(())
     }
 
-    /// Validates and resolves what needs more than the text: the address, the signing key file.
+    /// Validates and resolves what needs more than the text: the address, the signing key file,
+    /// the controller's gains file (whose trained alpha then replaces `controller.descent.alpha`).
     ///
     /// # Errors
     /// [`ConfigError::Invalid`] naming `link.signing_key_file` when the key cannot be read or
-    /// is not 64 hex digits (and any error of [`DaemonConfig::validate_named`]).
-    pub fn resolve(self, source_name: &str) -> Result<Resolved, ConfigError> {
+    /// is not 64 hex digits, or `controller.gains_file` when the gains file cannot be read or is
+    /// invalid (and any error of [`DaemonConfig::validate_named`]).
+    pub fn resolve(mut self, source_name: &str) -> Result<Resolved, ConfigError> {
         self.validate_named(source_name)?;
+        let gains = self.controller.load_gains_file(source_name, "controller.")?;
         let address = self.link.address.parse::<Address>().expect("validated");
         let signing = match &self.link.signing_key_file {
             None => None,
@@ -352,7 +359,7 @@ impl DaemonConfig {
                 Some(key)
             }
         };
-        Ok(Resolved { config: self, address, signing, source_name: source_name.to_string() })
+        Ok(Resolved { config: self, address, signing, gains, source_name: source_name.to_string() })
     }
 }
 

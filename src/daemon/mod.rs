@@ -53,7 +53,6 @@ use tokio::sync::{mpsc, oneshot, watch};
 use tokio::task::JoinSet;
 use tokio::time::Instant;
 
-use crate::control::ConstantSchedule;
 use crate::core::Controller;
 use crate::link::companion::{self, AckResult, CompanionRequest};
 use crate::link::{Link, LinkError, LinkEvent, LinkHandle, VehicleState};
@@ -291,7 +290,17 @@ pub async fn run(resolved: Resolved, shutdown: impl Future<Output = ()>) -> Resu
     let listener = socket::bind(&config.socket.path)?;
     tracing::info!("control socket: {}", config.socket.path.display());
 
-    let core = Controller::new(config.controller.clone(), Box::new(ConstantSchedule::new(config.controller.gains)));
+    let core = Controller::new(config.controller.clone(), config.controller.schedule(resolved.gains.as_deref()));
+    match (&resolved.gains, &config.controller.gains_file) {
+        (Some(g), Some(path)) => tracing::info!(
+            "gains: trained schedule {} (seed {}, {}), descent alpha {}",
+            path.display(),
+            g.provenance.seed,
+            g.provenance.code_revision,
+            g.descent.alpha
+        ),
+        _ => tracing::info!("gains: constant {:?}", config.controller.gains),
+    }
     let (status_tx, status_rx) = watch::channel(DaemonStatus::default());
     let (mission_tx, mission_rx) = mpsc::channel(16);
     let (samples_tx, samples_rx) = mpsc::channel(4096);

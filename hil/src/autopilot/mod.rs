@@ -80,6 +80,7 @@ pub fn default_scenario() -> Scenario {
         start_jitter_m: 0.0,
         world,
         controller,
+        gains: None,
         paper_error_m: None,
     }
 }
