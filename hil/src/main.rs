@@ -9,7 +9,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context};
 use boatland_hil::episode::{run_episode, run_seed, TickRecord};
-use boatland_hil::eval::{constant_from_config, evaluate, table, EvalOptions};
+use boatland_hil::eval::{evaluate, schedule_of, table, EvalOptions};
 use boatland_hil::scenario::{Suite, BUILTIN_SUITES};
 use clap::{Args, Parser, Subcommand};
 
@@ -40,6 +40,32 @@ impl SuiteArg {
     }
 }
 
+/// Which schedule every controller scenario flies instead of its own.
+#[derive(Args)]
+struct ScheduleArg {
+    /// Constant gains for every scenario: `paper` (Kp 1.565 Ki 0.121 Kd 0.245, beta 2.15 s) or
+    /// `tuned-sim` (Kp 3.5 Ki 4.0 Kd 0.6, the config's default).
+    #[arg(long, value_parser = ["paper", "tuned-sim"], conflicts_with = "gains_file")]
+    gains: Option<String>,
+    /// A trained gains file for every scenario (its network and its descent alpha).
+    #[arg(long)]
+    gains_file: Option<PathBuf>,
+}
+
+impl ScheduleArg {
+    fn apply(&self, suite: &mut Suite) -> anyhow::Result<()> {
+        use boatland::control::Gains;
+        use boatland_hil::scenario::ScheduleOverride;
+        let o = match (&self.gains, &self.gains_file) {
+            (Some(name), _) => ScheduleOverride::Constant(if name == "paper" { Gains::paper() } else { Gains::tuned_sim() }),
+            (None, Some(path)) => ScheduleOverride::File(path.clone(), std::sync::Arc::new(boatland::gains::GainsFile::load(path)?)),
+            (None, None) => return Ok(()),
+        };
+        suite.override_schedule(&o);
+        Ok(())
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Run every scenario of a suite, in parallel, in simulated time; print a table.
@@ -58,6 +84,8 @@ enum Command {
         /// Worker threads (default: one per core).
         #[arg(long)]
         threads: Option<usize>,
+        #[command(flatten)]
+        schedule: ScheduleArg,
     },
     /// Fly one episode of one scenario and print its result as JSON.
     Episode {
@@ -366,13 +394,14 @@ fn train(
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
-        Command::Eval { suite, seed, runs, json, threads } => {
+        Command::Eval { suite, seed, runs, json, threads, schedule } => {
             if let Some(n) = threads {
                 rayon::ThreadPoolBuilder::new().num_threads(n).build_global().context("starting the thread pool")?;
             }
-            let suite = suite.load()?;
+            let mut suite = suite.load()?;
+            schedule.apply(&mut suite)?;
             let started = std::time::Instant::now();
-            let reports = evaluate(&suite, EvalOptions { seed, runs }, &constant_from_config).map_err(anyhow::Error::msg)?;
+            let reports = evaluate(&suite, EvalOptions { seed, runs }, &schedule_of).map_err(anyhow::Error::msg)?;
             let episodes: usize = reports.iter().map(|r| r.episodes.len()).sum();
             let wall = started.elapsed().as_secs_f64();
             println!("suite {} (seed {seed}): {}", suite.name, suite.description);
@@ -404,7 +433,7 @@ fn main() -> anyhow::Result<()> {
                     }
                 }
             };
-            let result = run_episode(s, constant_from_config(s), run_seed(seed, &s.base_name, run), Some(&mut sink))
+            let result = run_episode(s, schedule_of(s), run_seed(seed, &s.base_name, run), Some(&mut sink))
                 .map_err(anyhow::Error::msg)?;
             if let Some(e) = error {
                 return Err(e).context("writing the trace");

@@ -36,6 +36,8 @@ pub const BUILTIN_SUITES: &[(&str, &str)] = &[
     ("paper-table", include_str!("../../config/suites/paper-table.toml")),
     ("descent", include_str!("../../config/suites/descent.toml")),
     ("fast-boat", include_str!("../../config/suites/fast-boat.toml")),
+    ("adaptive-vs-constant", include_str!("../../config/suites/adaptive-vs-constant.toml")),
+    ("ramp", include_str!("../../config/suites/ramp.toml")),
 ];
 
 /// The gains files under `config/gains/` that built-in suites may name, embedded with them:
@@ -153,6 +155,15 @@ fn default_time_limit() -> f64 {
 #[serde(deny_unknown_fields)]
 struct ScenarioFile {
     name: String,
+    /// Fly the seeds of another scenario (its name): rows that compare controllers on the
+    /// same gusts, waves and starts (adaptive-vs-constant, ramp).
+    #[serde(default)]
+    seeds_from: Option<String>,
+    /// `[height_m, boat_speed_mps]`: fly, as constant gains, the PSO result of this cell of the
+    /// scenario's gains file (`controller.gains_file`, its `provenance.grid`) instead of the
+    /// file's network: the paper's Fig. 6 constant PIDs "tuned using PSO" at one height.
+    #[serde(default)]
+    grid_cell: Option<[f64; 2]>,
     #[serde(default)]
     markers: Option<Vec<Marker>>,
     #[serde(default)]
@@ -177,9 +188,9 @@ struct ScenarioFile {
 pub struct Scenario {
     /// `name/marker` (plus `/autoland` for the baseline).
     pub name: String,
-    /// The scenario's own name without the marker and pilot: the seeds derive from it, so the
-    /// dual and single marker (and the AutoLand baseline) of one row fly the same gusts, waves
-    /// and start, and adding a scenario to a suite changes no other row.
+    /// The scenario's own name without the marker and pilot (or its `seeds_from`): the seeds
+    /// derive from it, so the dual and single marker (and the AutoLand baseline) of one row fly
+    /// the same gusts, waves and start, and adding a scenario to a suite changes no other row.
     pub base_name: String,
     pub marker: Marker,
     pub pilot: Pilot,
@@ -335,6 +346,18 @@ impl Suite {
                     Some(Arc::new(g))
                 }
             };
+            let gains = match (s.grid_cell, gains) {
+                (None, g) => g,
+                (Some(_), None) => return Err(at("grid_cell needs controller.gains_file".into())),
+                (Some([h, v]), Some(g)) => {
+                    let cell = g.provenance.grid.iter().find(|c| (c.height_m - h).abs() < 1e-9 && (c.boat_speed_mps - v).abs() < 1e-9).ok_or_else(|| {
+                        at(format!("grid_cell = [{h}, {v}]: the gains file has no such cell (it has {})",
+                            g.provenance.grid.iter().map(|c| format!("[{}, {}]", c.height_m, c.boat_speed_mps)).collect::<Vec<_>>().join(", ")))
+                    })?;
+                    controller.gains = Gains { kp: cell.kp, ki: cell.ki, kd: cell.kd, beta_s: cell.beta_s };
+                    None
+                }
+            };
             let runs = s.runs.unwrap_or(raw.runs);
             let time_limit_s = s.time_limit_s.unwrap_or(raw.time_limit_s);
             let start_jitter_m = s.start_jitter_m.unwrap_or(raw.start_jitter_m);
@@ -370,7 +393,7 @@ impl Suite {
                         }
                     };
                     scenarios.push(Scenario {
-                        base_name: s.name.clone(),
+                        base_name: s.seeds_from.clone().unwrap_or_else(|| s.name.clone()),
                         paper_error_m,
                         name,
                         marker,
@@ -402,6 +425,24 @@ mod tests {
         let table = Suite::builtin("paper-table").unwrap();
         assert_eq!(table.scenarios.len(), 16, "8 motions x 2 markers");
         assert!(table.scenarios.iter().any(|s| s.name == "static/single" && s.marker == Marker::Single));
+        // Fig. 6: the constant rows fly the trained file's PSO cells, the adaptive row its network,
+        // all on the same seeds.
+        let avc = Suite::builtin("adaptive-vs-constant").unwrap();
+        let (_, text) = BUILTIN_GAINS[0];
+        let file = GainsFile::from_toml_str(text, "trained.toml").unwrap();
+        let cell = |h: f64| file.provenance.grid.iter().find(|c| c.height_m == h && c.boat_speed_mps == 1.45).unwrap();
+        let [low, high, adaptive] = &avc.scenarios[..] else { panic!("three rows") };
+        assert_eq!((low.controller.gains.kp, low.controller.gains.ki), (cell(1.3).kp, cell(1.3).ki));
+        assert_eq!((high.controller.gains.kp, high.controller.gains.beta_s), (cell(5.0).kp, cell(5.0).beta_s));
+        assert!(low.gains.is_none() && high.gains.is_none() && adaptive.gains.is_some());
+        assert!(avc.scenarios.iter().all(|s| s.base_name == "variable-boat"));
+        let ramp = Suite::builtin("ramp").unwrap();
+        let betas: Vec<f64> = ramp.scenarios.iter().map(|s| s.controller.gains.beta_s).collect();
+        assert_eq!(betas, vec![0.0, 0.5, 1.0, 1.5, 2.15, 3.0, 4.0]);
+        let descent = Suite::builtin("descent").unwrap();
+        let trained = descent.scenarios.iter().find(|s| s.name == "hover-5m-trained").unwrap();
+        assert_eq!(trained.controller.descent.alpha, file.descent.alpha);
+        assert_eq!(trained.base_name, "hover-5m");
     }
 
     #[test]

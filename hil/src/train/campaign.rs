@@ -209,8 +209,10 @@ pub fn descent_scenario() -> Scenario {
 /// does not land): `F = d + T + sum|roll rate| + sum|pitch rate|` with
 /// - d: the mean horizontal distance between the drone and the board over the window's second
 ///   half, m (where it would land if it descended then),
-/// - T: the settling time, s: from the mission start to the last moment the error was outside
-///   the alignment radius `max(0.08, 0.05 h)` (the whole window if it ends outside),
+/// - T: the time spent outside the alignment radius r = `max(0.08, 0.05 h)`, softened: each
+///   tick's interval counts `min(1, e / r)` of itself, s (a hard threshold makes the cost jump
+///   with one noisy sample; this is continuous in the trajectory and still equals the settling
+///   time of a drone that flies straight in and then sits on the target),
 /// - the rate integrals as in eq. 3 (rad, from the mission start).
 ///
 /// `|nu|` and `|a_z|` have no meaning without a touchdown. A touchdown or an aborted mission
@@ -226,8 +228,11 @@ pub fn tracking_cost(e: &EpisodeResult, records: &[(f64, f64)], height_m: f64) -
         return FAILURE_COST + d.min(10.0);
     }
     let radius = (0.05 * height_m).max(0.08);
-    let last_out = records.iter().filter(|(t, d)| *t >= start && *d > radius).map(|(t, _)| *t).fold(start, f64::max);
-    let settle = if records.last().is_some_and(|(_, d)| *d > radius) { end - start } else { last_out - start };
+    let settle: f64 = records
+        .windows(2)
+        .filter(|w| w[0].0 >= start && w[0].0 < end)
+        .map(|w| (w[1].0 - w[0].0) * (w[0].1 / radius).min(1.0))
+        .sum();
     let f = d + settle + e.roll_rate_integral_rad.abs() + e.pitch_rate_integral_rad.abs();
     if f.is_finite() {
         f
@@ -351,7 +356,7 @@ impl CampaignResult {
              dual marker, physics {} Hz, controller {} Hz. Descent: hover {DESCENT_HEIGHT_M} m over a static deck \
              (start within 0.3 m), cost eq. 3; descent PID Kp {:.4} Ki {:.4} Kd {:.4} alpha {:.4}, cost {:.4}. \
              Tracking: the drone flies along at the cell's height, start within h/4 of the board, Align holds the height \
-             for {TRACKING_WINDOW_S} s; cost = mean error over the second half + settling time + roll/pitch rate integrals. \
+             for {TRACKING_WINDOW_S} s; cost = mean error over the second half + soft time outside the alignment radius + roll/pitch rate integrals. \
              K = {} episodes per cost, seeds run_seed(seed, scenario name, k) for k < K (the same for every particle). \
              PSO: {} particles, {} iterations, w {}, c1 {}, c2 {}, init {:?}, bounds tracking {:?} descent {:?}. \
              Fit: RMS at the grid Kp {:.4} Ki {:.4} Kd {:.4} beta {:.4}. {} episodes.",
@@ -412,8 +417,9 @@ mod tests {
     #[test]
     fn the_grid_is_the_papers() {
         let c = CampaignConfig::full(1);
-        assert_eq!(c.heights_m, vec![1.3, 2.225, 3.15, 4.075, 5.0]);
-        assert_eq!(c.speeds_mps, vec![0.0, 0.725, 1.45, 2.175, 2.9]);
+        let close = |a: &[f64], b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-12);
+        assert!(close(&c.heights_m, &[1.3, 2.225, 3.15, 4.075, 5.0]), "{:?}", c.heights_m);
+        assert!(close(&c.speeds_mps, &[0.0, 0.725, 1.45, 2.175, 2.9]), "{:?}", c.speeds_mps);
         assert_eq!((c.particles, c.iterations), (5, 100));
         assert_eq!(c.total_episodes(), 26 * 505 * 3);
     }
@@ -438,14 +444,14 @@ mod tests {
             frames_dropped: 0,
             poses_rejected: 0,
         };
-        // Error 1 m until t = 2.5 s, then 0.04 m: settles at 2.5 - 0.5 = 2 s, d = 0.04.
-        let rec: Vec<(f64, f64)> = (0..=120).map(|i| 0.5 + i as f64 * 0.05).map(|t| (t, if t < 2.5 { 1.0 } else { 0.04 })).collect();
+        // Error 1 m until t = 2.5 s, then 0.04 m (half the 0.08 m radius at 1.3 m): T = 2 s
+        // fully outside + 4 s at half weight = 4 s; d = 0.04.
+        let rec: Vec<(f64, f64)> = (0..=120).map(|i| 0.5 + i as f64 * 0.05).map(|t| (t, if t < 2.5 - 1e-9 { 1.0 } else { 0.04 })).collect();
         let c = tracking_cost(&e, &rec, 1.3);
-        assert!((c - (0.04 + (2.45 - 0.5) + 0.2 + 0.3)).abs() < 1e-9, "{c}");
-        // Ending outside the radius: T is the whole window.
-        let mut rec2 = rec.clone();
-        rec2.last_mut().unwrap().1 = 0.5;
-        assert!(tracking_cost(&e, &rec2, 1.3) > TRACKING_WINDOW_S);
+        assert!((c - (0.04 + 4.0 + 0.2 + 0.3)).abs() < 1e-9, "{c}");
+        // Never inside: T is the whole window, d the error.
+        let rec2: Vec<(f64, f64)> = rec.iter().map(|&(t, _)| (t, 0.5)).collect();
+        assert!((tracking_cost(&e, &rec2, 1.3) - (0.5 + TRACKING_WINDOW_S + 0.5)).abs() < 1e-9);
         // An abort is a failure.
         let mut ab = e.clone();
         ab.phases.push((Phase::Abort, 3.0));
