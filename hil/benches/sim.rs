@@ -44,6 +44,14 @@ fn micro(c: &mut Criterion) {
         )
     });
 
+    // The trained schedule's inference, as the core asks it every tick (the bound: 2 us).
+    let (_, gains_text) = boatland_hil::scenario::BUILTIN_GAINS[0];
+    let trained = boatland::gains::GainsFile::from_toml_str(gains_text, "trained.toml").unwrap().network;
+    c.bench_function("nn_schedule_gains", |b| {
+        use boatland::control::GainSchedule;
+        b.iter(|| trained.gains(black_box(2.7), black_box(1.3)))
+    });
+
     // A geometric camera capture + the pose fit on its corners.
     let mut world = World::new(&scenario.world, &layout, 2).unwrap();
     let mut corners: Vec<TagCorners> = Vec::new();
