@@ -32,7 +32,15 @@ impl ClockSync {
     /// at `received_s`. Without an autopilot timestamp, the arrival time.
     pub fn capture_time(&mut self, time_boot_ms: Option<u32>, received_s: f64) -> f64 {
         let Some(ms) = time_boot_ms else { return received_s };
-        let boot_s = ms as f64 / 1000.0;
+        self.capture_time_boot_s(ms as f64 / 1000.0, received_s)
+    }
+
+    /// As [`ClockSync::capture_time`] for a timestamp already in autopilot seconds (the frame
+    /// stream's microseconds, `time_usec`).
+    pub fn capture_time_boot_s(&mut self, boot_s: f64, received_s: f64) -> f64 {
+        if !boot_s.is_finite() {
+            return received_s;
+        }
         if let Some(last) = self.last_boot_s {
             if boot_s + Self::REBOOT_BACKSTEP_S < last {
                 self.offset_s = None;
@@ -75,6 +83,9 @@ mod tests {
         assert!(t <= 100.250);
         // No timestamp: the arrival time.
         assert_eq!(c.capture_time(None, 7.0), 7.0);
+        // Microsecond stamps (the frame stream) go through the same offset.
+        let t = c.capture_time_boot_s(200.300_250, 100.400);
+        assert!((t - 100.310_25).abs() < 1e-4, "{t}");
     }
 
     #[test]

@@ -6,11 +6,20 @@
 //!   [`pose::estimate_board_pose`] the same kind of corners the detector does).
 //! - [`frame`]: grayscale frames and the simulator's frame-stream wire format.
 //! - [`detect`]: tag36h11 detection with Debian's libapriltag (the crate's one unsafe FFI).
+//! - [`source`]: the [`source::FrameSource`] trait; [`v4l2`] (the drone's webcam, YUYV and
+//!   MJPEG → GRAY8), [`stream`] (the simulator's TCP frame stream), [`replay`] (recorded files).
+//! - [`pipeline`]: capture and detection threads, latest-wins, board poses with capture times.
 //! - [`synth`]: synthetic views (board, chessboard) for tests and benchmarks.
 
 pub mod board;
+pub mod calib;
 pub mod camera;
 pub mod detect;
 pub mod frame;
+pub mod pipeline;
 pub mod pose;
+pub mod replay;
+pub mod source;
+pub mod stream;
 pub mod synth;
+pub mod v4l2;
