@@ -73,6 +73,25 @@ enum Command {
         #[arg(long)]
         controller: bool,
     },
+    /// Compute the camera's intrinsics and distortion from chessboard images (every .png, .jpg
+    /// and .pgm in DIR, same size) with OpenCV, and write a ROS/OpenCV camera_info YAML (the
+    /// daemon's `camera.calibration_file`).
+    Calibrate {
+        /// Directory of chessboard images.
+        dir: PathBuf,
+        /// Inner corners of the chessboard, COLSxROWS (a board of 10x7 squares has 9x6).
+        #[arg(long, default_value = "9x6")]
+        pattern: String,
+        /// Side of one square, millimetres.
+        #[arg(long, default_value_t = 25.0)]
+        square_mm: f64,
+        /// Fewest images in which the board must be found.
+        #[arg(long, default_value_t = 5)]
+        min_boards: usize,
+        /// Where to write the file.
+        #[arg(long, short, default_value = "camera.yaml")]
+        output: PathBuf,
+    },
     /// Print the embedded default daemon config with every default filled in.
     DefaultConfig {
         /// Print the controller's default config instead.
@@ -112,6 +131,7 @@ fn main() -> ExitCode {
     let r = match cli.command {
         Command::Run { config } => run_daemon(config),
         Command::CheckConfig { file, controller } => check_config(&file, controller),
+        Command::Calibrate { dir, pattern, square_mm, min_boards, output } => calibrate(&dir, &pattern, square_mm, min_boards, &output),
         Command::DefaultConfig { controller } => {
             let text = if controller {
                 toml::to_string_pretty(&ControllerConfig::default())
@@ -146,6 +166,46 @@ fn main() -> ExitCode {
             ExitCode::from(f.code)
         }
     }
+}
+
+fn calibrate(dir: &Path, pattern: &str, square_mm: f64, min_boards: usize, output: &Path) -> Result<(), Failure> {
+    use boatland::vision::calib::{calibrate_directory, save_camera_info, ChessboardSpec};
+    let (cols, rows) = pattern
+        .split_once(['x', 'X'])
+        .and_then(|(c, r)| Some((c.trim().parse::<u32>().ok()?, r.trim().parse::<u32>().ok()?)))
+        .filter(|&(c, r)| (2..=50).contains(&c) && (2..=50).contains(&r))
+        .ok_or_else(|| fail(2, format!("--pattern {pattern:?}: expected inner corners as COLSxROWS, e.g. 9x6 (2..=50 each)")))?;
+    if !(square_mm.is_finite() && square_mm > 0.0) {
+        return Err(fail(2, format!("--square-mm {square_mm}: must be a positive length")));
+    }
+    let spec = ChessboardSpec { inner_cols: cols, inner_rows: rows, square_m: square_mm / 1000.0, min_boards: min_boards.max(3) };
+    let c = calibrate_directory(dir, &spec).map_err(|e| fail(1, e.to_string()))?;
+    for f in &c.skipped {
+        eprintln!("calibrate: no {cols}x{rows} chessboard found in {}", f.display());
+    }
+    let m = &c.camera;
+    let comment = format!(
+        "boatland calibrate {}: {} of {} images, {cols}x{rows} inner corners, {square_mm} mm squares, RMS reprojection {:.3} px",
+        dir.display(),
+        c.used.len(),
+        c.used.len() + c.skipped.len(),
+        c.rms_px
+    );
+    save_camera_info(output, m, &comment).map_err(|e| fail(1, e.to_string()))?;
+    println!(
+        "{}x{}  fx {:.2} fy {:.2}  cx {:.2} cy {:.2}  distortion {:?}\nRMS reprojection {:.3} px over {} images; written to {}",
+        m.width_px,
+        m.height_px,
+        m.fx,
+        m.fy,
+        m.cx,
+        m.cy,
+        m.distortion,
+        c.rms_px,
+        c.used.len(),
+        output.display()
+    );
+    Ok(())
 }
 
 fn load_daemon_config(path: Option<&Path>) -> Result<daemon::Resolved, Failure> {
@@ -346,6 +406,24 @@ fn print_status(s: &Value) {
     println!("boat      {} m/s", num(&s["boat_speed_mps"], 2));
     let g = &s["gains"];
     println!("gains     kp {} ki {} kd {} beta {} s", num(&g["kp"], 3), num(&g["ki"], 3), num(&g["kd"], 3), num(&g["beta_s"], 2));
+    let c = &s["camera"];
+    if c.is_object() {
+        println!(
+            "camera    {} {}  {} frames/s  {} poses/s  reprojection {} px  tags {}  skipped {}  rejected {}  errors {}",
+            c["state"].as_str().unwrap_or("?"),
+            c["source"].as_str().unwrap_or(""),
+            num(&c["frames_per_s"], 1),
+            num(&c["poses_per_s"], 1),
+            num(&c["last_reprojection_px"], 2),
+            c["last_tags"],
+            c["frames_skipped"],
+            c["poses_rejected"],
+            c["source_errors"]
+        );
+        if let Some(e) = c["last_error"].as_str() {
+            println!("          last camera error: {e}");
+        }
+    }
     if let Some(e) = s["last_error"].as_str() {
         println!("error     {e}");
     }

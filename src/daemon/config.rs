@@ -1,5 +1,6 @@
 //! The daemon's configuration: one TOML file with the sections `[link]`, `[controller]` (the
-//! core's [`ControllerConfig`], unchanged), `[socket]`, `[logs]` and `[mission]`.
+//! core's [`ControllerConfig`], unchanged), `[socket]`, `[logs]`, `[mission]` and `[camera]`
+//! (the frame source, its calibration file, the detector and the pose bound).
 //!
 //! Every struct is `#[serde(default, deny_unknown_fields)]`: a partial file fills the rest with
 //! the defaults below, and a misspelt key is an error. [`DaemonConfig::load`] parses and
@@ -39,6 +40,80 @@ pub struct DaemonConfig {
     pub logs: LogsSection,
     /// Take-off and OFFBOARD timing.
     pub mission: MissionSection,
+    /// The camera and the AprilTag detector (none by default: `LANDING_TARGET` only).
+    pub camera: CameraSection,
+}
+
+/// Where `[camera]` frames come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum CameraSourceKind {
+    /// No camera: the target comes from the autopilot's `LANDING_TARGET` (an external detector).
+    #[default]
+    None,
+    /// The drone's webcam (`device`, `format`, `width`, `height`, `fps`).
+    V4l2,
+    /// The simulator's TCP frame stream (`stream_address`).
+    Stream,
+    /// Recorded frames (`replay_dir`, `replay_rate_hz`).
+    Replay,
+}
+
+/// `[camera]`: the frame source, calibration, detector and pose bound.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CameraSection {
+    /// `none`, `v4l2`, `stream` or `replay`. Default `none`.
+    pub source: CameraSourceKind,
+    /// V4L2 device. Default `/dev/video0` (the unit allows `char-video4linux`).
+    pub device: String,
+    /// V4L2 pixel format, `yuyv` or `mjpeg`. Default `yuyv` (no decode; 640x480 at 30 fps fits
+    /// USB 2). `mjpeg` for higher resolutions or rates.
+    pub format: crate::vision::v4l2::CaptureFormat,
+    /// Capture size, pixels, 16..=8192. Default 640 x 480. Must match the calibration's size.
+    pub width: u32,
+    pub height: u32,
+    /// Capture rate, frames per second, 1..=240. Default 30 (the paper's webcam).
+    pub fps: u32,
+    /// The frame stream's address, `IP:PORT`. Default `127.0.0.1:5600` (the mock autopilot's
+    /// `--camera-listen`).
+    pub stream_address: String,
+    /// Directory of recorded frames (`.pgm`, `.png`), replayed in name order. Default none.
+    pub replay_dir: Option<PathBuf>,
+    /// Replay rate, frames per second, 0..=1000 (0 = as fast as they decode). Default 30.
+    pub replay_rate_hz: f64,
+    /// A ROS / OpenCV `camera_info` YAML (`boatland calibrate` writes one). Default none: the
+    /// `[controller.camera]` model is used. When set, it replaces `[controller.camera]`.
+    pub calibration_file: Option<PathBuf>,
+    /// Poses whose RMS reprojection error exceeds this are rejected, pixels, 0.1..=20. Default 3:
+    /// six times the sensor's corner noise, far below what a wrong decode or a bent board gives.
+    pub max_reprojection_px: f64,
+    /// Also feed the autopilot's `LANDING_TARGET` to the controller while the camera runs.
+    /// Default false (two sources of one target would fight); with `source = "none"` it is
+    /// always used.
+    pub landing_target: bool,
+    /// libapriltag's settings.
+    pub detector: crate::vision::detect::DetectorConfig,
+}
+
+impl Default for CameraSection {
+    fn default() -> Self {
+        Self {
+            source: CameraSourceKind::None,
+            device: "/dev/video0".into(),
+            format: crate::vision::v4l2::CaptureFormat::Yuyv,
+            width: 640,
+            height: 480,
+            fps: 30,
+            stream_address: "127.0.0.1:5600".into(),
+            replay_dir: None,
+            replay_rate_hz: 30.0,
+            calibration_file: None,
+            max_reprojection_px: 3.0,
+            landing_target: false,
+            detector: Default::default(),
+        }
+    }
 }
 
 /// `[link]`: where the autopilot is and how to talk to it.
@@ -328,14 +403,58 @@ impl DaemonConfig {
         range("mission.takeoff_alt_m", m.takeoff_alt_m, 0.5, 100.0)?;
         range("mission.offboard_min_stream_s", m.offboard_min_stream_s, 1.0, 10.0)?;
         range("mission.offboard_confirm_timeout_s", m.offboard_confirm_timeout_s, 0.5, 10.0)?;
+
+        let c = &self.camera;
+        range_int("camera.width", c.width, 16, 8192)?;
+        range_int("camera.height", c.height, 16, 8192)?;
+        range_int("camera.fps", c.fps, 1, 240)?;
+        range("camera.replay_rate_hz", c.replay_rate_hz, 0.0, 1000.0)?;
+        range("camera.max_reprojection_px", c.max_reprojection_px, 0.1, 20.0)?;
+        if let Err((field, problem)) = c.detector.validate() {
+            let value = problem.split(' ').next().unwrap_or("").to_string();
+            let problem = problem.split_once(' ').map(|x| x.1).unwrap_or("").to_string();
+            return Err(bad(&format!("camera.detector.{field}"), value, problem));
+        }
+        match c.source {
+            CameraSourceKind::None => {}
+            CameraSourceKind::V4l2 => {
+                if c.device.is_empty() {
+                    return Err(bad("camera.device", "\"\"", "must name a V4L2 device (/dev/video0)"));
+                }
+                if c.format == crate::vision::v4l2::CaptureFormat::Yuyv && c.width % 2 != 0 {
+                    return Err(bad("camera.width", c.width, "must be even for yuyv"));
+                }
+                let cam = &self.controller.camera;
+                if c.calibration_file.is_none() && (cam.width_px, cam.height_px) != (c.width, c.height) {
+                    return Err(bad(
+                        "camera.width",
+                        c.width,
+                        format!("{}x{} differs from the calibration's {}x{} ([controller.camera])", c.width, c.height, cam.width_px, cam.height_px),
+                    ));
+                }
+            }
+            CameraSourceKind::Stream => {
+                if let Err(e) = c.stream_address.parse::<std::net::SocketAddr>() {
+                    return Err(bad("camera.stream_address", format!("{:?}", c.stream_address), format!("must be IP:PORT ({e})")));
+                }
+            }
+            CameraSourceKind::Replay => {
+                if c.replay_dir.is_none() {
+                    return Err(bad("camera.replay_dir", "none", "must be set for source = \"replay\""));
+                }
+            }
+        }
         Ok(())
     }
 
-    /// Validates and resolves what needs more than the text: the address, the signing key file.
+    /// Validates and resolves what needs more than the text: the address, the signing key file,
+    /// the camera's calibration file (it replaces `[controller.camera]`), the replay directory.
     ///
     /// # Errors
     /// [`ConfigError::Invalid`] naming `link.signing_key_file` when the key cannot be read or
-    /// is not 64 hex digits (and any error of [`DaemonConfig::validate_named`]).
+    /// is not 64 hex digits, `camera.calibration_file` when it does not load or its size
+    /// differs from the capture size, `camera.replay_dir` when it is not a directory (and any
+    /// error of [`DaemonConfig::validate_named`]).
     pub fn resolve(self, source_name: &str) -> Result<Resolved, ConfigError> {
         self.validate_named(source_name)?;
         let address = self.link.address.parse::<Address>().expect("validated");
@@ -352,7 +471,33 @@ impl DaemonConfig {
                 Some(key)
             }
         };
-        Ok(Resolved { config: self, address, signing, source_name: source_name.to_string() })
+        let mut config = self;
+        if let Some(path) = config.camera.calibration_file.clone() {
+            let invalid = |problem: String| ConfigError::Invalid {
+                source_name: source_name.to_string(),
+                key: "camera.calibration_file".into(),
+                value: format!("{:?}", path.display().to_string()),
+                problem,
+            };
+            let model = crate::vision::calib::load_camera_info(&path).map_err(|e| invalid(e.to_string()))?;
+            let c = &config.camera;
+            if c.source == CameraSourceKind::V4l2 && (model.width_px, model.height_px) != (c.width, c.height) {
+                return Err(invalid(format!("calibrated at {}x{}, camera.width/height ask for {}x{}", model.width_px, model.height_px, c.width, c.height)));
+            }
+            config.controller.camera = model;
+        }
+        if config.camera.source == CameraSourceKind::Replay {
+            let dir = config.camera.replay_dir.clone().expect("validated");
+            if !dir.is_dir() {
+                return Err(ConfigError::Invalid {
+                    source_name: source_name.to_string(),
+                    key: "camera.replay_dir".into(),
+                    value: format!("{:?}", dir.display().to_string()),
+                    problem: "is not a directory".into(),
+                });
+            }
+        }
+        Ok(Resolved { config, address, signing, source_name: source_name.to_string() })
     }
 }
 
@@ -458,6 +603,40 @@ mod tests {
         // Unknown section.
         let e = err("[linc]\naddress = \"x\"\n");
         assert!(e.contains("linc"), "{e}");
+    }
+
+    #[test]
+    fn camera_section_is_checked() {
+        let e = err("[camera]\nsource = \"stream\"\nstream_address = \"localhost\"\n");
+        assert!(e.starts_with("f.toml: camera.stream_address = \"localhost\": must be IP:PORT"), "{e}");
+        let e = err("[camera]\nsource = \"webcam\"\n");
+        assert!(e.starts_with("f.toml:2:10: camera.source: unknown variant `webcam`"), "{e}");
+        let e = err("[camera.detector]\ndecimation = 0.5\n");
+        assert_eq!(e, "f.toml: camera.detector.decimation = 0.5: must be within 1..=8");
+        let e = err("[camera]\nsource = \"v4l2\"\nwidth = 1280\nheight = 720\n");
+        assert!(e.contains("camera.width = 1280: 1280x720 differs from the calibration's 640x480"), "{e}");
+        let e = err("[camera]\nsource = \"replay\"\n");
+        assert!(e.contains("camera.replay_dir"), "{e}");
+        let e = err("[camera]\nmax_reprojection_px = 0\n");
+        assert_eq!(e, "f.toml: camera.max_reprojection_px = 0: must be within 0.1..=20");
+        let cfg = DaemonConfig::from_toml_str("[camera]\nsource = \"replay\"\nreplay_dir = \"/nonexistent\"\n", "f.toml").unwrap();
+        assert!(cfg.resolve("f.toml").unwrap_err().to_string().contains("camera.replay_dir = \"/nonexistent\": is not a directory"));
+        let cfg = DaemonConfig::from_toml_str("[camera]\nsource = \"stream\"\ncalibration_file = \"/nonexistent.yaml\"\n", "f.toml").unwrap();
+        let e = cfg.resolve("f.toml").unwrap_err().to_string();
+        assert!(e.starts_with("f.toml: camera.calibration_file = \"/nonexistent.yaml\": /nonexistent.yaml: "), "{e}");
+        // A calibration file replaces [controller.camera].
+        let dir = std::env::temp_dir().join(format!("boatland-camcfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let model = crate::vision::camera::CameraModel { fx: 600.0, fy: 600.0, ..Default::default() };
+        let file = dir.join("cam.yaml");
+        crate::vision::calib::save_camera_info(&file, &model, "test").unwrap();
+        let text = format!("[camera]\nsource = \"v4l2\"\ncalibration_file = {:?}\n", file.display().to_string());
+        let r = DaemonConfig::from_toml_str(&text, "f.toml").unwrap().resolve("f.toml").unwrap();
+        assert_eq!(r.config.controller.camera, model);
+        std::fs::remove_dir_all(&dir).ok();
+        // The stream example config is valid.
+        let sim = DaemonConfig::from_toml_str(include_str!("../../config/sitl-camera.toml"), "sitl-camera.toml").unwrap();
+        assert_eq!(sim.camera.source, CameraSourceKind::Stream);
     }
 
     #[test]

@@ -38,6 +38,7 @@ use crate::types::{Attitude, Inputs, MissionCommand, Setpoint, TargetObservation
 use super::config::DaemonConfig;
 use super::csv::{self, TickInputs};
 use super::status::{DaemonStatus, LinkReport};
+use crate::vision::pipeline::CameraHealth;
 use super::{MissionRequest, Sample};
 
 /// The daemon's hold on OFFBOARD.
@@ -85,6 +86,9 @@ pub(crate) struct Channels {
     pub status: watch::Sender<DaemonStatus>,
     pub csv: Option<mpsc::Sender<String>>,
     pub shutdown: watch::Receiver<bool>,
+    /// Board poses from the vision pipeline (`[camera]` set), and its health for `status`.
+    pub camera: Option<mpsc::Receiver<TargetObservation>>,
+    pub camera_health: Option<Arc<std::sync::Mutex<CameraHealth>>>,
 }
 
 pub(crate) struct ControlLoop {
@@ -428,11 +432,20 @@ impl ControlLoop {
                 Sample::Range(r) => self.range.push(r),
             }
         }
+        // LANDING_TARGET: always drained; used without a camera, or with one when
+        // `camera.landing_target` says so.
+        let use_landing_target = ch.camera.is_none() || self.config.camera.landing_target;
         loop {
             match ch.targets.try_recv() {
-                Ok(o) => self.observations.push(o),
+                Ok(o) if use_landing_target => self.observations.push(o),
+                Ok(_) => {}
                 Err(broadcast::error::TryRecvError::Lagged(n)) => tracing::debug!("{n} target observations dropped (loop late)"),
                 Err(_) => break,
+            }
+        }
+        if let Some(rx) = ch.camera.as_mut() {
+            while let Ok(o) = rx.try_recv() {
+                self.observations.push(o);
             }
         }
         let landed_flag = landed(&state);
@@ -532,6 +545,7 @@ impl ControlLoop {
             ticks: self.ticks,
             ticks_late: self.ticks_late,
             setpoints_sent: sent,
+            camera: ch.camera_health.as_ref().map(|h| h.lock().unwrap_or_else(|e| e.into_inner()).clone()),
         };
         ch.status.send_replace(status);
         if let Some(tx) = &ch.csv {

@@ -6,6 +6,8 @@
 //!  link (src/link: receive, heartbeat, streams tasks)
 //!    ├─ watch<VehicleState> ──▶ telemetry ── mpsc<Sample> ──────────────▶ control loop
 //!    ├─ broadcast<TargetObservation> (LANDING_TARGET) ───────────────────▶ control loop
+//!  vision pipeline (threads: capture, detect; `[camera]`) ─ mpsc<TargetObservation::Camera> ─▶ control loop
+//!                                             └─ Arc<Mutex<CameraHealth>> ─▶ control loop (status)
 //!    ├─ broadcast<LinkEvent> ──▶ monitor (logs, sd_notify READY)
 //!    └─ broadcast<Frame> ──▶ gcs (MAV_CMD_BOATLAND_LANDING to us, acks; altitude AMSL: watch<f64>)
 //!  control socket ── per-connection tasks ── mpsc<MissionRequest> (+ oneshot reply) ─▶ control loop
@@ -32,10 +34,12 @@
 //! - [`control`]: the control loop.
 //! - [`socket`]: the control socket and its protocol.
 //! - [`status`]: what `status` reports.
+//! - [`camera`]: starts the vision pipeline of `[camera]` (its own threads, not tasks).
 //! - [`clock`]: autopilot timestamps → the daemon's clock (pure).
 //! - [`csv`]: the per-tick CSV and its rotation.
 //! - [`logging`]: tracing on a terminal or the journal.
 
+pub mod camera;
 pub mod clock;
 pub mod config;
 pub mod control;
@@ -75,6 +79,8 @@ pub enum DaemonError {
     LinkClosed(LinkError),
     #[error("the control loop stopped unexpectedly")]
     ControlLoop,
+    #[error("camera: {0}")]
+    Camera(String),
 }
 
 /// A request to the control loop, answered once (`Ok(message)` or `Err(why)`).
@@ -312,6 +318,10 @@ pub async fn run(resolved: Resolved, shutdown: impl Future<Output = ()>) -> Resu
         }
         None => (None, None),
     };
+    let (camera_rx, pipeline) = match camera::start(&config, epoch)? {
+        Some((rx, p)) => (Some(rx), Some(p)),
+        None => (None, None),
+    };
     let channels = control::Channels {
         samples: samples_rx,
         targets: handle.landing_targets(),
@@ -319,6 +329,8 @@ pub async fn run(resolved: Resolved, shutdown: impl Future<Output = ()>) -> Resu
         status: status_tx,
         csv: csv_tx,
         shutdown: shutdown_rx,
+        camera_health: pipeline.as_ref().map(|p| p.health()),
+        camera: camera_rx,
     };
     let mut control_task = tokio::spawn(control::ControlLoop::new(handle.clone(), Arc::clone(&config), core).run(channels));
 
@@ -343,6 +355,10 @@ pub async fn run(resolved: Resolved, shutdown: impl Future<Output = ()>) -> Resu
         let _ = tokio::time::timeout(Duration::from_secs(2), t).await;
     }
     tasks.shutdown().await;
+    if let Some(p) = pipeline {
+        // Joins the capture and detect threads (they poll the stop flag every 0.1 s).
+        let _ = tokio::task::spawn_blocking(move || p.stop()).await;
+    }
     drop(handle);
     drop(link); // flushes the .tlog
     tracing::info!("stopped");

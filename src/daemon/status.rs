@@ -66,4 +66,6 @@ pub struct DaemonStatus {
     pub ticks_late: u64,
     /// Setpoints sent by the OFFBOARD stream (all streams so far).
     pub setpoints_sent: u64,
+    /// The camera's health (`[camera]` source set): frames/s, poses, last reprojection error.
+    pub camera: Option<crate::vision::pipeline::CameraHealth>,
 }
