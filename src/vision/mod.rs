@@ -17,6 +17,7 @@ pub mod camera;
 pub mod detect;
 pub mod frame;
 pub mod pipeline;
+pub mod pnp_cv;
 pub mod pose;
 pub mod replay;
 pub mod source;
