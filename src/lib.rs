@@ -11,7 +11,7 @@
 //! - [`mission`]: the Explore / Align / Land phases and their rules (pure).
 //! - [`core`]: the controller core that ties the three together: `tick(inputs) -> output`.
 //! - [`daemon`]: the daemon: tasks, channels, control socket, logs, shutdown (the only module that spawns tasks).
-//! - [`vision`]: camera model, marker board, board pose from tag corners (pure so far).
+//! - [`vision`]: camera model, marker board, board pose (pure); AprilTag detection (libapriltag), frame sources (V4L2, the simulator's stream, replay), the capture/detect pipeline, calibration (OpenCV).
 //! - [`gains`]: the trained gains file (neural-network schedule + provenance), TOML.
 //!
 //! Everything in this crate so far is pure: no I/O, no clock, no threads. Time arrives with the
