@@ -6,6 +6,8 @@
 //! - [`episode`]: one landing = world + the controller core, in simulated time.
 //! - [`scenario`]: named scenario suites loaded from `config/suites/*.toml`.
 //! - [`eval`]: runs suites in parallel and reports the paper's figures.
+//! - [`render`]: the rendered camera: 8-bit frames of the deck, the true tag36h11 board and the
+//!   water, from the true camera pose and model (no I/O; its only FFI reads the tag codes).
 //! - [`train`]: PSO over episodes and the neural-network gain schedule.
 //! - [`autopilot`]: the mock PX4 autopilot: the world in real time behind MAVLink (the only
 //!   module of this crate that does network I/O).
@@ -19,6 +21,7 @@ pub mod autopilot;
 pub mod demo;
 pub mod episode;
 pub mod eval;
+pub mod render;
 pub mod scenario;
 pub mod train;
 pub mod world;
