@@ -319,12 +319,25 @@ const WATER: u32 = u32::MAX - 1;
 const DECK: u32 = u32::MAX - 2;
 const PAPER: u32 = u32::MAX - 3;
 
-/// Side of the water texture tile, texels (a power of two).
-const TILE: usize = 256;
-/// Glint tiles cycled through for the twinkle.
+/// Side of the water texture tile, texels (a power of two; 64 kB of f32 stays in cache).
+const TILE: usize = 128;
+/// Side of the glint tile, texels (a power of two; one byte each).
+const GLINT_TILE: usize = 256;
+/// Phases of the glints' twinkle (each glint is lit in some of them).
 const GLINT_PHASES: usize = 4;
-/// Rows per parallel band.
-const BAND_ROWS: usize = 8;
+/// Side of the blocks a frame is rendered in, pixels (a band of this many rows per parallel
+/// task).
+const BLOCK: usize = 8;
+
+/// What a block of pixels holds.
+enum BlockKind {
+    /// One flat region throughout.
+    Flat(u32),
+    /// Water throughout: the water-plane coordinates of its four corners.
+    Water([(f64, f64); 4]),
+    /// Anything else: pixel by pixel.
+    Mixed,
+}
 /// Entries of the standard normal table the noise draws from.
 const NORMAL_TABLE: usize = 4096;
 
@@ -341,14 +354,26 @@ pub struct Renderer {
     paper: [f64; 4],
     /// Water texture (relative radiance around 1), `TILE x TILE`, tileable.
     water: Vec<f32>,
-    /// Glint tiles (0 or a peak), `GLINT_PHASES` of `TILE x TILE`.
-    glints: Vec<f32>,
+    /// Glint tile, `GLINT_TILE x GLINT_TILE`: 0 = no glint, else the low nibble is the
+    /// brightness (1..=15) and bit `4 + phase` says whether it is lit in that twinkle phase.
+    glints: Vec<u8>,
+    /// Noise σ by digital number (0..=255), DN.
+    sigma: Vec<f32>,
     normal: Vec<f32>,
     /// Sub-sample positions within a pixel (fractions of its corner-to-corner span): an
     /// N-rooks pattern stratified in `supersample` x `supersample` cells, so an edge along a
     /// row or a column sees N = supersample² distinct positions (coverage in 1/N steps), not
     /// `supersample` as a regular grid would.
     samples: Vec<(f32, f32)>,
+    /// Vignetting factor of each pixel, row-major.
+    vignette: Vec<f32>,
+    /// Water texels per metre.
+    texels_per_m: f64,
+    /// The water's mean radiance, its texture's relative amplitude, and a glint's radiance per
+    /// brightness step.
+    water_base: f32,
+    water_contrast: f32,
+    glint_unit: f32,
     seed: u64,
     exposure_phase: [f64; 2],
 }
@@ -364,6 +389,8 @@ struct Geometry {
     /// Water texture offset (drift over time), m.
     drift: [f64; 2],
     glint_phase: usize,
+    /// The drift in texels, 16.16 fixed point.
+    drift_fixed: [i64; 2],
 }
 
 #[inline]
@@ -478,14 +505,16 @@ impl Renderer {
         }
         let tex_seed = mix(seed ^ 0x7465_7874);
         let water = value_noise_tile(tex_seed, 4);
-        let mut glints = vec![0f32; GLINT_PHASES * TILE * TILE];
+        let mut glints = vec![0u8; GLINT_TILE * GLINT_TILE];
         for (i, g) in glints.iter_mut().enumerate() {
             let h = mix(tex_seed ^ 0x676c_696e_7400_0000 ^ i as u64);
             let u = (h >> 11) as f64 / (1u64 << 53) as f64;
             if u < cfg.glint_density {
-                *g = (0.3 + 0.7 * ((h & 0xffff) as f64 / 65535.0)) as f32;
+                let phases = ((h >> 4) & 0xf) as u8 | 1 << (h & 3); // lit in at least one phase
+                *g = 1 + (h >> 8) as u8 % 15 | phases << 4;
             }
         }
+        let sigma = (0..256).map(|dn| (cfg.read_noise_dn * cfg.read_noise_dn + cfg.shot_noise_per_dn * dn as f64).sqrt() as f32).collect();
         // Standard normal quantiles at the midpoints of NORMAL_TABLE equal bins.
         let normal = (0..NORMAL_TABLE).map(|i| inverse_normal((i as f64 + 0.5) / NORMAL_TABLE as f64) as f32).collect();
         let ep = mix(seed ^ 0x6578_706f);
@@ -493,7 +522,34 @@ impl Renderer {
         let ss = cfg.supersample as usize;
         let n = ss * ss;
         let samples = (0..n).map(|k| ((k as f32 + 0.5) / n as f32, (((k % ss) * ss + k / ss) as f32 + 0.5) / n as f32)).collect();
-        Ok(Renderer { cfg: cfg.clone(), width, height, rays, grids, paper, water, glints, normal, samples, seed, exposure_phase })
+        let mut vignette = Vec::with_capacity(width * height);
+        for r in 0..height {
+            for c in 0..width {
+                let n = camera.undistort(Vector2::new(c as f64, r as f64));
+                let q = 1.0 / (1.0 + n.norm_squared());
+                vignette.push((1.0 - cfg.vignetting * (1.0 - q * q)) as f32);
+            }
+        }
+        Ok(Renderer {
+            cfg: cfg.clone(),
+            width,
+            height,
+            rays,
+            grids,
+            paper,
+            water,
+            glints,
+            sigma,
+            normal,
+            samples,
+            vignette,
+            texels_per_m: TILE as f64 / (cfg.water_scale_m * 4.0),
+            water_base: cfg.water_albedo as f32,
+            water_contrast: cfg.water_contrast as f32,
+            glint_unit: (cfg.glint_strength * cfg.paper_albedo / 15.0) as f32,
+            seed,
+            exposure_phase,
+        })
     }
 
     pub fn config(&self) -> &RenderConfig {
@@ -529,31 +585,42 @@ impl Renderer {
             water: to_arr(&w),
             half: view.deck.half_size_m,
             drift: [self.cfg.water_drift_mps[0] * t_s, self.cfg.water_drift_mps[1] * t_s],
+            drift_fixed: [
+                (self.cfg.water_drift_mps[0] * t_s * self.texels_per_m * 65536.0) as i64,
+                (self.cfg.water_drift_mps[1] * t_s * self.texels_per_m * 65536.0) as i64,
+            ],
             glint_phase: ((t_s * 6.0).floor() as i64).rem_euclid(GLINT_PHASES as i64) as usize,
         }
     }
 
-    /// Region of the ray `(x, y)` (normalized coordinates) and, for flat regions, its radiance.
+    /// Region of a board-plane point on the deck (`|x|, |y|` within the half sizes).
+    #[inline]
+    fn region_on_deck(&self, bx: f64, by: f64) -> u32 {
+        if bx < self.paper[0] || bx > self.paper[1] || by < self.paper[2] || by > self.paper[3] {
+            return DECK;
+        }
+        for grid in &self.grids {
+            let u = (bx - grid.x0) * grid.inv_cell;
+            let v = (grid.y0 - by) * grid.inv_cell;
+            if u >= 0.0 && v >= 0.0 {
+                let (col, row) = (u as usize, v as usize);
+                if col < grid.cols && row < grid.rows {
+                    return grid.id_base + (row * grid.cols + col) as u32;
+                }
+            }
+        }
+        PAPER
+    }
+
+    /// Region of the ray `(x, y)` (normalized coordinates).
     #[inline]
     fn classify(&self, g: &Geometry, x: f64, y: f64) -> u32 {
         let (bx, by, bw) = apply(&g.board, x, y);
         if bw > 0.0 {
-            let (bx, by) = (bx / bw, by / bw);
+            let iw = 1.0 / bw;
+            let (bx, by) = (bx * iw, by * iw);
             if bx.abs() <= g.half[0] && by.abs() <= g.half[1] {
-                if bx < self.paper[0] || bx > self.paper[1] || by < self.paper[2] || by > self.paper[3] {
-                    return DECK;
-                }
-                for grid in &self.grids {
-                    let u = (bx - grid.x0) * grid.inv_cell;
-                    let v = (grid.y0 - by) * grid.inv_cell;
-                    if u >= 0.0 && v >= 0.0 {
-                        let (col, row) = (u as usize, v as usize);
-                        if col < grid.cols && row < grid.rows {
-                            return grid.id_base + (row * grid.cols + col) as u32;
-                        }
-                    }
-                }
-                return PAPER;
+                return self.region_on_deck(bx, by);
             }
         }
         if g.water[2][0] * x + g.water[2][1] * y + g.water[2][2] > 0.0 {
@@ -582,26 +649,47 @@ impl Renderer {
         }
     }
 
+    /// Water-plane coordinates (NED x, y, m) of a ray that goes down.
     #[inline]
-    fn water_radiance(&self, g: &Geometry, x: f64, y: f64) -> f32 {
+    fn water_coords(&self, g: &Geometry, x: f64, y: f64) -> (f64, f64) {
         let (wx, wy, ww) = apply(&g.water, x, y);
         let inv = 1.0 / ww;
-        let s = TILE as f64 / (self.cfg.water_scale_m * 4.0);
-        let u = (wx * inv + g.drift[0]) * s;
-        let v = (wy * inv + g.drift[1]) * s;
-        let (fu, fv) = (u.floor(), v.floor());
-        let (iu, iv) = ((fu as i64 & (TILE as i64 - 1)) as usize, (fv as i64 & (TILE as i64 - 1)) as usize);
-        let (au, av) = ((u - fu) as f32, (v - fv) as f32);
+        (wx * inv, wy * inv)
+    }
+
+    /// Texture coordinates (texels, 16.16 fixed point) of a water-plane point.
+    #[inline]
+    fn texel(&self, g: &Geometry, wx: f64, wy: f64) -> (i64, i64) {
+        (((wx + g.drift[0]) * self.texels_per_m * 65536.0) as i64, ((wy + g.drift[1]) * self.texels_per_m * 65536.0) as i64)
+    }
+
+    /// The water's radiance at texture coordinates `(u, v)` (16.16 fixed point): the bilinear
+    /// texture, and the glints on a lattice four times finer, drifting against the swell (their
+    /// coordinates are linear in the texture's), each lit in some of the twinkle phases.
+    #[inline(always)]
+    fn water_shade(&self, g: &Geometry, u: i64, v: i64) -> f32 {
+        const M: i64 = TILE as i64 - 1;
+        let (iu, iv) = (((u >> 16) & M) as usize, ((v >> 16) & M) as usize);
+        let (au, av) = ((u & 0xffff) as f32 * (1.0 / 65536.0), (v & 0xffff) as f32 * (1.0 / 65536.0));
         let (iu1, iv1) = ((iu + 1) & (TILE - 1), (iv + 1) & (TILE - 1));
         let t = &self.water;
         let a = t[iv * TILE + iu] + (t[iv * TILE + iu1] - t[iv * TILE + iu]) * au;
         let b = t[iv1 * TILE + iu] + (t[iv1 * TILE + iu1] - t[iv1 * TILE + iu]) * au;
         let n = a + (b - a) * av;
-        // Glints sit on a lattice four times finer, drifting against the swell.
-        let gu = ((-wx * inv * s * 4.0) as i64 & (TILE as i64 - 1)) as usize;
-        let gv = ((wy * inv * s * 4.0 + u) as i64 & (TILE as i64 - 1)) as usize;
-        let glint = self.glints[g.glint_phase * TILE * TILE + gv * TILE + gu];
-        self.cfg.water_albedo as f32 * (1.0 + self.cfg.water_contrast as f32 * n) + glint * (self.cfg.glint_strength * self.cfg.paper_albedo) as f32
+        const GM: i64 = GLINT_TILE as i64 - 1;
+        let gu = ((-(u - g.drift_fixed[0]) >> 14) & GM) as usize;
+        let gv = (((v - g.drift_fixed[1]) * 4 + u) >> 16 & GM) as usize;
+        let code = self.glints[gv * GLINT_TILE + gu];
+        let lit = (code >> (4 + g.glint_phase)) & 1;
+        let glint = (code & 0xf) as f32 * lit as f32;
+        self.water_base * (1.0 + self.water_contrast * n) + glint * self.glint_unit
+    }
+
+    #[inline]
+    fn water_radiance(&self, g: &Geometry, x: f64, y: f64) -> f32 {
+        let (wx, wy) = self.water_coords(g, x, y);
+        let (u, v) = self.texel(g, wx, wy);
+        self.water_shade(g, u, v)
     }
 
     #[inline]
@@ -612,43 +700,140 @@ impl Renderer {
         }
     }
 
-    /// Radiance (before exposure) of one row of pixels into `out` (`width` values).
-    fn radiance_row(&self, g: &Geometry, row: usize, top: &[u32], bottom: &[u32], out: &mut [f32]) {
-        let w1 = self.width + 1;
-        let r0 = &self.rays[row * w1..(row + 1) * w1];
-        let r1 = &self.rays[(row + 1) * w1..(row + 2) * w1];
-        for col in 0..self.width {
-            let id = top[col];
-            let uniform = id == top[col + 1] && id == bottom[col] && id == bottom[col + 1];
-            out[col] = if uniform && id != WATER {
-                self.flat_radiance(id)
-            } else if uniform {
-                let x = 0.25 * (r0[col][0] + r0[col + 1][0] + r1[col][0] + r1[col + 1][0]) as f64;
-                let y = 0.25 * (r0[col][1] + r0[col + 1][1] + r1[col][1] + r1[col + 1][1]) as f64;
-                self.water_radiance(g, x, y)
-            } else {
-                let (a, b, c, d) = (r0[col], r0[col + 1], r1[col], r1[col + 1]);
-                let mut sum = 0.0f32;
-                for &(fx, fy) in &self.samples {
-                    let lx = a[0] + (c[0] - a[0]) * fy;
-                    let ly = a[1] + (c[1] - a[1]) * fy;
-                    let rx = b[0] + (d[0] - b[0]) * fy;
-                    let ry = b[1] + (d[1] - b[1]) * fy;
-                    sum += self.radiance_at(g, (lx + (rx - lx) * fx) as f64, (ly + (ry - ly) * fx) as f64);
+    #[inline]
+    fn ray(&self, col: usize, row: usize) -> [f32; 2] {
+        self.rays[row * (self.width + 1) + col]
+    }
+
+    /// What a block of pixels holds, from its four corner rays alone. Regions are convex (a tag
+    /// cell, the deck) or the outside of a rectangle (paper around the tags, deck around the
+    /// paper, water around the deck): four corners inside a convex region, or beyond the same
+    /// side of a rectangle, put the whole block there (its edges are straight to within 1e-4
+    /// px under the lens's distortion over a block).
+    fn block_kind(&self, g: &Geometry, c: &[[f32; 2]; 4]) -> BlockKind {
+        let mut b = [(0.0, 0.0); 4];
+        let mut front = 0;
+        for (k, r) in c.iter().enumerate() {
+            let (bx, by, bw) = apply(&g.board, r[0] as f64, r[1] as f64);
+            if bw > 0.0 {
+                front += 1;
+                b[k] = (bx / bw, by / bw);
+            }
+        }
+        let beyond = |lo: [f64; 2], hi: [f64; 2]| {
+            b.iter().all(|p| p.0 < lo[0]) || b.iter().all(|p| p.0 > hi[0]) || b.iter().all(|p| p.1 < lo[1]) || b.iter().all(|p| p.1 > hi[1])
+        };
+        let [hx, hy] = g.half;
+        if front == 4 {
+            if b.iter().all(|p| p.0.abs() <= hx && p.1.abs() <= hy) {
+                let pp = &self.paper;
+                if beyond([pp[0], pp[2]], [pp[1], pp[3]]) {
+                    return BlockKind::Flat(DECK);
                 }
-                sum / self.samples.len() as f32
-            };
+                if b.iter().all(|p| p.0 >= pp[0] && p.0 <= pp[1] && p.1 >= pp[2] && p.1 <= pp[3]) {
+                    let id = self.region_on_deck(b[0].0, b[0].1);
+                    if b[1..].iter().all(|p| self.region_on_deck(p.0, p.1) == id) {
+                        if id != PAPER {
+                            return BlockKind::Flat(id);
+                        }
+                        let clear = self.grids.iter().all(|gr| {
+                            beyond([gr.x0, gr.y0 - gr.rows as f64 * gr.cell_m], [gr.x0 + gr.cols as f64 * gr.cell_m, gr.y0])
+                        });
+                        if clear {
+                            return BlockKind::Flat(PAPER);
+                        }
+                    }
+                }
+                return BlockKind::Mixed;
+            }
+            if !beyond([-hx, -hy], [hx, hy]) {
+                return BlockKind::Mixed;
+            }
+        } else if front != 0 {
+            return BlockKind::Mixed;
+        }
+        let down = c.iter().filter(|r| g.water[2][0] * r[0] as f64 + g.water[2][1] * r[1] as f64 + g.water[2][2] > 0.0).count();
+        match down {
+            4 => BlockKind::Water(c.map(|r| self.water_coords(g, r[0] as f64, r[1] as f64))),
+            0 => BlockKind::Flat(SKY),
+            _ => BlockKind::Mixed,
         }
     }
 
-    fn classify_corner_row(&self, g: &Geometry, row: usize, out: &mut [u32]) {
-        let w1 = self.width + 1;
-        for (o, r) in out.iter_mut().zip(&self.rays[row * w1..(row + 1) * w1]) {
-            *o = self.classify(g, r[0] as f64, r[1] as f64);
+    /// Adds the radiance of the block of `bw` x `bh` pixels at `col0`, `row0` (the band starts
+    /// at `band_row0`) to `acc` (the band's rows, `width` each).
+    #[allow(clippy::too_many_arguments)]
+    fn block(&self, g: &Geometry, col0: usize, row0: usize, bw: usize, bh: usize, band_row0: usize, acc: &mut [f32]) {
+        let w = self.width;
+        let c = [self.ray(col0, row0), self.ray(col0 + bw, row0), self.ray(col0, row0 + bh), self.ray(col0 + bw, row0 + bh)];
+        match self.block_kind(g, &c) {
+            BlockKind::Flat(id) => {
+                let v = self.flat_radiance(id);
+                for r in 0..bh {
+                    let o = (row0 - band_row0 + r) * w + col0;
+                    for a in &mut acc[o..o + bw] {
+                        *a += v;
+                    }
+                }
+            }
+            BlockKind::Water(q) => {
+                // Water coordinates interpolated between the block's corners (the water plane's
+                // homography is smooth at this scale), in fixed point, shaded at each pixel
+                // centre.
+                let q = q.map(|(x, y)| self.texel(g, x, y));
+                for r in 0..bh {
+                    let fy = ((2 * r + 1) as i64 * 256) / (2 * bh as i64); // 8-bit fraction
+                    let l = (q[0].0 + ((q[2].0 - q[0].0) * fy >> 8), q[0].1 + ((q[2].1 - q[0].1) * fy >> 8));
+                    let rr = (q[1].0 + ((q[3].0 - q[1].0) * fy >> 8), q[1].1 + ((q[3].1 - q[1].1) * fy >> 8));
+                    let o = (row0 - band_row0 + r) * w + col0;
+                    let (du, dv) = ((rr.0 - l.0) / bw as i64, (rr.1 - l.1) / bw as i64);
+                    let (mut u, mut v) = (l.0 + du / 2, l.1 + dv / 2);
+                    for a in &mut acc[o..o + bw] {
+                        *a += self.water_shade(g, u, v);
+                        u += du;
+                        v += dv;
+                    }
+                }
+            }
+            BlockKind::Mixed => {
+                let mut ids = [0u32; (BLOCK + 1) * (BLOCK + 1)];
+                let s = bw + 1;
+                for r in 0..=bh {
+                    for k in 0..=bw {
+                        let ray = self.ray(col0 + k, row0 + r);
+                        ids[r * s + k] = self.classify(g, ray[0] as f64, ray[1] as f64);
+                    }
+                }
+                for r in 0..bh {
+                    let o = (row0 - band_row0 + r) * w + col0;
+                    for k in 0..bw {
+                        let id = ids[r * s + k];
+                        let uniform = id == ids[r * s + k + 1] && id == ids[(r + 1) * s + k] && id == ids[(r + 1) * s + k + 1];
+                        let (a, b, cc, d) = (self.ray(col0 + k, row0 + r), self.ray(col0 + k + 1, row0 + r), self.ray(col0 + k, row0 + r + 1), self.ray(col0 + k + 1, row0 + r + 1));
+                        acc[o + k] += if uniform && id != WATER {
+                            self.flat_radiance(id)
+                        } else if uniform {
+                            let x = 0.25 * (a[0] + b[0] + cc[0] + d[0]) as f64;
+                            let y = 0.25 * (a[1] + b[1] + cc[1] + d[1]) as f64;
+                            self.water_radiance(g, x, y)
+                        } else {
+                            let mut sum = 0.0f32;
+                            for &(fx, fy) in &self.samples {
+                                let lx = a[0] + (cc[0] - a[0]) * fy;
+                                let ly = a[1] + (cc[1] - a[1]) * fy;
+                                let rx = b[0] + (d[0] - b[0]) * fy;
+                                let ry = b[1] + (d[1] - b[1]) * fy;
+                                sum += self.radiance_at(g, (lx + (rx - lx) * fx) as f64, (ly + (ry - ly) * fx) as f64);
+                            }
+                            sum / self.samples.len() as f32
+                        };
+                    }
+                }
+            }
         }
     }
 
-    /// Radiance of the whole frame for `views` averaged (one view: no blur), band by band.
+    /// The frame for `views` averaged (one view: no blur), band by band in parallel.
     fn for_each_band(&self, views: &[View], out: &mut GrayImage, frame: u64) {
         let geoms: Vec<Geometry> = views.iter().map(|v| self.geometry(v)).collect();
         let gain = self.exposure_gain(views[views.len() / 2].deck.time_s) as f32;
@@ -656,22 +841,16 @@ impl Renderer {
         out.width = w as u32;
         out.height = self.height as u32;
         out.pixels.resize(w * self.height, 0);
-        out.pixels.par_chunks_mut(w * BAND_ROWS).enumerate().for_each(|(band, chunk)| {
-            let row0 = band * BAND_ROWS;
+        out.pixels.par_chunks_mut(w * BLOCK).enumerate().for_each(|(band, chunk)| {
+            let row0 = band * BLOCK;
             let rows = chunk.len() / w;
-            let mut top = vec![0u32; w + 1];
-            let mut bottom = vec![0u32; w + 1];
             let mut acc = vec![0f32; w * rows];
-            let mut line = vec![0f32; w];
             for g in &geoms {
-                self.classify_corner_row(g, row0, &mut top);
-                for r in 0..rows {
-                    self.classify_corner_row(g, row0 + r + 1, &mut bottom);
-                    self.radiance_row(g, row0 + r, &top, &bottom, &mut line);
-                    for (a, l) in acc[r * w..(r + 1) * w].iter_mut().zip(&line) {
-                        *a += *l;
-                    }
-                    std::mem::swap(&mut top, &mut bottom);
+                let mut col0 = 0;
+                while col0 < w {
+                    let bw = BLOCK.min(w - col0);
+                    self.block(g, col0, row0, bw, rows, row0, &mut acc);
+                    col0 += bw;
                 }
             }
             let scale = gain / geoms.len() as f32;
@@ -684,12 +863,8 @@ impl Renderer {
     /// Exposure, vignetting, glare, noise, quantisation of one row.
     fn expose_row(&self, row: usize, radiance: &[f32], gain: f32, frame: u64, out: &mut [u8]) {
         let c = &self.cfg;
-        let w1 = self.width + 1;
-        let rays = &self.rays[row * w1..(row + 1) * w1];
-        let vig = c.vignetting as f32;
-        let read2 = (c.read_noise_dn * c.read_noise_dn) as f32;
-        let shot = c.shot_noise_per_dn as f32;
-        let noisy = read2 > 0.0 || shot > 0.0;
+        let vig = &self.vignette[row * self.width..(row + 1) * self.width];
+        let noisy = c.read_noise_dn > 0.0 || c.shot_noise_per_dn > 0.0;
         let mut state = mix(self.seed ^ mix(frame.wrapping_mul(0x1_0000_0001) ^ (row as u64) << 20));
         let mut bits = 0u64;
         let mut left = 0u32;
@@ -700,12 +875,7 @@ impl Renderer {
                 let (dx, dy) = (col as f32 - gx, row as f32 - gy);
                 v += s * (-(dx * dx + dy * dy) * k).exp();
             }
-            let mut dn = v * gain;
-            if vig > 0.0 {
-                let (x, y) = (rays[col][0], rays[col][1]);
-                let q = 1.0 / (1.0 + x * x + y * y);
-                dn *= 1.0 - vig * (1.0 - q * q);
-            }
+            let mut dn = v * gain * vig[col];
             if noisy {
                 if left == 0 {
                     state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
@@ -715,7 +885,7 @@ impl Renderer {
                 let z = self.normal[(bits & (NORMAL_TABLE as u64 - 1)) as usize];
                 bits >>= 12;
                 left -= 1;
-                dn += z * (read2 + shot * dn.max(0.0)).sqrt();
+                dn += z * self.sigma[(dn as usize).min(255)];
             }
             *o = (dn + 0.5).clamp(0.0, 255.0) as u8;
         }
