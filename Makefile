@@ -28,6 +28,7 @@ eval: build
 
 bench: setup
 	$(CARGO) bench -p boatland-hil --bench sim --bench link
+	$(CARGO) bench -p boatland --bench vision
 
 clean:
 	$(CARGO) clean
