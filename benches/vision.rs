@@ -1,5 +1,5 @@
 //! Vision per frame: libapriltag detection + board pose (the daemon's detect thread) against
-//! bare libapriltag detection on the same frames, at decimation 1 and 2.
+//! bare libapriltag detection on the same frames, at decimation 1, 1.5 (the default) and 2.
 //!
 //! Frames: 24 rendered 640x480 views of the dual board (heights 0.5–4 m, tilts to 25°, the
 //! default lens distortion, 2 grey levels of noise). The per-frame figures (median, p99) and
@@ -96,7 +96,7 @@ fn bench(c: &mut Criterion) {
     let frames = frames();
     let layout = BoardLayout::dual();
     let camera = CameraModel::default();
-    for decimation in [1.0f32, 2.0] {
+    for decimation in [1.0f32, 1.5, 2.0] {
         let cfg = DetectorConfig { decimation, ..DetectorConfig::default() };
         let mut det = Detector::new(&cfg).unwrap();
         let mut bare = Bare::new(&cfg);

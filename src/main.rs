@@ -252,7 +252,10 @@ fn check_config(file: &Path, controller: bool) -> Result<(), Failure> {
         top.is_some_and(|t| {
             let daemon_keys = ["link", "controller", "socket", "logs"];
             let core_only = ["control", "descent", "ramp", "gains", "estimate", "limits", "range", "camera", "mount", "board"];
-            !t.keys().any(|k| daemon_keys.contains(&k.as_str())) && t.keys().any(|k| core_only.contains(&k.as_str()))
+            // `[camera]` is the daemon's frame source, or the controller's camera model (which
+            // has `fx`, `width_px`, ...).
+            let daemon_camera = t.get("camera").and_then(|c| c.as_table()).is_some_and(|c| !c.contains_key("fx") && !c.contains_key("width_px"));
+            !daemon_camera && !t.keys().any(|k| daemon_keys.contains(&k.as_str())) && t.keys().any(|k| core_only.contains(&k.as_str()))
         })
     };
     let name = file.display().to_string();

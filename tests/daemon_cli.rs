@@ -16,6 +16,9 @@ fn bad_config_names_file_key_and_problem() {
         ("[socket]\npth = \"/tmp/x\"\n", "socket.pth", "unknown field"),
         ("[controller.descent]\nv_max_mps = -1.0\n", "controller.descent.v_max_mps = -1", "must be within"),
         ("[mission]\ntakeoff_alt_m = \"high\"\n", "mission.takeoff_alt_m", "invalid type"),
+        // A daemon [camera] section alone is not mistaken for the controller's camera model.
+        ("[camera]\nsource = \"stream\"\nstream_address = \"localhost:5600\"\n", "camera.stream_address", "must be IP:PORT"),
+        ("[camera.detector]\nthreads = 99\n", "camera.detector.threads = 99", "must be within 1..=16"),
     ];
     for (i, (text, key, problem)) in cases.iter().enumerate() {
         let file = dir.join(format!("bad{i}.toml"));
@@ -39,7 +42,7 @@ fn bad_config_names_file_key_and_problem() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("none.toml: cannot read the config"));
     // The examples are valid; a bare controller config is still checked as one.
-    for f in ["config/boatland.toml", "config/sitl.toml"] {
+    for f in ["config/boatland.toml", "config/sitl.toml", "config/sitl-camera.toml"] {
         let out = Command::new(bin()).arg("check-config").arg(f).output().unwrap();
         assert!(out.status.success(), "{f}: {}", String::from_utf8_lossy(&out.stderr));
     }

@@ -171,8 +171,9 @@ pub struct Frame {
     pub image: GrayImage,
     /// Camera frame counter (gaps are drops).
     pub sequence: u32,
-    /// Capture time on the source's clock, s (the autopilot's boot clock for the simulator's
-    /// stream; the daemon's monotonic clock for V4L2 buffers).
+    /// Capture time on the source's clock, s ([`super::source::CaptureClock`]: the autopilot's
+    /// boot clock for the simulator's stream, `CLOCK_MONOTONIC` for V4L2 buffers); the vision
+    /// pipeline replaces it with the daemon's clock on arrival.
     pub capture_time_s: f64,
 }
 
