@@ -205,6 +205,37 @@ mod tests {
     }
 
     #[test]
+    fn garbage_never_panics_the_parsers() {
+        // Seeded random byte strings (and prefixes that look right) through every parser of
+        // outside input: each returns an error or a value, none panics.
+        let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        for i in 0..400 {
+            let len = (next() % 300) as usize;
+            let mut b: Vec<u8> = (0..len).map(|_| next() as u8).collect();
+            match i % 4 {
+                0 => b.splice(0..0, b"P5\n".iter().copied()).for_each(drop),
+                1 => b.splice(0..0, b"\xFF\xD8\xFF\xE0".iter().copied()).for_each(drop),
+                2 => b.splice(0..0, b"image_width: 640\ncamera_matrix:\n  data: [".iter().copied()).for_each(drop),
+                _ => {}
+            }
+            let _ = parse_pgm(&b);
+            let _ = super::super::v4l2::decode_to_gray(&b);
+            let _ = super::super::v4l2::yuyv_to_gray(&b, (next() % 64) as u32, (next() % 64) as u32, (next() % 200) as usize);
+            let _ = super::super::calib::parse_camera_info(&String::from_utf8_lossy(&b), Path::new("x.yaml"));
+            let mut h = [0u8; super::super::frame::FRAME_HEADER_LEN];
+            h.iter_mut().zip(b.iter().chain(std::iter::repeat(&0))).for_each(|(o, v)| *o = *v);
+            h[..4].copy_from_slice(b"BLFR");
+            let _ = super::super::frame::FrameHeader::decode(&h);
+        }
+    }
+
+    #[test]
     fn replay_reads_in_order_names_bad_files_and_ends() {
         let dir = std::env::temp_dir().join(format!("boatland-replay-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
