@@ -40,7 +40,7 @@ use std::time::{Duration, Instant};
 use anyhow::{anyhow, bail, Context};
 use serde::Serialize;
 
-use crate::autopilot::{default_scenario, DEFAULT_SCENARIO};
+use crate::autopilot::{builtin_scenario, BUILTIN_SCENARIOS, DEFAULT_SCENARIO};
 use crate::scenario::{Scenario, Suite};
 
 /// `land` is not sent below this height above the deck, m: the drone must be clear of it.
@@ -142,8 +142,10 @@ pub fn scenario_for(suite: Option<&str>, suite_file: Option<&Path>, name: Option
     let suite = match (suite, suite_file) {
         (_, Some(f)) => Suite::load(f)?,
         (Some(n), None) => Suite::builtin(n)?,
-        (None, None) if name == DEFAULT_SCENARIO => return Ok(default_scenario()),
-        (None, None) => bail!("--scenario {name} needs --suite NAME (see `boatland-sim suites`)"),
+        (None, None) => match builtin_scenario(name) {
+            Some(s) => return Ok(s),
+            None => bail!("--scenario {name} needs --suite NAME (see `boatland-sim suites`; built in: {})", BUILTIN_SCENARIOS.join(", ")),
+        },
     };
     let Some(s) = suite.scenarios.iter().find(|s| s.name == name) else {
         let names: Vec<_> = suite.scenarios.iter().map(|s| s.name.as_str()).collect();
@@ -287,7 +289,7 @@ fn wait_line(rx: &mpsc::Receiver<String>, deadline: Instant, what: &str, f: impl
 }
 
 /// The daemon's config: `config/sitl.toml` pointed at `port`, with its files under `dir`.
-fn daemon_config(port: u16, dir: &Path) -> anyhow::Result<String> {
+pub fn daemon_config(port: u16, dir: &Path) -> anyhow::Result<String> {
     let mut v: toml::Table = SITL_TOML.parse().context("parsing the embedded config/sitl.toml")?;
     fn section<'a>(v: &'a mut toml::Table, name: &str) -> anyhow::Result<&'a mut toml::Table> {
         v.entry(name).or_insert_with(|| toml::Value::Table(Default::default())).as_table_mut().ok_or_else(|| anyhow!("[{name}] is not a table"))

@@ -93,7 +93,8 @@ enum Command {
         /// A built-in suite to take the scenario from (default: the mock's built-in scenario).
         #[arg(long, requires = "scenario")]
         suite: Option<String>,
-        /// The scenario (default `deck-linear-1.0`: on the deck of a boat going north at 1 m/s).
+        /// The scenario (default `deck-linear-1.0`: on the deck of a boat going north at 1 m/s;
+        /// `deck-static`: the same boat not moving; others need --suite).
         #[arg(long)]
         scenario: Option<String>,
         /// Seed of the mock's world.
@@ -170,13 +171,16 @@ fn autopilot(a: AutopilotArgs) -> anyhow::Result<()> {
         let suite = match (&a.suite, &a.suite_file) {
             (_, Some(f)) => Suite::load(f)?,
             (Some(n), None) => Suite::builtin(n)?,
-            (None, None) if name == ap::DEFAULT_SCENARIO => Suite {
+            (None, None) if ap::builtin_scenario(name).is_some() => Suite {
                 name: "builtin".into(),
                 description: String::new(),
                 report_max_speed: false,
-                scenarios: vec![ap::default_scenario()],
+                scenarios: ap::builtin_scenario(name).into_iter().collect(),
             },
-            (None, None) => bail!("--scenario {name} needs --suite NAME or --suite-file PATH"),
+            (None, None) => bail!(
+                "--scenario {name} needs --suite NAME or --suite-file PATH (built in without a suite: {})",
+                ap::BUILTIN_SCENARIOS.join(", ")
+            ),
         };
         let Some(index) = suite.scenarios.iter().position(|s| &s.name == name) else {
             let names: Vec<_> = suite.scenarios.iter().map(|s| s.name.as_str()).collect();

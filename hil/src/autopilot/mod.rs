@@ -60,6 +60,25 @@ use streams::{id, Streams};
 
 /// The built-in default scenario's name.
 pub const DEFAULT_SCENARIO: &str = "deck-linear-1.0";
+/// The other built-in scenario: the same, on a boat that does not move (waves and gusts still).
+pub const STATIC_SCENARIO: &str = "deck-static";
+/// The scenarios that need no `--suite`.
+pub const BUILTIN_SCENARIOS: [&str; 2] = [DEFAULT_SCENARIO, STATIC_SCENARIO];
+
+/// A built-in scenario by name ([`BUILTIN_SCENARIOS`]).
+pub fn builtin_scenario(name: &str) -> Option<Scenario> {
+    match name {
+        DEFAULT_SCENARIO => Some(default_scenario()),
+        STATIC_SCENARIO => {
+            let mut s = default_scenario();
+            s.world.boat.motion = BoatMotion::Static { heading_deg: 0.0 };
+            s.name = STATIC_SCENARIO.into();
+            s.base_name = STATIC_SCENARIO.into();
+            Some(s)
+        }
+        _ => None,
+    }
+}
 
 /// The mock's default scenario: the realism-floor world, a boat going north at 1 m/s, the
 /// drone resting on the deck at the board's centre (start `on_deck`), the dual marker, 120 s
@@ -159,6 +178,11 @@ pub struct Summary {
     pub landing_targets: u64,
     pub armed: bool,
     pub mode: String,
+    /// The drone's true position and velocity (NED, m and m/s) and the board origin's position
+    /// (NED, m) at the snapshot: what an observer on the deck would see.
+    pub drone_ned_m: [f64; 3],
+    pub drone_velocity_ned_mps: [f64; 3],
+    pub deck_ned_m: [f64; 3],
     pub touchdown: Option<crate::world::Touchdown>,
     pub touchdown_success: Option<bool>,
 }
@@ -677,6 +701,10 @@ impl Mock {
         s.setpoint_interval_max_ms = iv.last().copied();
         s.armed = self.px4.armed();
         s.mode = self.px4.mode().name();
+        let (d, deck) = (self.world.drone(), self.world.deck());
+        s.drone_ned_m = d.position_ned_m.into();
+        s.drone_velocity_ned_mps = d.velocity_ned_mps.into();
+        s.deck_ned_m = deck.position_ned_m.into();
         s
     }
 
