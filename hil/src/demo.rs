@@ -66,11 +66,13 @@ pub struct DemoOptions {
     pub timeout: Duration,
     /// The `boatland` binary (`None`: next to this executable).
     pub boatland: Option<PathBuf>,
+    /// Fly in this directory and keep it (`None`: a temporary directory, removed at the end).
+    pub keep: Option<PathBuf>,
 }
 
 impl Default for DemoOptions {
     fn default() -> Self {
-        Self { suite: None, scenario: None, seed: 1, takeoff_alt_m: 4.0, timeout: Duration::from_secs(120), boatland: None }
+        Self { suite: None, scenario: None, seed: 1, takeoff_alt_m: 4.0, timeout: Duration::from_secs(120), boatland: None, keep: None }
     }
 }
 
@@ -176,6 +178,8 @@ pub fn find_boatland() -> anyhow::Result<PathBuf> {
 struct Guard {
     children: Vec<(&'static str, Child)>,
     dir: PathBuf,
+    /// Remove `dir` at the end (not with `--keep`).
+    remove: bool,
     /// Live children's pids, for the signal thread; locked while a child is being reaped so that
     /// the thread never signals a reaped (reusable) pid.
     pids: Arc<Mutex<Vec<u32>>>,
@@ -189,12 +193,14 @@ impl Drop for Guard {
             let _ = c.wait();
         }
         pids.clear();
-        let _ = std::fs::remove_dir_all(&self.dir);
+        if self.remove {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
     }
 }
 
 impl Guard {
-    fn new(dir: PathBuf) -> Self {
+    fn new(dir: PathBuf, remove: bool) -> Self {
         let pids: Arc<Mutex<Vec<u32>>> = Arc::new(Mutex::new(Vec::new()));
         let (p, d) = (Arc::clone(&pids), dir.clone());
         std::thread::spawn(move || {
@@ -210,11 +216,13 @@ impl Guard {
             for pid in pids.iter() {
                 let _ = Command::new("kill").args(["-KILL", &pid.to_string()]).stderr(Stdio::null()).status();
             }
-            let _ = std::fs::remove_dir_all(&d);
+            if remove {
+                let _ = std::fs::remove_dir_all(&d);
+            }
             eprintln!("boatland-sim demo: interrupted; the mock autopilot and the daemon are stopped");
             std::process::exit(130);
         });
-        Self { children: Vec::new(), dir, pids }
+        Self { children: Vec::new(), dir, remove, pids }
     }
 
     fn add(&mut self, name: &'static str, child: Child) {
@@ -315,10 +323,22 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
     };
     let t_start = Instant::now();
     let deadline = t_start + opts.timeout;
-    let dir = std::env::temp_dir().join(format!("boatland-demo-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let (dir, remove) = match &opts.keep {
+        Some(d) => {
+            if d.exists() {
+                bail!("--keep {}: already exists (give a new directory)", d.display());
+            }
+            (d.clone(), false)
+        }
+        None => {
+            let d = std::env::temp_dir().join(format!("boatland-demo-{}", std::process::id()));
+            let _ = std::fs::remove_dir_all(&d);
+            (d, true)
+        }
+    };
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let mut guard = Guard::new(dir.clone());
+    let dir = dir.canonicalize().with_context(|| format!("resolving {}", dir.display()))?;
+    let mut guard = Guard::new(dir.clone(), remove);
 
     // The mock autopilot.
     let exe = std::env::current_exe().context("locating the current executable")?;
@@ -339,10 +359,14 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
     let stdout = mock.stdout.take().expect("piped");
     guard.add("mock", mock);
     let (tx, lines) = mpsc::channel::<String>();
+    let mut jsonl = (!remove).then(|| std::fs::File::create(dir.join("mock.jsonl"))).transpose()?;
     std::thread::spawn(move || {
         let mut r = BufReader::new(stdout);
         let mut line = String::new();
         while r.read_line(&mut line).is_ok_and(|n| n > 0) {
+            if let Some(f) = jsonl.as_mut() {
+                let _ = f.write_all(line.as_bytes());
+            }
             if tx.send(line.trim_end().to_string()).is_err() {
                 // The demo is done: keep draining so the mock never blocks on a full pipe.
                 let _ = std::io::copy(&mut r.by_ref(), &mut std::io::sink());

@@ -106,6 +106,11 @@ enum Command {
         /// The daemon binary (default: `boatland` next to this executable).
         #[arg(long)]
         boatland: Option<PathBuf>,
+        /// Keep the flight's files in this new directory (the daemon's config, log, .tlog and
+        /// controller.csv; the mock's log and summary lines, mock.jsonl) instead of a temporary
+        /// directory removed at the end.
+        #[arg(long)]
+        keep: Option<PathBuf>,
     },
 }
 
@@ -285,7 +290,7 @@ fn main() -> anyhow::Result<()> {
             println!("{}", serde_json::to_string_pretty(&result)?);
         }
         Command::Autopilot(a) => autopilot(a)?,
-        Command::Demo { json, suite, scenario, seed, timeout, boatland } => {
+        Command::Demo { json, suite, scenario, seed, timeout, boatland, keep } => {
             if !(timeout.is_finite() && timeout > 0.0 && timeout <= 3600.0) {
                 bail!("--timeout {timeout}: seconds within (0, 3600]");
             }
@@ -295,6 +300,7 @@ fn main() -> anyhow::Result<()> {
                 seed,
                 timeout: std::time::Duration::from_secs_f64(timeout),
                 boatland,
+                keep,
                 ..Default::default()
             };
             let report = boatland_hil::demo::run(&opts)?;

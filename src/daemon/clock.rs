@@ -31,8 +31,14 @@ impl ClockSync {
     /// The capture time on the daemon's clock of a sample stamped `time_boot_ms` that arrived
     /// at `received_s`. Without an autopilot timestamp, the arrival time.
     pub fn capture_time(&mut self, time_boot_ms: Option<u32>, received_s: f64) -> f64 {
-        let Some(ms) = time_boot_ms else { return received_s };
-        let boot_s = ms as f64 / 1000.0;
+        match time_boot_ms {
+            Some(ms) => self.capture_time_s(ms as f64 / 1000.0, received_s),
+            None => received_s,
+        }
+    }
+
+    /// [`ClockSync::capture_time`] for a boot time in seconds (`LANDING_TARGET`'s `time_usec`).
+    pub fn capture_time_s(&mut self, boot_s: f64, received_s: f64) -> f64 {
         if let Some(last) = self.last_boot_s {
             if boot_s + Self::REBOOT_BACKSTEP_S < last {
                 self.offset_s = None;
@@ -75,6 +81,17 @@ mod tests {
         assert!(t <= 100.250);
         // No timestamp: the arrival time.
         assert_eq!(c.capture_time(None, 7.0), 7.0);
+    }
+
+    #[test]
+    fn a_late_message_gets_the_telemetry_offset() {
+        // Telemetry 10 ms late sets the offset; a LANDING_TARGET captured at boot 200.000 s that
+        // arrives 45 ms later is placed at its capture, not its arrival.
+        let mut c = ClockSync::new();
+        c.capture_time(Some(199_990), 100.000);
+        let t = c.capture_time_s(200.000, 100.055);
+        assert!((t - 100.010).abs() < 1e-3, "{t}");
+        assert!((c.offset_s().unwrap() - (100.000 - 199.990)).abs() < 1e-5, "the late one does not move the offset (beyond the drift allowance)");
     }
 
     #[test]

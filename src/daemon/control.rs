@@ -24,7 +24,7 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use tokio::sync::{broadcast, mpsc, oneshot, watch};
+use tokio::sync::{mpsc, oneshot, watch};
 use tokio::task::JoinHandle;
 use tokio::time::{Instant, MissedTickBehavior};
 
@@ -80,7 +80,6 @@ const MAX_DISARM_ATTEMPTS: u32 = 5;
 /// What the loop is given by the daemon.
 pub(crate) struct Channels {
     pub samples: mpsc::Receiver<Sample>,
-    pub targets: broadcast::Receiver<TargetObservation>,
     pub mission: mpsc::Receiver<MissionRequest>,
     pub status: watch::Sender<DaemonStatus>,
     pub csv: Option<mpsc::Sender<String>>,
@@ -426,13 +425,7 @@ impl ControlLoop {
                 }
                 Sample::Velocity(v) => self.velocity.push(v),
                 Sample::Range(r) => self.range.push(r),
-            }
-        }
-        loop {
-            match ch.targets.try_recv() {
-                Ok(o) => self.observations.push(o),
-                Err(broadcast::error::TryRecvError::Lagged(n)) => tracing::debug!("{n} target observations dropped (loop late)"),
-                Err(_) => break,
+                Sample::Target(o) => self.observations.push(o),
             }
         }
         let landed_flag = landed(&state);

@@ -5,7 +5,7 @@
 //! ```text
 //!  link (src/link: receive, heartbeat, streams tasks)
 //!    ├─ watch<VehicleState> ──▶ telemetry ── mpsc<Sample> ──────────────▶ control loop
-//!    ├─ broadcast<TargetObservation> (LANDING_TARGET) ───────────────────▶ control loop
+//!    ├─ broadcast<LandingTarget> ──▶ telemetry (capture time → our clock) ─┘
 //!    ├─ broadcast<LinkEvent> ──▶ monitor (logs, sd_notify READY)
 //!    └─ broadcast<Frame> ──▶ gcs (MAV_CMD_BOATLAND_LANDING to us, acks; altitude AMSL: watch<f64>)
 //!  control socket ── per-connection tasks ── mpsc<MissionRequest> (+ oneshot reply) ─▶ control loop
@@ -90,6 +90,8 @@ pub enum Sample {
     Attitude(Timed<Attitude>),
     Velocity(Timed<nalgebra::Vector3<f64>>),
     Range(Timed<f64>),
+    /// A `LANDING_TARGET`, its capture time on the daemon's clock.
+    Target(crate::types::TargetObservation),
 }
 
 /// Resolves once the shutdown flag is true (or its sender is gone).
@@ -147,12 +149,31 @@ fn tlog_path(dir: &Path, max_files: u32) -> Result<PathBuf, DaemonError> {
 /// with its capture time on the daemon's clock ([`clock::ClockSync`]). The state is a `watch`:
 /// samples that arrive faster than this task is scheduled are coalesced (the latest wins).
 async fn telemetry(link: LinkHandle, tx: mpsc::Sender<Sample>) {
+    use crate::link::landing_target::CaptureStamp;
     let mut state = link.state();
+    let mut targets = link.landing_targets();
     let mut clock = clock::ClockSync::new();
     let (mut att, mut vel, mut rng) = (None, None, None);
     loop {
-        if state.changed().await.is_err() {
-            return;
+        tokio::select! {
+            r = state.changed() => if r.is_err() { return },
+            t = targets.recv() => {
+                match t {
+                    Ok(t) => {
+                        let received = link.seconds(t.received);
+                        let capture_time_s = match t.stamp {
+                            CaptureStamp::Boot(b) => clock.capture_time_s(b, received),
+                            CaptureStamp::Age(a) => received - a,
+                            CaptureStamp::Arrival => received,
+                        };
+                        let obs = crate::types::TargetObservation::Level { capture_time_s, position_level_m: t.position_level_m };
+                        let _ = tx.try_send(Sample::Target(obs));
+                    }
+                    Err(tokio::sync::broadcast::error::RecvError::Lagged(n)) => tracing::debug!("{n} landing targets dropped (telemetry task late)"),
+                    Err(tokio::sync::broadcast::error::RecvError::Closed) => return,
+                }
+                continue;
+            }
         }
         let s: VehicleState = state.borrow_and_update().clone();
         if let Some(a) = s.attitude.filter(|a| Some(a.received) != att) {
@@ -314,7 +335,6 @@ pub async fn run(resolved: Resolved, shutdown: impl Future<Output = ()>) -> Resu
     };
     let channels = control::Channels {
         samples: samples_rx,
-        targets: handle.landing_targets(),
         mission: mission_rx,
         status: status_tx,
         csv: csv_tx,

@@ -25,7 +25,7 @@ use tokio::sync::{broadcast, watch};
 use tokio::task::JoinSet;
 use tokio::time::{Instant, MissedTickBehavior};
 
-use crate::types::{Setpoint, TargetObservation};
+use crate::types::Setpoint;
 
 use super::address::Address;
 use super::command::{self, Command, CommandConfig, CommandOutcome};
@@ -143,7 +143,7 @@ pub(crate) struct Inner {
     state_rx: watch::Receiver<VehicleState>,
     frames_tx: broadcast::Sender<Arc<Frame>>,
     pub(crate) acks_tx: broadcast::Sender<(MavHeader, COMMAND_ACK_DATA)>,
-    targets_tx: broadcast::Sender<TargetObservation>,
+    targets_tx: broadcast::Sender<landing_target::LandingTarget>,
     events_tx: broadcast::Sender<LinkEvent>,
     streams_tx: watch::Sender<Vec<(StreamRequest, CommandOutcome)>>,
     command_locks: Mutex<HashMap<u32, Arc<tokio::sync::Mutex<()>>>>,
@@ -345,7 +345,7 @@ impl LinkHandle {
     }
 
     /// Target observations from `LANDING_TARGET` messages, from now on.
-    pub fn landing_targets(&self) -> broadcast::Receiver<TargetObservation> {
+    pub fn landing_targets(&self) -> broadcast::Receiver<landing_target::LandingTarget> {
         self.inner.targets_tx.subscribe()
     }
 
@@ -503,6 +503,7 @@ async fn receive_task(
     let inner = &link.inner;
     let mut buf = vec![0u8; 65_536];
     let mut frames = Vec::new();
+    let mut history = landing_target::PoseHistory::default();
     let mut tick = tokio::time::interval(Duration::from_millis(50));
     tick.set_missed_tick_behavior(MissedTickBehavior::Delay);
     loop {
@@ -520,7 +521,7 @@ async fn receive_task(
                 }
                 let mut changed = false;
                 for frame in frames.drain(..) {
-                    changed |= on_frame(&link, &mut tracker, frame, now);
+                    changed |= on_frame(&link, &mut tracker, &mut history, frame, now);
                 }
                 if changed {
                     state_tx.send_replace(tracker.state().clone());
@@ -540,7 +541,7 @@ async fn receive_task(
 }
 
 /// Handles one valid frame; returns whether the vehicle state changed.
-fn on_frame(link: &LinkHandle, tracker: &mut StateTracker, frame: Frame, now: Instant) -> bool {
+fn on_frame(link: &LinkHandle, tracker: &mut StateTracker, history: &mut landing_target::PoseHistory, frame: Frame, now: Instant) -> bool {
     let inner = &link.inner;
     if let Some(t) = &inner.tlog {
         t.lock().expect("tlog lock").write_frame(&frame.raw);
@@ -552,6 +553,19 @@ fn on_frame(link: &LinkHandle, tracker: &mut StateTracker, frame: Frame, now: In
         for ev in events {
             let _ = inner.events_tx.send(ev);
         }
+        match &frame.message {
+            MavMessage::ATTITUDE(m) => {
+                if let Some(a) = tracker.state().attitude {
+                    history.push_attitude(m.time_boot_ms, a.value);
+                }
+            }
+            MavMessage::LOCAL_POSITION_NED(m) => {
+                if let Some(p) = tracker.state().position_ned_m {
+                    history.push_position(m.time_boot_ms, p.value);
+                }
+            }
+            _ => {}
+        }
     } else {
         LinkStats::add(&inner.stats.other_source_frames, 1);
     }
@@ -559,12 +573,13 @@ fn on_frame(link: &LinkHandle, tracker: &mut StateTracker, frame: Frame, now: In
         MavMessage::COMMAND_ACK(ack) => {
             let _ = inner.acks_tx.send((frame.header, ack.clone()));
         }
-        MavMessage::LANDING_TARGET(lt) => match landing_target::to_level(lt, tracker.state()) {
-            Ok(p) => {
-                let _ = inner.targets_tx.send(TargetObservation::Level {
-                    capture_time_s: link.seconds(now),
-                    position_level_m: p,
-                });
+        MavMessage::LANDING_TARGET(lt) => match {
+            let unix = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
+            let stamp = landing_target::CaptureStamp::read(lt.time_usec, unix);
+            landing_target::to_level_at(lt, tracker.state(), history, stamp).map(|p| (p, stamp))
+        } {
+            Ok((p, stamp)) => {
+                let _ = inner.targets_tx.send(landing_target::LandingTarget { position_level_m: p, stamp, received: now });
             }
             Err(_) => LinkStats::add(&inner.stats.landing_target_rejected, 1),
         },

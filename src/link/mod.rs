@@ -21,7 +21,7 @@
 //! # Channels
 //! - `watch<VehicleState>` ([`LinkHandle::state`]): latest autopilot state, each value stamped.
 //! - `broadcast<LinkEvent>` ([`LinkHandle::events`]): found / lost / regained / rebooted / mode.
-//! - `broadcast<TargetObservation>` ([`LinkHandle::landing_targets`]).
+//! - `broadcast<LandingTarget>` ([`LinkHandle::landing_targets`]): level-frame targets at their capture time.
 //! - `broadcast<Arc<Frame>>` ([`LinkHandle::frames`]): everything valid that arrives.
 //!
 //! # Example

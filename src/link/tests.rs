@@ -14,7 +14,7 @@ use tokio::time::{timeout, Instant};
 
 use super::frame::{Decoder, Encoder, Frame, LinkStats};
 use super::*;
-use crate::types::{Setpoint, TargetObservation};
+use crate::types::Setpoint;
 
 /// Longest any single wait may take before the test fails (real time).
 const BOUND: Duration = Duration::from_secs(5);
@@ -465,10 +465,30 @@ async fn landing_target_becomes_a_level_observation() {
     }))
     .await;
     let obs = timeout(BOUND, targets.recv()).await.unwrap().unwrap();
-    let TargetObservation::Level { capture_time_s, position_level_m } = obs else { panic!("{obs:?}") };
-    assert!((position_level_m - nalgebra::Vector3::new(0.4, -0.2, 2.0)).norm() < 1e-6);
-    assert!(capture_time_s > 0.0 && capture_time_s < 5.0);
+    assert!((obs.position_level_m - nalgebra::Vector3::new(0.4, -0.2, 2.0)).norm() < 1e-6);
+    assert_eq!(obs.stamp, crate::link::landing_target::CaptureStamp::Arrival, "time_usec 0");
+    assert!(link.seconds(obs.received) > 0.0 && link.seconds(obs.received) < 5.0);
     assert_eq!(link.stats().landing_target_rejected, 1);
+
+    // LOCAL_NED stamped on the boot clock: the drone's position at the capture, not the newest.
+    // The drone at x = 0 at boot 1.000 s and x = 1 at 1.100 s; the target captured at 1.050 s.
+    for (t, x) in [(1000, 0.0), (1100, 1.0)] {
+        fake.send(&MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA { time_boot_ms: t, x, ..Default::default() })).await;
+    }
+    fake.send(&attitude(1100, 0.0)).await;
+    wait_state(&link, |s| s.position_ned_m.is_some_and(|p| p.value.x == 1.0)).await;
+    fake.send(&MavMessage::LANDING_TARGET(LANDING_TARGET_DATA {
+        time_usec: 1_050_000,
+        frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        x: 2.0,
+        z: 3.0,
+        position_valid: MavBool::MAV_BOOL_TRUE,
+        ..Default::default()
+    }))
+    .await;
+    let obs = timeout(BOUND, targets.recv()).await.unwrap().unwrap();
+    assert_eq!(obs.stamp, crate::link::landing_target::CaptureStamp::Boot(1.05));
+    assert!((obs.position_level_m - nalgebra::Vector3::new(1.5, 0.0, 3.0)).norm() < 1e-5, "{:?}", obs.position_level_m);
 }
 
 #[tokio::test(start_paused = true)]
