@@ -106,17 +106,51 @@ pub struct DemoReport {
     pub started_in_air: bool,
     pub scenario: String,
     pub seed: u64,
+    /// The daemon's CPU time (user + system, /proc/PID/stat) from its start to the touchdown, s,
+    /// and as % of one core over that time.
+    pub daemon_cpu_s: Option<f64>,
+    pub daemon_cpu_percent: Option<f64>,
+    /// The daemon's peak resident set (VmHWM, /proc/PID/status), MB.
+    pub daemon_peak_rss_mb: Option<f64>,
+    /// The mock autopilot's CPU over its uptime, % of one core (its summary).
+    pub mock_cpu_percent: Option<f64>,
+    /// The control loop's period as the autopilot saw it: intervals between consecutive
+    /// setpoints at the mock (its summary at the touchdown), ms.
+    pub setpoint_interval_p50_ms: Option<f64>,
+    pub setpoint_interval_p99_ms: Option<f64>,
+    pub setpoint_interval_max_ms: Option<f64>,
+    /// Setpoints the mock accepted up to the touchdown.
+    pub setpoints: Option<u64>,
+}
+
+/// CPU seconds (utime + stime) and peak RSS (VmHWM, MB) of a live process (Linux).
+fn process_usage(pid: u32) -> (Option<f64>, Option<f64>) {
+    let cpu = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok().and_then(|stat| {
+        let rest = &stat[stat.rfind(')')? + 2..];
+        let f: Vec<&str> = rest.split_whitespace().collect();
+        let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+        Some(ticks / 100.0) // USER_HZ: 100 on Linux
+    });
+    let rss = std::fs::read_to_string(format!("/proc/{pid}/status")).ok().and_then(|st| {
+        let line = st.lines().find(|l| l.starts_with("VmHWM:"))?;
+        let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+        Some(kb / 1024.0)
+    });
+    (cpu, rss)
 }
 
 impl DemoReport {
     /// A few human lines.
     pub fn text(&self) -> String {
+        let ms = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1} ms"));
         format!(
             "scenario {} (seed {}), boat at {:.2} m/s\n\
              phases: {}\n\
              {} at {} above the deck\n\
              touchdown: {} — error {:.4} m, vz {:.2} m/s, tilt {:.1}°, {}\n\
-             flight {:.2} s, land → touchdown {:.2} s, boat speed estimate {}\n",
+             flight {:.2} s, land → touchdown {:.2} s, boat speed estimate {}\n\
+             daemon: CPU {} ({}), peak RSS {}; mock CPU {}\n\
+             control loop on the link: {} setpoints, interval p50 {} / p99 {} / max {}\n",
             self.scenario,
             self.seed,
             self.boat_speed_mps,
@@ -131,6 +165,14 @@ impl DemoReport {
             self.flight_time_s,
             self.land_to_touchdown_s,
             self.boat_speed_estimate_mps.map_or("-".into(), |v| format!("{v:.2} m/s")),
+            self.daemon_cpu_s.map_or("-".into(), |v| format!("{v:.2} s")),
+            self.daemon_cpu_percent.map_or("-".into(), |v| format!("{v:.1} % of a core")),
+            self.daemon_peak_rss_mb.map_or("-".into(), |v| format!("{v:.1} MB")),
+            self.mock_cpu_percent.map_or("-".into(), |v| format!("{v:.1} %")),
+            self.setpoints.map_or("-".into(), |v| v.to_string()),
+            ms(self.setpoint_interval_p50_ms),
+            ms(self.setpoint_interval_p99_ms),
+            ms(self.setpoint_interval_max_ms),
         )
     }
 }
@@ -394,6 +436,8 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
         .stderr(Stdio::from(std::fs::File::create(dir.join("daemon.log"))?))
         .spawn()
         .with_context(|| format!("starting the daemon {}", boatland.display()))?;
+    let daemon_started = Instant::now();
+    let daemon_pid = daemon.id();
     guard.add("daemon", daemon);
     let fail = |guard: &Guard, e: anyhow::Error| -> anyhow::Error { e.context(format!("daemon log (last lines):\n{}", guard.daemon_log_tail())) };
 
@@ -402,6 +446,11 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
         Ok(f) => f,
         Err(e) => return Err(fail(&guard, e)),
     };
+    // Measured at the touchdown report, before the shutdown (the daemon is still our live child).
+    // CPU: up to the touchdown; peak RSS: over the whole run (VmHWM only grows).
+    let (_, daemon_peak_rss_mb) = process_usage(daemon_pid);
+    let daemon_up_s = flown.touchdown_seen.duration_since(daemon_started).as_secs_f64();
+    let daemon_cpu_s = flown.daemon_cpu_at_touchdown_s;
     guard.terminate("daemon", Duration::from_secs(5));
     guard.terminate("mock", Duration::from_secs(5));
     let td = flown.touchdown;
@@ -423,11 +472,24 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
         started_in_air: flown.started_in_air,
         scenario: scenario.name,
         seed: opts.seed,
+        daemon_cpu_s,
+        daemon_cpu_percent: daemon_cpu_s.map(|c| 100.0 * c / daemon_up_s.max(1e-6)),
+        daemon_peak_rss_mb,
+        mock_cpu_percent: flown.summary["cpu_percent"].as_f64(),
+        setpoint_interval_p50_ms: flown.summary["setpoint_interval_p50_ms"].as_f64(),
+        setpoint_interval_p99_ms: flown.summary["setpoint_interval_p99_ms"].as_f64(),
+        setpoint_interval_max_ms: flown.summary["setpoint_interval_max_ms"].as_f64(),
+        setpoints: flown.summary["setpoints"].as_u64(),
     })
 }
 
 struct Flown {
     touchdown: serde_json::Value,
+    /// The mock's summary line that carried the touchdown, and when it was read.
+    summary: serde_json::Value,
+    touchdown_seen: Instant,
+    /// The daemon's CPU seconds when the touchdown was read.
+    daemon_cpu_at_touchdown_s: Option<f64>,
     success: bool,
     phases: Vec<String>,
     /// On the mock's clock (s since its `listening` line), as the touchdown's `time_s`.
@@ -523,7 +585,8 @@ fn fly(
     let land = std::thread::spawn(move || -> anyhow::Result<()> { Conn::open(&sock, Duration::from_secs(15))?.command(r#"{"cmd":"land"}"#) });
     let mut land = Some(land);
     let mut boat_speed_estimate_mps = None;
-    let summary = loop {
+    let daemon_pid = guard.children.iter().find(|(n, _)| *n == "daemon").map(|(_, c)| c.id());
+    let (summary, touchdown_seen, daemon_cpu_at_touchdown_s) = loop {
         if land.as_ref().is_some_and(|h| h.is_finished()) {
             land.take().unwrap().join().map_err(|_| anyhow!("the land request panicked"))??;
         }
@@ -541,7 +604,7 @@ fn fly(
             }
         }
         if let Some(v) = found {
-            break v;
+            break (v, Instant::now(), daemon_pid.and_then(|p| process_usage(p).0));
         }
         alive(guard)?;
         if Instant::now() > deadline {
@@ -567,6 +630,9 @@ fn fly(
     Ok(Flown {
         success: summary["touchdown_success"].as_bool().unwrap_or(false),
         touchdown: summary["touchdown"].clone(),
+        summary: summary.clone(),
+        touchdown_seen,
+        daemon_cpu_at_touchdown_s,
         phases,
         takeoff_s,
         land_s,

@@ -49,6 +49,18 @@ fn demo_lands_on_the_boat_moving_at_1_mps() {
         assert!(phases.contains(&p), "phase {p} missing: {phases:?}");
     }
     assert!(wall < Duration::from_secs(130), "the demo took {wall:?}");
+    // The measurements of the run (extra fields). The daemon streams at 20 Hz
+    // (config/sitl.toml): the median interval at the mock is 50 ms within a 10 % tolerance for
+    // scheduling on a loaded 2-core machine; its CPU and memory are a companion computer's
+    // budget (a few % of a core, a few MB measured), bounded loosely here so that load on the
+    // machine does not fail the test but a busy loop or a leak would.
+    let p50 = report["setpoint_interval_p50_ms"].as_f64().expect("setpoint_interval_p50_ms");
+    assert!((45.0..=55.0).contains(&p50), "{report}");
+    assert!(report["setpoint_interval_p99_ms"].as_f64().is_some_and(|p| p >= p50), "{report}");
+    assert!(report["setpoints"].as_u64().is_some_and(|n| n > 100), "{report}");
+    assert!(report["daemon_cpu_percent"].as_f64().is_some_and(|c| (0.0..25.0).contains(&c)), "{report}");
+    assert!(report["daemon_peak_rss_mb"].as_f64().is_some_and(|m| m > 0.5 && m < 64.0), "{report}");
+    assert!(report["land_to_touchdown_s"].as_f64().is_some_and(|t| t > 1.0 && t < 60.0), "{report}");
 }
 
 #[test]
