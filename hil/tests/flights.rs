@@ -12,7 +12,8 @@
 //! Every flight is real time: each wait is bounded, and a flight's processes are killed when it
 //! ends, however it ends (the `Drop` of [`Mock`] and [`Daemon`], which panics unwind through).
 //! The flights are independent (own ports, sockets and directories) and run concurrently under
-//! cargo's test threads. The moving-boat landing (1 m/s) is `demo.rs`.
+//! cargo's test threads (about 30 s for the file on 2 cores). The moving-boat landing with
+//! `land` sent in the climb (1 m/s) is `demo.rs`; here it is sent after the full take-off.
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -291,10 +292,12 @@ fn abort_during_align_holds_the_vehicle() {
     let s = daemon.wait_status("phase abort, stream stopped", Duration::from_secs(3), |s| s["phase"] == "abort" && s["offboard"] == "off");
     assert_eq!(s["mode"], "AUTO.LOITER", "{s}");
     assert_eq!(s["armed"], true, "{s}");
-    // Hold for 3 s: the mock stays in Hold, armed and airborne, holds the height it had (no
-    // descent: Land would lose > 1 m in that time at its tanh speed) and its position (PX4's
-    // hold pulls back to where the mode began at MPC_XY_P 0.95/s; gusts of up to 2 m/s and the
-    // velocity at the switch make it wander by decimetres, not metres).
+    // Hold for 3 s: the mock stays in Hold, armed and airborne, holds the height it had and its
+    // position. Bounds: Land would have descended > 1 m in those 3 s from ~3 m (its tanh
+    // descent), Hold's height loop (MPC_Z_P) keeps it within centimetres (measured ≤ 0.09 m), so
+    // 0.3 m separates the two with margin; horizontally PX4's hold pulls back to where the mode
+    // began at MPC_XY_P 0.95/s while gusts of up to 2 m/s and the velocity at the switch push it
+    // (measured ≤ 0.38 m): decimetres, not the metres a drifting vehicle would cover.
     let (h0, p0) = (height(&at_abort), v3(&at_abort["drone_ned_m"]));
     let until = Instant::now() + Duration::from_secs(3);
     let mut worst_drop: f64 = 0.0;
@@ -310,8 +313,8 @@ fn abort_during_align_holds_the_vehicle() {
     }
     eprintln!("abort in align at {h0:.2} m: lowest {worst_drop:.3} m below, furthest {worst_xy:.3} m away in 3 s of Hold");
     assert!(h0 > 0.5, "aborted at {h0} m above the deck");
-    assert!(worst_drop < 0.15, "the vehicle descended {worst_drop} m in Hold");
-    assert!(worst_xy < 0.6, "the vehicle drifted {worst_xy} m in Hold");
+    assert!(worst_drop < 0.3, "the vehicle descended {worst_drop} m in Hold");
+    assert!(worst_xy < 1.0, "the vehicle drifted {worst_xy} m in Hold");
     let s = daemon.status();
     assert_eq!((s["phase"].as_str(), s["offboard"].as_str()), (Some("abort"), Some("off")), "{s}");
 }
@@ -383,4 +386,38 @@ fn mock_killed_mid_flight_daemon_notices_and_recovers() {
     mock2.wait("the new mock disarmed", Duration::from_secs(3), |m| m["armed"] == false);
     assert!(daemon.running());
     assert!(daemon.log().contains("autopilot heard again"), "{}", daemon.log());
+}
+
+#[test]
+fn lands_after_a_full_take_off_when_the_boat_has_moved_on() {
+    // The boat at 1 m/s drives on under the climbing drone; `land` only after the take-off has
+    // ended (the mock back in Hold at 4 m), when the boat is metres ahead and out of view. The
+    // board was seen in the climb: Explore flies to the predicted target (the boat-velocity
+    // estimate and the drone's odometry, `mission.predict_max_s`), finds it, and lands.
+    let mut mock = Mock::spawn(0, "deck-linear-1.0", 6);
+    let daemon = Daemon::spawn("fulltakeoff", mock.port);
+    daemon.wait_status("the link up", BOUND, |s| s["link"]["status"] == "up" && s["landed_state"] == "on_ground");
+    assert_eq!(daemon.ok(&["arm"]).trim(), "arm: accepted");
+    assert_eq!(daemon.ok(&["takeoff", "--alt", "4"]).trim(), "takeoff to 4 m: accepted");
+    let (_, m) = mock.wait("the take-off done (Hold at 4 m)", BOUND, |m| m["mode"] == "AUTO.LOITER" && height(m) > 3.5);
+    let ahead = (v3(&m["deck_ned_m"])[0] - v3(&m["drone_ned_m"])[0]).abs();
+    let s = daemon.status();
+    eprintln!("full take-off: the boat {ahead:.1} m ahead, target valid {}, age {} s", s["target_valid"], s["target_age_s"]);
+    assert!(ahead > 3.0, "the boat is only {ahead} m ahead: {m}");
+    assert_eq!(s["target_valid"], false, "the board is still in view: {s}");
+    assert_eq!(daemon.ok(&["land"]).trim(), "landing mission started (OFFBOARD engaged)");
+    let deadline = Instant::now() + Duration::from_secs(45);
+    let summary = loop {
+        let m = mock.latest();
+        if !m["touchdown"].is_null() {
+            break m;
+        }
+        assert!(Instant::now() < deadline, "no touchdown in 45 s: status {}\nmock {m}", daemon.status());
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    let td = &summary["touchdown"];
+    eprintln!("full take-off: touchdown {td}");
+    assert_eq!(summary["touchdown_success"], true, "{summary}");
+    let error = td["error_m"].as_f64().unwrap();
+    assert!(error < 0.10, "landing error {error} m: {td}");
 }
