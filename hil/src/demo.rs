@@ -8,7 +8,9 @@
 //! socket (line-delimited JSON), it arms, takes off to 4 m from the deck of the moving boat and
 //! starts the landing mission, polling `status` all along for the phases. The result is the
 //! mock's own measurement: its summary line (`--stats-every`) carries the world's `touchdown`
-//! and the `touchdown_success` of its BOATLAND_TOUCHDOWN message.
+//! and the `touchdown_success` of its BOATLAND_TOUCHDOWN message. The report adds what the run
+//! measured: the daemon's CPU (`/proc/PID/stat`, to the touchdown) and peak RSS (`VmHWM`), and
+//! the setpoint intervals as the mock received them (the control loop's period on the link).
 //!
 //! # When `land` is sent, and why
 //! `land` is sent at the first status poll (every 100 ms) after the take-off command where the
@@ -19,9 +21,12 @@
 //! Why so early: in PX4's take-off the drone climbs straight up while the boat at 1 m/s drives
 //! on under it; measured, the board stays valid in the daemon's status only from ~1.6 s to
 //! ~2.7 s after the take-off command (1.4 m up, 1.5 m of horizontal error); after a full
-//! take-off to 4 m the boat is several metres ahead, the board is out of view and Explore has no
-//! search pattern (it only climbs or chases a predicted target), so the mission depends on
-//! luck to find the deck again. Sent while the board is in view, the mission (OFFBOARD after
+//! take-off to 4 m the boat is several metres ahead and out of view, and Explore has no search
+//! pattern: it chases the target predicted from the sightings in the climb. Since
+//! `LANDING_TARGET` is taken at its capture time that chase finds the board and lands (the
+//! flight test `lands_after_a_full_take_off_when_the_boat_has_moved_on`, and 3 of 3 manual
+//! flights, 1–2 cm), but the demo keeps the earlier `land`, which needs no prediction. Sent
+//! while the board is in view, the mission (OFFBOARD after
 //! its 1.2 s of setpoints) goes Explore → Align → Land without losing it. The take-off's 4 m
 //! target is what the vehicle is climbing to when the mission takes over. The fallback at
 //! [`LAND_AT_LATEST_S`] is for scenarios where the board is never seen in the climb (it landed
