@@ -575,7 +575,11 @@ fn on_frame(link: &LinkHandle, tracker: &mut StateTracker, history: &mut landing
         }
         MavMessage::LANDING_TARGET(lt) => match {
             let unix = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
-            let stamp = landing_target::CaptureStamp::read(lt.time_usec, unix);
+            let stamp = match landing_target::CaptureStamp::read(lt.time_usec, unix) {
+                // Another component's boot clock (a detector of its own) is not the autopilot's.
+                landing_target::CaptureStamp::Boot(_) if !tracker.is_autopilot(&frame.header) => landing_target::CaptureStamp::Arrival,
+                s => s,
+            };
             landing_target::to_level_at(lt, tracker.state(), history, stamp).map(|p| (p, stamp))
         } {
             Ok((p, stamp)) => {

@@ -21,7 +21,9 @@
 //! drone moves meanwhile, and so does the boat, so every part of the conversion is taken at the
 //! capture time, never at the arrival:
 //! - `time_usec` is read as [`CaptureStamp`]: time since the autopilot's boot (as PX4 stamps
-//!   it), UNIX time (a detector with a synchronised clock), or 0 (unknown: the arrival time);
+//!   it; only from the autopilot itself: another component's boot clock is not ours to map, and
+//!   its message counts as captured at its arrival), UNIX time (a detector with a synchronised
+//!   clock), or 0 (unknown: the arrival time);
 //! - the drone's position (`LOCAL_NED`) and attitude come from [`PoseHistory`], the last second
 //!   of `LOCAL_POSITION_NED` and `ATTITUDE`, interpolated at a boot-clock capture time (their
 //!   `time_boot_ms` is on the same clock); without one, the latest samples;
