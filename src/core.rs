@@ -304,7 +304,7 @@ mod tests {
                 vel: [Timed::new(now - 0.01, Vector3::zeros())],
                 range: range.map(|r| vec![Timed::new(now - 0.01, r)]).unwrap_or_default(),
                 obs: target
-                    .map(|p| vec![TargetObservation::Level { capture_time_s: now - 0.05, position_level_m: Vector3::from(p) }])
+                    .map(|p| vec![TargetObservation::Level { capture_time_s: now - 0.05, position_level_m: Vector3::from(p), board_yaw_level_rad: None }])
                     .unwrap_or_default(),
                 cmd: None,
                 landed: None,
@@ -578,7 +578,7 @@ mod tests {
                                 reprojection_rms_px: garbage(&mut rng),
                             })
                         } else {
-                            TargetObservation::Level { capture_time_s: tc, position_level_m: p }
+                            TargetObservation::Level { capture_time_s: tc, position_level_m: p, board_yaw_level_rad: None }
                         }
                     })
                     .collect();
@@ -651,7 +651,7 @@ mod tests {
                 let visible = rel.xy().norm() < 0.6 * rel.z.max(0.0) && rel.z > 0.1 && rng.gen_bool(0.97);
                 if visible {
                     let noise = Vector3::new(rng.gen_range(-0.01..0.01), rng.gen_range(-0.01..0.01), rng.gen_range(-0.02..0.02));
-                    pending.push(TargetObservation::Level { capture_time_s: t, position_level_m: rel + noise });
+                    pending.push(TargetObservation::Level { capture_time_s: t, position_level_m: rel + noise, board_yaw_level_rad: None });
                 }
             }
             // Control at 20 Hz, seeing frames 50 ms after capture.

@@ -81,7 +81,13 @@ pub enum TargetObservation {
     Camera(BoardObservation),
     /// A target position already in the level frame (for example from `LANDING_TARGET` of an
     /// external IR-Lock-style detector), metres, with its capture time.
-    Level { capture_time_s: f64, position_level_m: Vector3<f64> },
+    Level {
+        capture_time_s: f64,
+        position_level_m: Vector3<f64>,
+        /// The board's x axis relative to the drone's heading at the capture, level frame, rad
+        /// (`LANDING_TARGET`'s `q`); `None` when the source gives no orientation.
+        board_yaw_level_rad: Option<f64>,
+    },
 }
 
 impl TargetObservation {

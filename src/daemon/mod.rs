@@ -166,7 +166,7 @@ async fn telemetry(link: LinkHandle, tx: mpsc::Sender<Sample>) {
                             CaptureStamp::Age(a) => received - a,
                             CaptureStamp::Arrival => received,
                         };
-                        let obs = crate::types::TargetObservation::Level { capture_time_s, position_level_m: t.position_level_m };
+                        let obs = crate::types::TargetObservation::Level { capture_time_s, position_level_m: t.position_level_m, board_yaw_level_rad: t.board_yaw_level_rad };
                         let _ = tx.try_send(Sample::Target(obs));
                     }
                     Err(tokio::sync::broadcast::error::RecvError::Lagged(n)) => tracing::debug!("{n} landing targets dropped (telemetry task late)"),

@@ -360,9 +360,10 @@ impl TargetEstimator {
                     None
                 }
             }
-            TargetObservation::Level { position_level_m, .. } => {
+            TargetObservation::Level { position_level_m, board_yaw_level_rad, .. } => {
                 let p = *position_level_m;
-                (finite3(&p) && p.norm() <= MAX_TARGET_DISTANCE_M).then_some((p, MarkerUse::External, None))
+                let yaw_rel = board_yaw_level_rad.filter(|y| y.is_finite());
+                (finite3(&p) && p.norm() <= MAX_TARGET_DISTANCE_M).then_some((p, MarkerUse::External, yaw_rel))
             }
         };
         let Some((p_level, marker, yaw_rel)) = measured else {
@@ -538,7 +539,7 @@ mod tests {
     }
 
     fn level(t: f64, x: f64, y: f64, z: f64) -> TargetObservation {
-        TargetObservation::Level { capture_time_s: t, position_level_m: Vector3::new(x, y, z) }
+        TargetObservation::Level { capture_time_s: t, position_level_m: Vector3::new(x, y, z), board_yaw_level_rad: None }
     }
 
     struct Feed<'a> {

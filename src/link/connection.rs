@@ -580,10 +580,10 @@ fn on_frame(link: &LinkHandle, tracker: &mut StateTracker, history: &mut landing
                 landing_target::CaptureStamp::Boot(_) if !tracker.is_autopilot(&frame.header) => landing_target::CaptureStamp::Arrival,
                 s => s,
             };
-            landing_target::to_level_at(lt, tracker.state(), history, stamp).map(|p| (p, stamp))
+            landing_target::convert(lt, tracker.state(), history, stamp).map(|(p, yaw)| (p, yaw, stamp))
         } {
-            Ok((p, stamp)) => {
-                let _ = inner.targets_tx.send(landing_target::LandingTarget { position_level_m: p, stamp, received: now });
+            Ok((p, board_yaw_level_rad, stamp)) => {
+                let _ = inner.targets_tx.send(landing_target::LandingTarget { position_level_m: p, board_yaw_level_rad, stamp, received: now });
             }
             Err(_) => LinkStats::add(&inner.stats.landing_target_rejected, 1),
         },

@@ -53,6 +53,9 @@ pub struct LandingTarget {
     /// The target relative to the drone at the capture, level frame (x forward, y right, z
     /// down), m.
     pub position_level_m: Vector3<f64>,
+    /// The board's x axis relative to the drone's heading at the capture, level frame, rad, from
+    /// `q` (with `position_valid`; `None` when `q` is not a unit quaternion, e.g. all zero).
+    pub board_yaw_level_rad: Option<f64>,
     pub stamp: CaptureStamp,
     /// When the message arrived.
     pub received: tokio::time::Instant,
@@ -189,6 +192,33 @@ pub fn to_level(lt: &LANDING_TARGET_DATA, state: &VehicleState) -> Result<Vector
 /// # Errors
 /// As [`to_level`].
 pub fn to_level_at(lt: &LANDING_TARGET_DATA, state: &VehicleState, history: &PoseHistory, stamp: CaptureStamp) -> Result<Vector3<f64>, LandingTargetError> {
+    convert(lt, state, history, stamp).map(|(p, _)| p)
+}
+
+/// The board's x axis heading in the level frame from `q`, given the attitude at the capture:
+/// `q` rotates board vectors into `LOCAL_NED` (then relative to `yaw`) or into `BODY_FRD` (then
+/// levelled with roll and pitch).
+fn board_yaw_level(lt: &LANDING_TARGET_DATA, att: &Attitude) -> Option<f64> {
+    let [w, x, y, z] = lt.q.map(|v| v as f64);
+    let n = (w * w + x * x + y * y + z * z).sqrt();
+    if !n.is_finite() || (n - 1.0).abs() > 0.1 || lt.position_valid != MavBool::MAV_BOOL_TRUE {
+        return None;
+    }
+    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+    let axis = q * Vector3::x();
+    let level = match lt.frame {
+        MavFrame::MAV_FRAME_LOCAL_NED => rot_z(-att.yaw_rad) * axis,
+        MavFrame::MAV_FRAME_BODY_FRD => rot_level_body(att.roll_rad, att.pitch_rad) * axis,
+        _ => return None,
+    };
+    (level.x.hypot(level.y) > 1e-3).then(|| level.y.atan2(level.x))
+}
+
+/// [`to_level_at`] and the board's yaw relative to the heading (level frame) at the capture.
+///
+/// # Errors
+/// As [`to_level`].
+pub fn convert(lt: &LANDING_TARGET_DATA, state: &VehicleState, history: &PoseHistory, stamp: CaptureStamp) -> Result<(Vector3<f64>, Option<f64>), LandingTargetError> {
     let at = match stamp {
         CaptureStamp::Boot(t) => Some(t),
         _ => None,
@@ -229,7 +259,7 @@ pub fn to_level_at(lt: &LANDING_TARGET_DATA, state: &VehicleState, history: &Pos
         other => return Err(LandingTargetError::UnsupportedFrame(other)),
     };
     if out.iter().all(|v| v.is_finite()) {
-        Ok(out)
+        Ok((out, att.as_ref().and_then(|a| board_yaw_level(lt, a))))
     } else {
         Err(LandingTargetError::Invalid)
     }
@@ -283,6 +313,26 @@ mod tests {
         let lt = LANDING_TARGET_DATA { frame: MavFrame::MAV_FRAME_BODY_FRD, angle_y: -0.2, distance: 5.0, ..Default::default() };
         let v = to_level(&lt, &state(0.0, 0.0, 0.0)).unwrap();
         assert!((v.norm() - 5.0).abs() < 1e-5 && v.x > 0.0, "{v:?}");
+    }
+
+    #[test]
+    fn board_yaw_from_the_quaternion() {
+        // The board turned 30° east of north in LOCAL_NED; the drone heads 10°: 20° to its right.
+        let (b, h) = (30f64.to_radians(), 10f64.to_radians());
+        let q = nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, b);
+        let mut lt = LANDING_TARGET_DATA {
+            frame: MavFrame::MAV_FRAME_LOCAL_NED,
+            x: 12.0,
+            z: 0.0,
+            q: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
+            position_valid: MavBool::MAV_BOOL_TRUE,
+            ..Default::default()
+        };
+        let (_, yaw) = convert(&lt, &state(0.0, 0.0, h), &PoseHistory::default(), CaptureStamp::Arrival).unwrap();
+        assert!((yaw.unwrap() - (b - h)).abs() < 1e-6, "{yaw:?}");
+        // No orientation given (all zero): none.
+        lt.q = [0.0; 4];
+        assert_eq!(convert(&lt, &state(0.0, 0.0, h), &PoseHistory::default(), CaptureStamp::Arrival).unwrap().1, None);
     }
 
     #[test]
