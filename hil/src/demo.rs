@@ -8,7 +8,9 @@
 //! socket (line-delimited JSON), it arms, takes off to 4 m from the deck of the moving boat and
 //! starts the landing mission, polling `status` all along for the phases. The result is the
 //! mock's own measurement: its summary line (`--stats-every`) carries the world's `touchdown`
-//! and the `touchdown_success` of its BOATLAND_TOUCHDOWN message.
+//! and the `touchdown_success` of its BOATLAND_TOUCHDOWN message. The report adds what the run
+//! measured: the daemon's CPU (`/proc/PID/stat`, to the touchdown) and peak RSS (`VmHWM`), and
+//! the setpoint intervals as the mock received them (the control loop's period on the link).
 //!
 //! # When `land` is sent, and why
 //! `land` is sent at the first status poll (every 100 ms) after the take-off command where the
@@ -19,9 +21,12 @@
 //! Why so early: in PX4's take-off the drone climbs straight up while the boat at 1 m/s drives
 //! on under it; measured, the board stays valid in the daemon's status only from ~1.6 s to
 //! ~2.7 s after the take-off command (1.4 m up, 1.5 m of horizontal error); after a full
-//! take-off to 4 m the boat is several metres ahead, the board is out of view and Explore has no
-//! search pattern (it only climbs or chases a predicted target), so the mission depends on
-//! luck to find the deck again. Sent while the board is in view, the mission (OFFBOARD after
+//! take-off to 4 m the boat is several metres ahead and out of view, and Explore has no search
+//! pattern: it chases the target predicted from the sightings in the climb. Since
+//! `LANDING_TARGET` is taken at its capture time that chase finds the board and lands (the
+//! flight test `lands_after_a_full_take_off_when_the_boat_has_moved_on`, and 3 of 3 manual
+//! flights, 1–2 cm), but the demo keeps the earlier `land`, which needs no prediction. Sent
+//! while the board is in view, the mission (OFFBOARD after
 //! its 1.2 s of setpoints) goes Explore → Align → Land without losing it. The take-off's 4 m
 //! target is what the vehicle is climbing to when the mission takes over. The fallback at
 //! [`LAND_AT_LATEST_S`] is for scenarios where the board is never seen in the climb (it landed
@@ -40,7 +45,7 @@ use std::time::{Duration, Instant};
 use anyhow::{anyhow, bail, Context};
 use serde::Serialize;
 
-use crate::autopilot::{default_scenario, DEFAULT_SCENARIO};
+use crate::autopilot::{builtin_scenario, BUILTIN_SCENARIOS, DEFAULT_SCENARIO};
 use crate::scenario::{Scenario, Suite};
 
 /// `land` is not sent below this height above the deck, m: the drone must be clear of it.
@@ -66,11 +71,13 @@ pub struct DemoOptions {
     pub timeout: Duration,
     /// The `boatland` binary (`None`: next to this executable).
     pub boatland: Option<PathBuf>,
+    /// Fly in this directory and keep it (`None`: a temporary directory, removed at the end).
+    pub keep: Option<PathBuf>,
 }
 
 impl Default for DemoOptions {
     fn default() -> Self {
-        Self { suite: None, scenario: None, seed: 1, takeoff_alt_m: 4.0, timeout: Duration::from_secs(120), boatland: None }
+        Self { suite: None, scenario: None, seed: 1, takeoff_alt_m: 4.0, timeout: Duration::from_secs(120), boatland: None, keep: None }
     }
 }
 
@@ -104,17 +111,51 @@ pub struct DemoReport {
     pub started_in_air: bool,
     pub scenario: String,
     pub seed: u64,
+    /// The daemon's CPU time (user + system, /proc/PID/stat) from its start to the touchdown, s,
+    /// and as % of one core over that time.
+    pub daemon_cpu_s: Option<f64>,
+    pub daemon_cpu_percent: Option<f64>,
+    /// The daemon's peak resident set (VmHWM, /proc/PID/status), MB.
+    pub daemon_peak_rss_mb: Option<f64>,
+    /// The mock autopilot's CPU over its uptime, % of one core (its summary).
+    pub mock_cpu_percent: Option<f64>,
+    /// The control loop's period as the autopilot saw it: intervals between consecutive
+    /// setpoints at the mock (its summary at the touchdown), ms.
+    pub setpoint_interval_p50_ms: Option<f64>,
+    pub setpoint_interval_p99_ms: Option<f64>,
+    pub setpoint_interval_max_ms: Option<f64>,
+    /// Setpoints the mock accepted up to the touchdown.
+    pub setpoints: Option<u64>,
+}
+
+/// CPU seconds (utime + stime) and peak RSS (VmHWM, MB) of a live process (Linux).
+fn process_usage(pid: u32) -> (Option<f64>, Option<f64>) {
+    let cpu = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok().and_then(|stat| {
+        let rest = &stat[stat.rfind(')')? + 2..];
+        let f: Vec<&str> = rest.split_whitespace().collect();
+        let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+        Some(ticks / 100.0) // USER_HZ: 100 on Linux
+    });
+    let rss = std::fs::read_to_string(format!("/proc/{pid}/status")).ok().and_then(|st| {
+        let line = st.lines().find(|l| l.starts_with("VmHWM:"))?;
+        let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+        Some(kb / 1024.0)
+    });
+    (cpu, rss)
 }
 
 impl DemoReport {
     /// A few human lines.
     pub fn text(&self) -> String {
+        let ms = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1} ms"));
         format!(
             "scenario {} (seed {}), boat at {:.2} m/s\n\
              phases: {}\n\
              {} at {} above the deck\n\
              touchdown: {} — error {:.4} m, vz {:.2} m/s, tilt {:.1}°, {}\n\
-             flight {:.2} s, land → touchdown {:.2} s, boat speed estimate {}\n",
+             flight {:.2} s, land → touchdown {:.2} s, boat speed estimate {}\n\
+             daemon: CPU {} ({}), peak RSS {}; mock CPU {}\n\
+             control loop on the link: {} setpoints, interval p50 {} / p99 {} / max {}\n",
             self.scenario,
             self.seed,
             self.boat_speed_mps,
@@ -129,6 +170,14 @@ impl DemoReport {
             self.flight_time_s,
             self.land_to_touchdown_s,
             self.boat_speed_estimate_mps.map_or("-".into(), |v| format!("{v:.2} m/s")),
+            self.daemon_cpu_s.map_or("-".into(), |v| format!("{v:.2} s")),
+            self.daemon_cpu_percent.map_or("-".into(), |v| format!("{v:.1} % of a core")),
+            self.daemon_peak_rss_mb.map_or("-".into(), |v| format!("{v:.1} MB")),
+            self.mock_cpu_percent.map_or("-".into(), |v| format!("{v:.1} %")),
+            self.setpoints.map_or("-".into(), |v| v.to_string()),
+            ms(self.setpoint_interval_p50_ms),
+            ms(self.setpoint_interval_p99_ms),
+            ms(self.setpoint_interval_max_ms),
         )
     }
 }
@@ -142,8 +191,10 @@ pub fn scenario_for(suite: Option<&str>, suite_file: Option<&Path>, name: Option
     let suite = match (suite, suite_file) {
         (_, Some(f)) => Suite::load(f)?,
         (Some(n), None) => Suite::builtin(n)?,
-        (None, None) if name == DEFAULT_SCENARIO => return Ok(default_scenario()),
-        (None, None) => bail!("--scenario {name} needs --suite NAME (see `boatland-sim suites`)"),
+        (None, None) => match builtin_scenario(name) {
+            Some(s) => return Ok(s),
+            None => bail!("--scenario {name} needs --suite NAME (see `boatland-sim suites`; built in: {})", BUILTIN_SCENARIOS.join(", ")),
+        },
     };
     let Some(s) = suite.scenarios.iter().find(|s| s.name == name) else {
         let names: Vec<_> = suite.scenarios.iter().map(|s| s.name.as_str()).collect();
@@ -174,6 +225,8 @@ pub fn find_boatland() -> anyhow::Result<PathBuf> {
 struct Guard {
     children: Vec<(&'static str, Child)>,
     dir: PathBuf,
+    /// Remove `dir` at the end (not with `--keep`).
+    remove: bool,
     /// Live children's pids, for the signal thread; locked while a child is being reaped so that
     /// the thread never signals a reaped (reusable) pid.
     pids: Arc<Mutex<Vec<u32>>>,
@@ -187,12 +240,14 @@ impl Drop for Guard {
             let _ = c.wait();
         }
         pids.clear();
-        let _ = std::fs::remove_dir_all(&self.dir);
+        if self.remove {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
     }
 }
 
 impl Guard {
-    fn new(dir: PathBuf) -> Self {
+    fn new(dir: PathBuf, remove: bool) -> Self {
         let pids: Arc<Mutex<Vec<u32>>> = Arc::new(Mutex::new(Vec::new()));
         let (p, d) = (Arc::clone(&pids), dir.clone());
         std::thread::spawn(move || {
@@ -208,11 +263,13 @@ impl Guard {
             for pid in pids.iter() {
                 let _ = Command::new("kill").args(["-KILL", &pid.to_string()]).stderr(Stdio::null()).status();
             }
-            let _ = std::fs::remove_dir_all(&d);
+            if remove {
+                let _ = std::fs::remove_dir_all(&d);
+            }
             eprintln!("boatland-sim demo: interrupted; the mock autopilot and the daemon are stopped");
             std::process::exit(130);
         });
-        Self { children: Vec::new(), dir, pids }
+        Self { children: Vec::new(), dir, remove, pids }
     }
 
     fn add(&mut self, name: &'static str, child: Child) {
@@ -287,7 +344,7 @@ fn wait_line(rx: &mpsc::Receiver<String>, deadline: Instant, what: &str, f: impl
 }
 
 /// The daemon's config: `config/sitl.toml` pointed at `port`, with its files under `dir`.
-fn daemon_config(port: u16, dir: &Path) -> anyhow::Result<String> {
+pub fn daemon_config(port: u16, dir: &Path) -> anyhow::Result<String> {
     let mut v: toml::Table = SITL_TOML.parse().context("parsing the embedded config/sitl.toml")?;
     fn section<'a>(v: &'a mut toml::Table, name: &str) -> anyhow::Result<&'a mut toml::Table> {
         v.entry(name).or_insert_with(|| toml::Value::Table(Default::default())).as_table_mut().ok_or_else(|| anyhow!("[{name}] is not a table"))
@@ -313,10 +370,22 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
     };
     let t_start = Instant::now();
     let deadline = t_start + opts.timeout;
-    let dir = std::env::temp_dir().join(format!("boatland-demo-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let (dir, remove) = match &opts.keep {
+        Some(d) => {
+            if d.exists() {
+                bail!("--keep {}: already exists (give a new directory)", d.display());
+            }
+            (d.clone(), false)
+        }
+        None => {
+            let d = std::env::temp_dir().join(format!("boatland-demo-{}", std::process::id()));
+            let _ = std::fs::remove_dir_all(&d);
+            (d, true)
+        }
+    };
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let mut guard = Guard::new(dir.clone());
+    let dir = dir.canonicalize().with_context(|| format!("resolving {}", dir.display()))?;
+    let mut guard = Guard::new(dir.clone(), remove);
 
     // The mock autopilot.
     let exe = std::env::current_exe().context("locating the current executable")?;
@@ -337,10 +406,14 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
     let stdout = mock.stdout.take().expect("piped");
     guard.add("mock", mock);
     let (tx, lines) = mpsc::channel::<String>();
+    let mut jsonl = (!remove).then(|| std::fs::File::create(dir.join("mock.jsonl"))).transpose()?;
     std::thread::spawn(move || {
         let mut r = BufReader::new(stdout);
         let mut line = String::new();
         while r.read_line(&mut line).is_ok_and(|n| n > 0) {
+            if let Some(f) = jsonl.as_mut() {
+                let _ = f.write_all(line.as_bytes());
+            }
             if tx.send(line.trim_end().to_string()).is_err() {
                 // The demo is done: keep draining so the mock never blocks on a full pipe.
                 let _ = std::io::copy(&mut r.by_ref(), &mut std::io::sink());
@@ -368,6 +441,8 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
         .stderr(Stdio::from(std::fs::File::create(dir.join("daemon.log"))?))
         .spawn()
         .with_context(|| format!("starting the daemon {}", boatland.display()))?;
+    let daemon_started = Instant::now();
+    let daemon_pid = daemon.id();
     guard.add("daemon", daemon);
     let fail = |guard: &Guard, e: anyhow::Error| -> anyhow::Error { e.context(format!("daemon log (last lines):\n{}", guard.daemon_log_tail())) };
 
@@ -376,6 +451,11 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
         Ok(f) => f,
         Err(e) => return Err(fail(&guard, e)),
     };
+    // Measured at the touchdown report, before the shutdown (the daemon is still our live child).
+    // CPU: up to the touchdown; peak RSS: over the whole run (VmHWM only grows).
+    let (_, daemon_peak_rss_mb) = process_usage(daemon_pid);
+    let daemon_up_s = flown.touchdown_seen.duration_since(daemon_started).as_secs_f64();
+    let daemon_cpu_s = flown.daemon_cpu_at_touchdown_s;
     guard.terminate("daemon", Duration::from_secs(5));
     guard.terminate("mock", Duration::from_secs(5));
     let td = flown.touchdown;
@@ -397,11 +477,24 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
         started_in_air: flown.started_in_air,
         scenario: scenario.name,
         seed: opts.seed,
+        daemon_cpu_s,
+        daemon_cpu_percent: daemon_cpu_s.map(|c| 100.0 * c / daemon_up_s.max(1e-6)),
+        daemon_peak_rss_mb,
+        mock_cpu_percent: flown.summary["cpu_percent"].as_f64(),
+        setpoint_interval_p50_ms: flown.summary["setpoint_interval_p50_ms"].as_f64(),
+        setpoint_interval_p99_ms: flown.summary["setpoint_interval_p99_ms"].as_f64(),
+        setpoint_interval_max_ms: flown.summary["setpoint_interval_max_ms"].as_f64(),
+        setpoints: flown.summary["setpoints"].as_u64(),
     })
 }
 
 struct Flown {
     touchdown: serde_json::Value,
+    /// The mock's summary line that carried the touchdown, and when it was read.
+    summary: serde_json::Value,
+    touchdown_seen: Instant,
+    /// The daemon's CPU seconds when the touchdown was read.
+    daemon_cpu_at_touchdown_s: Option<f64>,
     success: bool,
     phases: Vec<String>,
     /// On the mock's clock (s since its `listening` line), as the touchdown's `time_s`.
@@ -497,7 +590,8 @@ fn fly(
     let land = std::thread::spawn(move || -> anyhow::Result<()> { Conn::open(&sock, Duration::from_secs(15))?.command(r#"{"cmd":"land"}"#) });
     let mut land = Some(land);
     let mut boat_speed_estimate_mps = None;
-    let summary = loop {
+    let daemon_pid = guard.children.iter().find(|(n, _)| *n == "daemon").map(|(_, c)| c.id());
+    let (summary, touchdown_seen, daemon_cpu_at_touchdown_s) = loop {
         if land.as_ref().is_some_and(|h| h.is_finished()) {
             land.take().unwrap().join().map_err(|_| anyhow!("the land request panicked"))??;
         }
@@ -515,7 +609,7 @@ fn fly(
             }
         }
         if let Some(v) = found {
-            break v;
+            break (v, Instant::now(), daemon_pid.and_then(|p| process_usage(p).0));
         }
         alive(guard)?;
         if Instant::now() > deadline {
@@ -541,6 +635,9 @@ fn fly(
     Ok(Flown {
         success: summary["touchdown_success"].as_bool().unwrap_or(false),
         touchdown: summary["touchdown"].clone(),
+        summary: summary.clone(),
+        touchdown_seen,
+        daemon_cpu_at_touchdown_s,
         phases,
         takeoff_s,
         land_s,

@@ -149,7 +149,8 @@ enum Command {
         /// A built-in suite to take the scenario from (default: the mock's built-in scenario).
         #[arg(long, requires = "scenario")]
         suite: Option<String>,
-        /// The scenario (default `deck-linear-1.0`: on the deck of a boat going north at 1 m/s).
+        /// The scenario (default `deck-linear-1.0`: on the deck of a boat going north at 1 m/s;
+        /// `deck-static`: the same boat not moving; others need --suite).
         #[arg(long)]
         scenario: Option<String>,
         /// Seed of the mock's world.
@@ -161,6 +162,11 @@ enum Command {
         /// The daemon binary (default: `boatland` next to this executable).
         #[arg(long)]
         boatland: Option<PathBuf>,
+        /// Keep the flight's files in this new directory (the daemon's config, log, .tlog and
+        /// controller.csv; the mock's log and summary lines, mock.jsonl) instead of a temporary
+        /// directory removed at the end.
+        #[arg(long)]
+        keep: Option<PathBuf>,
     },
 }
 
@@ -226,13 +232,16 @@ fn autopilot(a: AutopilotArgs) -> anyhow::Result<()> {
         let suite = match (&a.suite, &a.suite_file) {
             (_, Some(f)) => Suite::load(f)?,
             (Some(n), None) => Suite::builtin(n)?,
-            (None, None) if name == ap::DEFAULT_SCENARIO => Suite {
+            (None, None) if ap::builtin_scenario(name).is_some() => Suite {
                 name: "builtin".into(),
                 description: String::new(),
                 report_max_speed: false,
-                scenarios: vec![ap::default_scenario()],
+                scenarios: ap::builtin_scenario(name).into_iter().collect(),
             },
-            (None, None) => bail!("--scenario {name} needs --suite NAME or --suite-file PATH"),
+            (None, None) => bail!(
+                "--scenario {name} needs --suite NAME or --suite-file PATH (built in without a suite: {})",
+                ap::BUILTIN_SCENARIOS.join(", ")
+            ),
         };
         let Some(index) = suite.scenarios.iter().position(|s| &s.name == name) else {
             let names: Vec<_> = suite.scenarios.iter().map(|s| s.name.as_str()).collect();
@@ -444,7 +453,7 @@ fn main() -> anyhow::Result<()> {
             println!("{}", serde_json::to_string_pretty(&result)?);
         }
         Command::Autopilot(a) => autopilot(a)?,
-        Command::Demo { json, suite, scenario, seed, timeout, boatland } => {
+        Command::Demo { json, suite, scenario, seed, timeout, boatland, keep } => {
             if !(timeout.is_finite() && timeout > 0.0 && timeout <= 3600.0) {
                 bail!("--timeout {timeout}: seconds within (0, 3600]");
             }
@@ -454,6 +463,7 @@ fn main() -> anyhow::Result<()> {
                 seed,
                 timeout: std::time::Duration::from_secs_f64(timeout),
                 boatland,
+                keep,
                 ..Default::default()
             };
             let report = boatland_hil::demo::run(&opts)?;

@@ -89,6 +89,17 @@ mod tests {
     }
 
     #[test]
+    fn a_late_message_gets_the_telemetry_offset() {
+        // Telemetry 10 ms late sets the offset; a LANDING_TARGET captured at boot 200.000 s that
+        // arrives 45 ms later is placed at its capture, not its arrival.
+        let mut c = ClockSync::new();
+        c.capture_time(Some(199_990), 100.000);
+        let t = c.capture_time_boot_s(200.000, 100.055);
+        assert!((t - 100.010).abs() < 1e-3, "{t}");
+        assert!((c.offset_s().unwrap() - (100.000 - 199.990)).abs() < 1e-5, "the late one does not move the offset (beyond the drift allowance)");
+    }
+
+    #[test]
     fn reboot_starts_over_small_reorder_does_not() {
         let mut c = ClockSync::new();
         c.capture_time(Some(500_000), 10.0);

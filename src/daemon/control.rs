@@ -24,7 +24,7 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use tokio::sync::{broadcast, mpsc, oneshot, watch};
+use tokio::sync::{mpsc, oneshot, watch};
 use tokio::task::JoinHandle;
 use tokio::time::{Instant, MissedTickBehavior};
 
@@ -81,7 +81,6 @@ const MAX_DISARM_ATTEMPTS: u32 = 5;
 /// What the loop is given by the daemon.
 pub(crate) struct Channels {
     pub samples: mpsc::Receiver<Sample>,
-    pub targets: broadcast::Receiver<TargetObservation>,
     pub mission: mpsc::Receiver<MissionRequest>,
     pub status: watch::Sender<DaemonStatus>,
     pub csv: Option<mpsc::Sender<String>>,
@@ -422,6 +421,7 @@ impl ControlLoop {
         self.velocity.clear();
         self.range.clear();
         self.observations.clear();
+        let use_landing_target = ch.camera.is_none() || self.config.camera.landing_target;
         while let Ok(s) = ch.samples.try_recv() {
             match s {
                 Sample::Attitude(a) => {
@@ -430,17 +430,13 @@ impl ControlLoop {
                 }
                 Sample::Velocity(v) => self.velocity.push(v),
                 Sample::Range(r) => self.range.push(r),
-            }
-        }
-        // LANDING_TARGET: always drained; used without a camera, or with one when
-        // `camera.landing_target` says so.
-        let use_landing_target = ch.camera.is_none() || self.config.camera.landing_target;
-        loop {
-            match ch.targets.try_recv() {
-                Ok(o) if use_landing_target => self.observations.push(o),
-                Ok(_) => {}
-                Err(broadcast::error::TryRecvError::Lagged(n)) => tracing::debug!("{n} target observations dropped (loop late)"),
-                Err(_) => break,
+                // LANDING_TARGET: used without a camera, or with one when
+                // `camera.landing_target` says so.
+                Sample::Target(o) => {
+                    if use_landing_target {
+                        self.observations.push(o)
+                    }
+                }
             }
         }
         if let Some(rx) = ch.camera.as_mut() {
