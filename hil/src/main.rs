@@ -122,7 +122,8 @@ enum Command {
         /// A smoke-test campaign (2 x 2 grid, 4 iterations, one episode per cost): seconds.
         #[arg(long)]
         quick: bool,
-        /// Episodes averaged per cost evaluation (default 3, quick 1).
+        /// Episodes averaged per cost evaluation of a tracking cell (default 2, quick 1; the
+        /// descent's PSO averages 8, quick 1).
         #[arg(long)]
         episodes: Option<u32>,
         /// PSO iterations (default 100, quick 4).
@@ -131,6 +132,10 @@ enum Command {
         /// Worker threads (default: one per core).
         #[arg(long)]
         threads: Option<usize>,
+        /// Cost every episode with the paper's unweighted eq. 3 instead of our weights (the
+        /// landing error in cm for the descent, in mm for tracking, the rate sums per second).
+        #[arg(long)]
+        paper_cost: bool,
     },
     /// List the built-in suites and their scenarios.
     Suites,
@@ -322,6 +327,7 @@ fn train(
     episodes: Option<u32>,
     iterations: Option<usize>,
     threads: Option<usize>,
+    paper_cost: bool,
 ) -> anyhow::Result<()> {
     use boatland_hil::train::campaign::{self, CampaignConfig};
     use std::io::IsTerminal;
@@ -340,6 +346,10 @@ fn train(
             bail!("--iterations {n}: within 1..=10000");
         }
         cfg.iterations = n;
+    }
+    if paper_cost {
+        cfg.cost = boatland_hil::train::cost::CostWeights::paper();
+        cfg.tracking_cost = boatland_hil::train::cost::CostWeights::paper();
     }
     let total = cfg.total_episodes();
     let bar = if std::io::stderr().is_terminal() {
@@ -465,7 +475,7 @@ fn main() -> anyhow::Result<()> {
                 std::process::exit(1);
             }
         }
-        Command::Train { seed, out, plots, quick, episodes, iterations, threads } => train(seed, out, plots, quick, episodes, iterations, threads)?,
+        Command::Train { seed, out, plots, quick, episodes, iterations, threads, paper_cost } => train(seed, out, plots, quick, episodes, iterations, threads, paper_cost)?,
         Command::Suites => {
             for (name, _) in BUILTIN_SUITES {
                 let s = Suite::builtin(name)?;

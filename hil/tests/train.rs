@@ -75,7 +75,7 @@ fn the_committed_gains_file_is_a_full_campaign_of_this_command() {
     assert_eq!(g.provenance.grid.len(), 25, "the 5 x 5 grid");
     assert!(g.provenance.command.starts_with("boatland-sim train --seed 1"), "{}", g.provenance.command);
     assert!(!g.provenance.command.contains("--quick"));
-    assert!(g.provenance.simulator.contains("K = 3") && g.provenance.simulator.contains("100 iterations"), "{}", g.provenance.simulator);
+    assert!(g.provenance.simulator.contains("K = 2 ") && g.provenance.simulator.contains("100 iterations"), "{}", g.provenance.simulator);
     // The network reproduces the 25 PSO results within its fit (an RMS over each output's
     // range: PSO's results are noisy, the network is the smooth surface through them).
     let mut sq = [0.0; 4];

@@ -13,14 +13,76 @@
 //! [`FAILURE_COST`] plus the landing error when there is one, so that PSO prefers a near miss to
 //! a wild one but any success to any failure.
 
+use serde::Serialize;
+
 use crate::episode::EpisodeResult;
+
+/// Weights on eq. 3's terms: `F = w_d d + w_T T + w_td (|nu| + |a_z|) + w_r (sum|roll| + sum|pitch|)`,
+/// with the rate sums divided by the flight's duration when `rates_per_second` (mean |rate|, rad/s).
+///
+/// [`CostWeights::paper`] is the paper's eq. 3 (all weights 1, rate sums as they are).
+/// [`CostWeights::landing`] is our deviation, the campaign's default: see its doc.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CostWeights {
+    /// w_d, per m of landing (or tracking) error.
+    pub distance: f64,
+    /// w_T, per s (descent time; a tracking episode's time outside the alignment radius).
+    pub time: f64,
+    /// w_td, on |nu| (m/s) and |a_z| (m/s²) at touchdown.
+    pub touchdown: f64,
+    /// w_r, on the roll and pitch rate sums.
+    pub rates: f64,
+    /// Divide the rate sums by the flight's duration (rad/s instead of rad).
+    pub rates_per_second: bool,
+}
+
+impl CostWeights {
+    /// The paper's eq. 3, unweighted.
+    pub const fn paper() -> Self {
+        Self { distance: 1.0, time: 1.0, touchdown: 1.0, rates: 1.0, rates_per_second: false }
+    }
+
+    /// Our deviation from eq. 3, the campaign's default (measured in README's training section):
+    /// the landing error counted in centimetres (w_d = 100 per m) and the rate sums as mean
+    /// rates over the flight (rad/s). Unweighted, eq. 3 lets the rate sums (several rad over a
+    /// flight) outweigh the error (centimetres, i.e. hundredths), so PSO picks soft gains that
+    /// fly smoothly and land wide; with these weights one centimetre costs as much as one
+    /// second of descent.
+    pub const fn landing() -> Self {
+        Self { distance: 100.0, time: 1.0, touchdown: 1.0, rates: 1.0, rates_per_second: true }
+    }
+
+    /// Our weights for the tracking cost (no touchdown terms): the error in millimetres
+    /// (w_d = 1000 per m), the rate sums as mean rates (rad/s).
+    pub const fn tracking() -> Self {
+        Self { distance: 1000.0, time: 1.0, touchdown: 0.0, rates: 1.0, rates_per_second: true }
+    }
+
+    /// The weighted rate term of a flight of `duration_s` with these rate integrals (rad).
+    pub fn rate_term(&self, roll_rad: f64, pitch_rad: f64, duration_s: f64) -> f64 {
+        let sum = roll_rad.abs() + pitch_rad.abs();
+        self.rates * if self.rates_per_second { sum / duration_s.max(1e-3) } else { sum }
+    }
+}
+
+impl Default for CostWeights {
+    fn default() -> Self {
+        Self::landing()
+    }
+}
 
 /// Cost of a failed landing, before its landing error: above any successful landing's cost in
 /// the simulator (d < 1, T < 60, |nu| < 1, |a_z| < 20, rate sums < 20).
 pub const FAILURE_COST: f64 = 100.0;
 
-/// The paper's eq. 3 for one episode (see the module doc).
+/// The paper's eq. 3 for one episode (see the module doc), unweighted.
 pub fn landing_cost(e: &EpisodeResult) -> f64 {
+    weighted_landing_cost(e, &CostWeights::paper())
+}
+
+/// Eq. 3 with weights on its terms ([`CostWeights`]). A failure costs [`FAILURE_COST`] plus the
+/// landing error, whatever the weights.
+pub fn weighted_landing_cost(e: &EpisodeResult, w: &CostWeights) -> f64 {
     let d = e.landing_error_m.unwrap_or(0.0);
     if !e.success {
         return FAILURE_COST + d.min(10.0);
@@ -28,7 +90,7 @@ pub fn landing_cost(e: &EpisodeResult) -> f64 {
     let t = e.descent_time_s.unwrap_or(e.flight_time_s);
     let nu = e.touchdown_vz_mps.unwrap_or(0.0).abs();
     let az = e.touchdown_az_mps2.unwrap_or(0.0).abs();
-    let f = d + t + nu + az + e.roll_rate_integral_rad.abs() + e.pitch_rate_integral_rad.abs();
+    let f = w.distance * d + w.time * t + w.touchdown * (nu + az) + w.rate_term(e.roll_rate_integral_rad, e.pitch_rate_integral_rad, e.flight_time_s);
     if f.is_finite() {
         f
     } else {
@@ -74,6 +136,15 @@ mod tests {
     fn eq3_by_hand() {
         // 0.02 + 4.5 + 0.2 + 1.5 + 0.3 + 0.4
         assert!((landing_cost(&episode(true)) - 6.92).abs() < 1e-12);
+    }
+
+    #[test]
+    fn weighted_eq3_by_hand() {
+        let w = CostWeights::landing();
+        // 100 * 0.02 + 4.5 + 0.2 + 1.5 + (0.3 + 0.4) / 7 s
+        assert!((weighted_landing_cost(&episode(true), &w) - (2.0 + 4.5 + 1.7 + 0.1)).abs() < 1e-12);
+        assert_eq!(weighted_landing_cost(&episode(true), &CostWeights::paper()), landing_cost(&episode(true)));
+        assert!((weighted_landing_cost(&episode(false), &w) - 100.02).abs() < 1e-12);
     }
 
     #[test]
