@@ -35,8 +35,13 @@ pub struct ControllerConfig {
     /// step as slowly as PX4's SIH does; the paper's best PSO gains ([`Gains::paper`], kp 1.565,
     /// ki 0.121, kd 0.245) were found for the paper's Gazebo drone and land 2–3 times wider here.
     pub gains: Gains,
+    /// Which schedule flies when no `gains_file` is set: `"trained"` (default: the committed
+    /// `config/gains/trained.toml`, compiled in, with its descent alpha; it won over `gains`
+    /// on `paper-table` and `adaptive-vs-constant`, see README) or `"constant"` (`gains`, and
+    /// this config's `descent.alpha`).
+    pub schedule: ScheduleKind,
     /// A trained gain schedule (`boatland-sim train`'s gains file, e.g.
-    /// `config/gains/trained.toml`) to fly instead of the constant `gains`. Default none. A
+    /// `config/gains/trained.toml`) to fly instead of the embedded one. Default none. A
     /// relative path is relative to the directory of the config file that names it. When set,
     /// the file's network gives Kp, Ki, Kd and beta at every tick from the height and the boat
     /// speed, and its trained `descent.alpha` replaces this config's; `gains` remain the
@@ -60,6 +65,17 @@ pub struct ControllerConfig {
     pub board: BoardLayout,
 }
 
+/// The controller's default schedule (`controller.schedule`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ScheduleKind {
+    /// The embedded trained schedule (or `gains_file`'s).
+    #[default]
+    Trained,
+    /// The constant `gains`.
+    Constant,
+}
+
 impl Default for ControllerConfig {
     fn default() -> Self {
         Self {
@@ -67,6 +83,7 @@ impl Default for ControllerConfig {
             descent: Default::default(),
             ramp: Default::default(),
             gains: Gains::tuned_sim(),
+            schedule: ScheduleKind::Trained,
             gains_file: None,
             estimate: Default::default(),
             mission: Default::default(),
@@ -532,14 +549,24 @@ impl ControllerConfig {
         }
     }
 
-    /// Reads and checks `gains_file`, if set, and applies its trained descent alpha to this
-    /// config. `source_name` is the config file's name and `key_prefix` the dotted prefix of
+    /// Reads and checks `gains_file`, if set (otherwise takes the embedded trained schedule
+    /// when `schedule = "trained"`, nothing when `"constant"`), and applies its trained descent
+    /// alpha to this config. `source_name` is the config file's name and `key_prefix` the dotted prefix of
     /// this config in it (`"controller."` in the daemon's file), both for the error.
     ///
     /// # Errors
     /// [`ConfigError::Invalid`] naming `gains_file` (the file, what is wrong in it).
     pub fn load_gains_file(&mut self, source_name: &str, key_prefix: &str) -> Result<Option<Arc<GainsFile>>, ConfigError> {
-        let Some(path) = &self.gains_file else { return Ok(None) };
+        let Some(path) = &self.gains_file else {
+            return Ok(match self.schedule {
+                ScheduleKind::Constant => None,
+                ScheduleKind::Trained => {
+                    let g = GainsFile::embedded_trained();
+                    self.descent.alpha = g.descent.alpha;
+                    Some(g)
+                }
+            });
+        };
         let g = GainsFile::load(path).map_err(|e| ConfigError::Invalid {
             source_name: source_name.to_string(),
             key: format!("{key_prefix}gains_file"),
@@ -794,10 +821,20 @@ mod tests {
         std::fs::write(dir.join("g.toml"), "format = \"boatland-gains/9\"\n").unwrap();
         let e = c.load_gains_file("ctl.toml", "controller.").unwrap_err().to_string();
         assert!(e.contains("controller.gains_file") && e.contains("g.toml"), "{e}");
-        // None: the constant gains.
-        let mut plain = ControllerConfig::default();
+        // No file, schedule = "constant": the constant gains and the config's alpha.
+        let mut plain = ControllerConfig::from_toml_str("schedule = \"constant\"\n", "x").unwrap();
         assert!(plain.load_gains_file("x", "").unwrap().is_none());
         assert_eq!(plain.schedule(None).gains(1.0, 1.0), Gains::tuned_sim());
+        assert_eq!(plain.descent.alpha, DescentConfig::default().alpha);
+        // No file, the default schedule: the embedded trained one, with its alpha, whatever
+        // is on the disk.
+        let mut default = ControllerConfig::default();
+        assert_eq!(default.schedule, ScheduleKind::Trained);
+        let g = default.load_gains_file("x", "").unwrap().expect("the embedded schedule");
+        assert_eq!(*g, GainsFile::from_toml_str(crate::gains::EMBEDDED_TRAINED_TOML, "t").unwrap());
+        assert_eq!(default.descent.alpha, g.descent.alpha);
+        let s = default.schedule(Some(&g));
+        assert_ne!(s.gains(1.3, 0.0), s.gains(5.0, 2.9), "the schedule adapts");
         std::fs::remove_dir_all(&dir).ok();
     }
 

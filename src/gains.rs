@@ -92,7 +92,25 @@ pub enum GainsError {
     Invalid { file: String, message: String },
 }
 
+/// The committed trained schedule (`config/gains/trained.toml`), compiled in: the controller's
+/// default schedule (`controller.schedule = "trained"` without a `gains_file`), so that it
+/// serves when no file is on the disk.
+pub const EMBEDDED_TRAINED_TOML: &str = include_str!("../config/gains/trained.toml");
+
+/// The name the embedded trained schedule goes by in logs and errors.
+pub const EMBEDDED_TRAINED_NAME: &str = "config/gains/trained.toml (embedded)";
+
 impl GainsFile {
+    /// The embedded trained schedule ([`EMBEDDED_TRAINED_TOML`]), parsed once.
+    ///
+    /// # Panics
+    /// Never in a build whose tests pass: the embedded file is checked by the tests.
+    pub fn embedded_trained() -> std::sync::Arc<GainsFile> {
+        static CELL: std::sync::OnceLock<std::sync::Arc<GainsFile>> = std::sync::OnceLock::new();
+        CELL.get_or_init(|| std::sync::Arc::new(Self::from_toml_str(EMBEDDED_TRAINED_TOML, EMBEDDED_TRAINED_NAME).expect("the embedded gains file is valid")))
+            .clone()
+    }
+
     /// Parses and validates a gains file's text; `file` names it in errors.
     ///
     /// # Errors

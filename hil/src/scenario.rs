@@ -22,7 +22,7 @@
 use std::path::{Component, Path, PathBuf};
 use std::sync::Arc;
 
-use boatland::config::ControllerConfig;
+use boatland::config::{ControllerConfig, ScheduleKind};
 use boatland::control::schedule::Gains;
 use boatland::gains::GainsFile;
 use boatland::vision::board::BoardLayout;
@@ -268,9 +268,13 @@ impl Suite {
         for s in &mut self.scenarios {
             match o {
                 ScheduleOverride::Constant(g) => {
+                    // A gains file's trained alpha goes with it: constant gains fly the default.
+                    if s.gains.take().is_some() || s.controller.gains_file.is_some() {
+                        s.controller.descent.alpha = boatland::config::DescentConfig::default().alpha;
+                    }
                     s.controller.gains = *g;
                     s.controller.gains_file = None;
-                    s.gains = None;
+                    s.controller.schedule = ScheduleKind::Constant;
                 }
                 ScheduleOverride::File(path, g) => {
                     s.controller.gains_file = Some(path.clone());
@@ -324,6 +328,13 @@ impl Suite {
                 toml::Value::Table(controller).try_into().map_err(|e| at(format!("controller: {e}")))?;
             // A gains file: relative to the suite's directory (built-in suites: embedded).
             let gains = match controller.gains_file.clone() {
+                // The default schedule: the embedded trained one (with its alpha), unless the
+                // scenario asks for constant gains (or flies one PSO cell of a file).
+                None if controller.schedule == ScheduleKind::Trained && s.grid_cell.is_none() => {
+                    let g = GainsFile::embedded_trained();
+                    controller.descent.alpha = g.descent.alpha;
+                    Some(g)
+                }
                 None => None,
                 Some(path) => {
                     let g = match &base {

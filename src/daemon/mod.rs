@@ -292,9 +292,9 @@ pub async fn run(resolved: Resolved, shutdown: impl Future<Output = ()>) -> Resu
 
     let core = Controller::new(config.controller.clone(), config.controller.schedule(resolved.gains.as_deref()));
     match (&resolved.gains, &config.controller.gains_file) {
-        (Some(g), Some(path)) => tracing::info!(
+        (Some(g), path) => tracing::info!(
             "gains: trained schedule {} (seed {}, {}), descent alpha {}",
-            path.display(),
+            path.as_ref().map_or(crate::gains::EMBEDDED_TRAINED_NAME.to_string(), |p| p.display().to_string()),
             g.provenance.seed,
             g.provenance.code_revision,
             g.descent.alpha
