@@ -191,7 +191,7 @@ fn check_config(file: &Path, controller: bool) -> Result<(), Failure> {
         let top: Option<toml::Table> = toml::from_str(&text).ok();
         top.is_some_and(|t| {
             let daemon_keys = ["link", "controller", "socket", "logs"];
-            let core_only = ["control", "descent", "ramp", "gains", "gains_file", "estimate", "limits", "range", "camera", "mount", "board"];
+            let core_only = ["control", "descent", "ramp", "gains", "schedule", "gains_file", "estimate", "limits", "range", "camera", "mount", "board"];
             !t.keys().any(|k| daemon_keys.contains(&k.as_str())) && t.keys().any(|k| core_only.contains(&k.as_str()))
         })
     };
