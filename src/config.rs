@@ -35,10 +35,11 @@ pub struct ControllerConfig {
     /// step as slowly as PX4's SIH does; the paper's best PSO gains ([`Gains::paper`], kp 1.565,
     /// ki 0.121, kd 0.245) were found for the paper's Gazebo drone and land 2–3 times wider here.
     pub gains: Gains,
-    /// Which schedule flies when no `gains_file` is set: `"trained"` (default: the committed
-    /// `config/gains/trained.toml`, compiled in, with its descent alpha; it won over `gains`
-    /// on `paper-table` and `adaptive-vs-constant`, see README) or `"constant"` (`gains`, and
-    /// this config's `descent.alpha`).
+    /// Which schedule flies when no `gains_file` is set: `"constant"` (default: `gains`, and
+    /// this config's `descent.alpha`) or `"trained"` (the committed
+    /// `config/gains/trained.toml`, compiled in, with its descent alpha; it lands closer on
+    /// average on `paper-table` and `adaptive-vs-constant` but misses the dual-marker and
+    /// touchdown-speed bounds of the closed-loop tests, see README).
     pub schedule: ScheduleKind,
     /// A trained gain schedule (`boatland-sim train`'s gains file, e.g.
     /// `config/gains/trained.toml`) to fly instead of the embedded one. Default none. A
@@ -70,9 +71,9 @@ pub struct ControllerConfig {
 #[serde(rename_all = "snake_case")]
 pub enum ScheduleKind {
     /// The embedded trained schedule (or `gains_file`'s).
-    #[default]
     Trained,
     /// The constant `gains`.
+    #[default]
     Constant,
 }
 
@@ -83,7 +84,7 @@ impl Default for ControllerConfig {
             descent: Default::default(),
             ramp: Default::default(),
             gains: Gains::tuned_sim(),
-            schedule: ScheduleKind::Trained,
+            schedule: ScheduleKind::Constant,
             gains_file: None,
             estimate: Default::default(),
             mission: Default::default(),
@@ -821,15 +822,15 @@ mod tests {
         std::fs::write(dir.join("g.toml"), "format = \"boatland-gains/9\"\n").unwrap();
         let e = c.load_gains_file("ctl.toml", "controller.").unwrap_err().to_string();
         assert!(e.contains("controller.gains_file") && e.contains("g.toml"), "{e}");
-        // No file, schedule = "constant": the constant gains and the config's alpha.
-        let mut plain = ControllerConfig::from_toml_str("schedule = \"constant\"\n", "x").unwrap();
+        // No file, the default schedule = "constant": the constant gains and the config's alpha.
+        let mut plain = ControllerConfig::default();
+        assert_eq!(plain.schedule, ScheduleKind::Constant);
         assert!(plain.load_gains_file("x", "").unwrap().is_none());
         assert_eq!(plain.schedule(None).gains(1.0, 1.0), Gains::tuned_sim());
         assert_eq!(plain.descent.alpha, DescentConfig::default().alpha);
-        // No file, the default schedule: the embedded trained one, with its alpha, whatever
+        // No file, schedule = "trained": the embedded trained one, with its alpha, whatever
         // is on the disk.
-        let mut default = ControllerConfig::default();
-        assert_eq!(default.schedule, ScheduleKind::Trained);
+        let mut default = ControllerConfig::from_toml_str("schedule = \"trained\"\n", "x").unwrap();
         let g = default.load_gains_file("x", "").unwrap().expect("the embedded schedule");
         assert_eq!(*g, GainsFile::from_toml_str(crate::gains::EMBEDDED_TRAINED_TOML, "t").unwrap());
         assert_eq!(default.descent.alpha, g.descent.alpha);

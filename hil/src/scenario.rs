@@ -328,8 +328,8 @@ impl Suite {
                 toml::Value::Table(controller).try_into().map_err(|e| at(format!("controller: {e}")))?;
             // A gains file: relative to the suite's directory (built-in suites: embedded).
             let gains = match controller.gains_file.clone() {
-                // The default schedule: the embedded trained one (with its alpha), unless the
-                // scenario asks for constant gains (or flies one PSO cell of a file).
+                // schedule = "trained" without a file: the embedded trained one (with its
+                // alpha), unless the scenario flies one PSO cell of a file.
                 None if controller.schedule == ScheduleKind::Trained && s.grid_cell.is_none() => {
                     let g = GainsFile::embedded_trained();
                     controller.descent.alpha = g.descent.alpha;
@@ -477,15 +477,15 @@ mod tests {
 
     #[test]
     fn scenarios_choose_their_schedule() {
-        let text = "name = \"x\"\n[[scenario]]\nname = \"a\"\n[scenario.controller]\nschedule = \"constant\"\n[scenario.controller.gains]\nkp = 1.5\n\
+        let text = "name = \"x\"\n[[scenario]]\nname = \"a\"\n[scenario.controller.gains]\nkp = 1.5\n\
                     [[scenario]]\nname = \"b\"\n[scenario.controller]\ngains_file = \"../gains/trained.toml\"\n";
         // Built in: the embedded gains file.
         let s = Suite::parse_with(text, "config/suites/x.toml", Base::Builtin).unwrap();
         assert!(s.scenarios[0].gains.is_none());
         assert_eq!(s.scenarios[0].controller.gains.kp, 1.5);
         assert_eq!(s.scenarios[0].controller.descent.alpha, boatland::config::DescentConfig::default().alpha);
-        // Neither: the default schedule, the embedded trained one with its alpha.
-        let d = Suite::parse("name = \"y\"\n[[scenario]]\nname = \"d\"\n", "y.toml").unwrap();
+        // schedule = "trained" without a file: the embedded trained one with its alpha.
+        let d = Suite::parse("name = \"y\"\n[[scenario]]\nname = \"d\"\n[scenario.controller]\nschedule = \"trained\"\n", "y.toml").unwrap();
         let e = d.scenarios[0].gains.as_ref().expect("the embedded schedule");
         assert_eq!(**e, *GainsFile::embedded_trained());
         assert_eq!(d.scenarios[0].controller.descent.alpha, e.descent.alpha);
