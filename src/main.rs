@@ -251,7 +251,7 @@ fn check_config(file: &Path, controller: bool) -> Result<(), Failure> {
         let top: Option<toml::Table> = toml::from_str(&text).ok();
         top.is_some_and(|t| {
             let daemon_keys = ["link", "controller", "socket", "logs"];
-            let core_only = ["control", "descent", "ramp", "gains", "gains_file", "estimate", "limits", "range", "camera", "mount", "board"];
+            let core_only = ["control", "descent", "ramp", "gains", "schedule", "gains_file", "estimate", "limits", "range", "camera", "mount", "board"];
             // `[camera]` is the daemon's frame source, or the controller's camera model (which
             // has `fx`, `width_px`, ...).
             let daemon_camera = t.get("camera").and_then(|c| c.as_table()).is_some_and(|c| !c.contains_key("fx") && !c.contains_key("width_px"));

@@ -22,7 +22,7 @@
 use std::path::{Component, Path, PathBuf};
 use std::sync::Arc;
 
-use boatland::config::ControllerConfig;
+use boatland::config::{ControllerConfig, ScheduleKind};
 use boatland::control::schedule::Gains;
 use boatland::gains::GainsFile;
 use boatland::vision::board::BoardLayout;
@@ -268,9 +268,13 @@ impl Suite {
         for s in &mut self.scenarios {
             match o {
                 ScheduleOverride::Constant(g) => {
+                    // A gains file's trained alpha goes with it: constant gains fly the default.
+                    if s.gains.take().is_some() || s.controller.gains_file.is_some() {
+                        s.controller.descent.alpha = boatland::config::DescentConfig::default().alpha;
+                    }
                     s.controller.gains = *g;
                     s.controller.gains_file = None;
-                    s.gains = None;
+                    s.controller.schedule = ScheduleKind::Constant;
                 }
                 ScheduleOverride::File(path, g) => {
                     s.controller.gains_file = Some(path.clone());
@@ -324,6 +328,13 @@ impl Suite {
                 toml::Value::Table(controller).try_into().map_err(|e| at(format!("controller: {e}")))?;
             // A gains file: relative to the suite's directory (built-in suites: embedded).
             let gains = match controller.gains_file.clone() {
+                // schedule = "trained" without a file: the embedded trained one (with its
+                // alpha), unless the scenario flies one PSO cell of a file.
+                None if controller.schedule == ScheduleKind::Trained && s.grid_cell.is_none() => {
+                    let g = GainsFile::embedded_trained();
+                    controller.descent.alpha = g.descent.alpha;
+                    Some(g)
+                }
                 None => None,
                 Some(path) => {
                     let g = match &base {
@@ -472,6 +483,12 @@ mod tests {
         let s = Suite::parse_with(text, "config/suites/x.toml", Base::Builtin).unwrap();
         assert!(s.scenarios[0].gains.is_none());
         assert_eq!(s.scenarios[0].controller.gains.kp, 1.5);
+        assert_eq!(s.scenarios[0].controller.descent.alpha, boatland::config::DescentConfig::default().alpha);
+        // schedule = "trained" without a file: the embedded trained one with its alpha.
+        let d = Suite::parse("name = \"y\"\n[[scenario]]\nname = \"d\"\n[scenario.controller]\nschedule = \"trained\"\n", "y.toml").unwrap();
+        let e = d.scenarios[0].gains.as_ref().expect("the embedded schedule");
+        assert_eq!(**e, *GainsFile::embedded_trained());
+        assert_eq!(d.scenarios[0].controller.descent.alpha, e.descent.alpha);
         let g = s.scenarios[1].gains.as_ref().expect("the trained schedule");
         assert_eq!(s.scenarios[1].controller.descent.alpha, g.descent.alpha);
         // On disk: relative to the suite's directory (this crate's `../config/suites`).
