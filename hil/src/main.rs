@@ -160,6 +160,19 @@ struct AutopilotArgs {
     /// Print a JSON summary line every this many seconds.
     #[arg(long)]
     stats_every: Option<f64>,
+    /// Serve rendered camera frames (FrameHeader + GRAY8) over TCP: tcp:HOST:PORT, e.g.
+    /// tcp:127.0.0.1:5600. Prints `frames ADDRESS` once bound.
+    #[arg(long)]
+    frames: Option<String>,
+    /// The renderer's settings for the frame stream (a TOML file of `RenderConfig` keys).
+    #[arg(long, requires = "frames")]
+    render_config: Option<PathBuf>,
+    /// Frame stream latency, ms (default: the world's camera latency).
+    #[arg(long, requires = "frames")]
+    frame_latency_ms: Option<f64>,
+    /// Frame stream drop probability (default: the world's camera drop probability).
+    #[arg(long, requires = "frames")]
+    frame_drop: Option<f64>,
 }
 
 fn autopilot(a: AutopilotArgs) -> anyhow::Result<()> {
@@ -207,6 +220,24 @@ fn autopilot(a: AutopilotArgs) -> anyhow::Result<()> {
     opts.faults = Faults { drop_rx: a.drop_rx, drop_tx: a.drop_tx, latency_s: a.latency_ms / 1000.0 };
     opts.duration = a.duration.map(|d| positive("--duration", d)).transpose()?.map(std::time::Duration::from_secs_f64);
     opts.stats_every = a.stats_every.map(|d| positive("--stats-every", d)).transpose()?.map(std::time::Duration::from_secs_f64);
+    if let Some(f) = &a.frames {
+        let render = load_render_config(a.render_config.as_deref())?;
+        let mut fo = boatland_hil::autopilot::frames::FrameStreamOptions::bind(f, render).with_context(|| format!("--frames {f}"))?;
+        if let Some(ms) = a.frame_latency_ms {
+            if !(ms.is_finite() && (0.0..=10_000.0).contains(&ms)) {
+                bail!("--frame-latency-ms {ms}: within 0..=10000");
+            }
+            fo.latency_s = Some(ms / 1000.0);
+        }
+        if let Some(p) = a.frame_drop {
+            if !(0.0..=1.0).contains(&p) {
+                bail!("--frame-drop {p}: a probability within 0..=1");
+            }
+            fo.drop_probability = Some(p);
+        }
+        println!("frames {}", fo.listener.local_addr()?);
+        opts.frames = Some(fo);
+    }
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the runtime")?;
     let shown = opts.address.to_string();
     let summary = rt.block_on(async move {
@@ -228,6 +259,15 @@ fn autopilot(a: AutopilotArgs) -> anyhow::Result<()> {
     })?;
     println!("{}", serde_json::to_string(&summary)?);
     Ok(())
+}
+
+/// A `RenderConfig` from a TOML file, or the defaults.
+fn load_render_config(path: Option<&std::path::Path>) -> anyhow::Result<boatland_hil::render::RenderConfig> {
+    let Some(p) = path else { return Ok(Default::default()) };
+    let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+    let c: boatland_hil::render::RenderConfig = toml::from_str(&text).with_context(|| format!("{}", p.display()))?;
+    c.validate().map_err(anyhow::Error::msg).with_context(|| format!("{}", p.display()))?;
+    Ok(c)
 }
 
 fn main() -> anyhow::Result<()> {

@@ -35,6 +35,7 @@
 //! counted (the link's decoder) and reported in SYS_STATUS `errors_comm` and in the summary.
 
 pub mod endpoint;
+pub mod frames;
 pub mod px4;
 pub mod streams;
 pub mod telemetry;
@@ -103,6 +104,8 @@ pub struct AutopilotOptions {
     pub duration: Option<Duration>,
     /// Print a [`Summary`] line to stdout this often.
     pub stats_every: Option<Duration>,
+    /// Serve rendered camera frames over TCP ([`frames`]).
+    pub frames: Option<frames::FrameStreamOptions>,
 }
 
 impl AutopilotOptions {
@@ -118,6 +121,7 @@ impl AutopilotOptions {
             component_id: 1,
             duration: None,
             stats_every: None,
+            frames: None,
         }
     }
 }
@@ -161,6 +165,9 @@ pub struct Summary {
     pub mode: String,
     pub touchdown: Option<crate::world::Touchdown>,
     pub touchdown_success: Option<bool>,
+    /// The frame stream's counters, when it runs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub frames: Option<frames::FrameSummary>,
 }
 
 /// Why the mock could not run.
@@ -172,6 +179,8 @@ pub enum AutopilotError {
     World(String, String),
     #[error("physics rate {0} Hz: must be within 200..=2000")]
     PhysicsRate(f64),
+    #[error("frame stream: {0}")]
+    Frames(String),
 }
 
 /// A message waiting for its delivery time (constant latency per line, so FIFO).
@@ -212,6 +221,22 @@ struct Mock {
     battery: f64,
     boot: Instant,
     rng: ChaCha8Rng,
+    /// The frame stream, its next capture time (world s), sequence, drop stream, latency and
+    /// drop probability.
+    frames: Option<frames::FrameServer>,
+    frame_next_s: f64,
+    frame_sequence: u32,
+    frame_rng: ChaCha8Rng,
+    frame_latency_s: f64,
+    frame_drop: f64,
+    /// Wall-clock instant and world time of the schedule's epoch (the boot, or the last reset):
+    /// world time t happened at `epoch.0 + (t - epoch.1)`.
+    epoch: (Instant, f64),
+}
+
+fn server_render_config(f: Option<&frames::FrameStreamOptions>) -> &crate::render::RenderConfig {
+    static DEFAULT: std::sync::OnceLock<crate::render::RenderConfig> = std::sync::OnceLock::new();
+    f.map(|f| &f.render).unwrap_or_else(|| DEFAULT.get_or_init(crate::render::RenderConfig::default))
 }
 
 /// Resolves a scenario's world the way `run_episode` does (start jitter from the seed).
@@ -254,6 +279,12 @@ pub async fn run(
     let layout = opts.scenario.marker.layout();
     let world = World::new(&cfg, &layout, opts.seed).map_err(|e| AutopilotError::World(opts.scenario.name.clone(), e))?;
     let endpoint = Endpoint::open(&opts.address, opts.faults, opts.seed).await?;
+    let frame_server = match &opts.frames {
+        Some(f) => Some(frames::FrameServer::start(f, &cfg.camera.model, &layout, opts.seed ^ 0x4652_414d_4553).map_err(AutopilotError::Frames)?),
+        None => None,
+    };
+    let frame_latency_s = opts.frames.as_ref().and_then(|f| f.latency_s).unwrap_or(cfg.camera.latency_s);
+    let frame_drop = opts.frames.as_ref().and_then(|f| f.drop_probability).unwrap_or(cfg.camera.drop_probability);
     on_ready(endpoint.local_addr);
     let v = view(&world);
     let px4 = if v.on_surface { Px4::new(opts.px4.clone(), &v) } else { Px4::new_in_air(opts.px4.clone(), &v) };
@@ -282,7 +313,16 @@ pub async fn run(
         battery: 100.0,
         boot: Instant::now(),
         rng: ChaCha8Rng::seed_from_u64(0),
+        frames: frame_server,
+        frame_next_s: 0.0,
+        frame_sequence: 0,
+        frame_rng: ChaCha8Rng::seed_from_u64(0),
+        frame_latency_s,
+        frame_drop,
+        epoch: (Instant::now(), 0.0),
     };
+    mock.frame_rng = ChaCha8Rng::seed_from_u64(mock.opts.seed ^ 0xF7A3_E000);
+    mock.epoch = (mock.boot, 0.0);
     mock.rng = ChaCha8Rng::seed_from_u64(mock.opts.seed ^ 0xA070_0000);
     mock.run(shutdown).await;
     Ok(mock.finish())
@@ -337,6 +377,7 @@ impl Mock {
                         self.summary.schedule_resets += 1;
                         epoch = now;
                         epoch_steps = 0;
+                        self.epoch = (now, self.world.time_s());
                         self.step(dt);
                         continue;
                     }
@@ -374,6 +415,7 @@ impl Mock {
             self.battery = (self.battery - dt * 100.0 / 1200.0).max(0.0); // 20 min of flight
         }
         self.streams_due(t);
+        self.frame_due(t);
         self.world.step(dt);
         self.check_touchdown();
         self.summary.physics_steps += 1;
@@ -465,6 +507,30 @@ impl Mock {
             }
             _ => return None,
         })
+    }
+
+    /// A rendered frame for the stream, when one is due: the views over the exposure now,
+    /// capture time on the boot clock, delivery after the latency (or a drop).
+    fn frame_due(&mut self, t: f64) {
+        let Some(server) = &self.frames else { return };
+        if t + 1e-9 < self.frame_next_s {
+            return;
+        }
+        let period = 1.0 / self.world.config().camera.rate_hz;
+        self.frame_next_s += period;
+        if self.frame_next_s <= t {
+            self.frame_next_s = t + period;
+        }
+        let sequence = self.frame_sequence;
+        self.frame_sequence = self.frame_sequence.wrapping_add(1);
+        if self.frame_rng.gen::<f64>() < self.frame_drop {
+            server.dropped();
+            return;
+        }
+        let r = server_render_config(self.opts.frames.as_ref());
+        let views = crate::render::exposure_views(&self.world, r.exposure_time_s, r.blur_samples);
+        let deliver_at = self.epoch.0 + Duration::from_secs_f64((t - self.epoch.1 + self.frame_latency_s).max(0.0));
+        server.capture(frames::Capture { sequence, capture_time_us: (t * 1e6).round() as u64, deliver_at: deliver_at.into_std(), views });
     }
 
     /// A camera frame: capture, pose fit with the controller's camera model (as `episode.rs`),
@@ -656,6 +722,7 @@ impl Mock {
         let e = &self.endpoint.stats;
         let r = |c: &std::sync::atomic::AtomicU64| c.load(std::sync::atomic::Ordering::Relaxed);
         s.uptime_s = self.boot.elapsed().as_secs_f64();
+        s.frames = self.frames.as_ref().map(|f| f.stats.snapshot());
         s.cpu_percent = cpu_seconds().map(|c| 100.0 * c / s.uptime_s.max(1e-6));
         s.rx_bytes = d.rx_bytes;
         s.rx_frames = d.rx_frames;

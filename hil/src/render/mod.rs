@@ -298,6 +298,37 @@ impl View {
     }
 }
 
+/// The camera's true view in `world` now.
+pub fn world_view(world: &crate::world::World) -> View {
+    let (c, r) = world.camera_pose();
+    View { camera_position_ned_m: c, rotation_ned_cam: r, deck: world.deck() }
+}
+
+/// `n` views evenly over an exposure of `exposure_s` centred on now (motion blur): the camera
+/// carried by the drone's velocity and body rates, the deck at each instant. `exposure_s` 0 or
+/// `n` < 2: the view now alone.
+pub fn exposure_views(world: &crate::world::World, exposure_s: f64, n: u32) -> Vec<View> {
+    let now = world_view(world);
+    if !(exposure_s > 0.0) || n < 2 {
+        return vec![now];
+    }
+    let d = world.drone();
+    let mount = world.config().camera.mount;
+    let (r_body_cam, offset) = (mount.rotation_body_cam(), mount.offset());
+    let w = Vector3::new(d.attitude.roll_rate_radps, d.attitude.pitch_rate_radps, d.attitude.yaw_rate_radps);
+    (0..n)
+        .map(|k| {
+            let dt = exposure_s * (k as f64 / (n - 1) as f64 - 0.5);
+            let r = d.rotation_ned_body * boatland::geometry::exp_so3(&(w * dt));
+            View {
+                camera_position_ned_m: d.position_ned_m + d.velocity_ned_mps * dt + r * offset,
+                rotation_ned_cam: r * r_body_cam,
+                deck: world.deck_at(world.time_s() + dt),
+            }
+        })
+        .collect()
+}
+
 /// A printed grid of square cells on the board (a tag's 8 x 8 cells, or the chessboard).
 #[derive(Debug, Clone)]
 struct Grid {
