@@ -78,6 +78,11 @@ enum Command {
     },
     /// List the built-in suites and their scenarios.
     Suites,
+    /// Render a still of the board (PGM) and its true pose (JSON) at a height and tilt.
+    ///
+    /// Writes DIR/NAME.pgm and DIR/NAME.json (true board pose in the camera frame, range, the
+    /// camera model, the board, the render settings, each tag's true corners in pixels).
+    Render(RenderArgs),
     /// The mock PX4 autopilot: the world in real time behind a MAVLink 2 endpoint.
     ///
     /// Prints `listening ADDRESS` once the endpoint is open, then (with --stats-every) one JSON
@@ -106,6 +111,44 @@ enum Command {
         #[arg(long)]
         boatland: Option<PathBuf>,
     },
+}
+
+#[derive(Args)]
+struct RenderArgs {
+    /// Output directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// File stem of the outputs.
+    #[arg(long, default_value = "frame")]
+    name: String,
+    /// Camera height above the board, m (0.1..=50).
+    #[arg(long, default_value_t = 1.0)]
+    height: f64,
+    /// Camera tilt, deg (-60..=60).
+    #[arg(long, default_value_t = 0.0)]
+    tilt: f64,
+    /// Board yaw about its normal, deg.
+    #[arg(long, default_value_t = 0.0)]
+    yaw: f64,
+    /// Board origin offset in the camera frame, x (right) and y (down), m.
+    #[arg(long, num_args = 2, value_names = ["X", "Y"], allow_negative_numbers = true, default_values_t = [0.0, 0.0])]
+    offset: Vec<f64>,
+    /// Motion blur: the camera moves this far during the exposure, m.
+    #[arg(long, default_value_t = 0.0)]
+    blur: f64,
+    /// Time of the still, s (water and exposure drift).
+    #[arg(long, default_value_t = 0.0)]
+    time: f64,
+    /// The board: dual (default) or single.
+    #[arg(long, default_value = "dual")]
+    marker: String,
+    /// Render settings (a TOML file of `RenderConfig` keys: glare, noise, exposure,
+    /// chessboard, ...).
+    #[arg(long)]
+    render_config: Option<PathBuf>,
+    /// Seed of the noise and textures.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
 }
 
 #[derive(Args)]
@@ -341,6 +384,33 @@ fn main() -> anyhow::Result<()> {
             if !report.success {
                 std::process::exit(1);
             }
+        }
+        Command::Render(a) => {
+            use boatland_hil::render::shot;
+            if !(0.1..=50.0).contains(&a.height) || !(-60.0..=60.0).contains(&a.tilt) || !(0.0..=1.0).contains(&a.blur) {
+                bail!("--height within 0.1..=50 m, --tilt within ±60°, --blur within 0..=1 m");
+            }
+            let layout = match a.marker.as_str() {
+                "dual" => boatland::vision::board::BoardLayout::dual(),
+                "single" => boatland::vision::board::BoardLayout::single(),
+                m => bail!("--marker {m}: dual or single"),
+            };
+            let cfg = load_render_config(a.render_config.as_deref())?;
+            let spec = shot::ShotSpec {
+                height_m: a.height,
+                tilt_deg: a.tilt,
+                yaw_deg: a.yaw,
+                offset_m: [a.offset[0], a.offset[1]],
+                blur_m: a.blur,
+                time_s: a.time,
+                seed: a.seed,
+                ..Default::default()
+            };
+            let camera = boatland_hil::world::CameraConfig::default().model;
+            let (img, truth) = shot::render(&spec, &cfg, &camera, &layout).map_err(anyhow::Error::msg)?;
+            let (pgm, json) = shot::save(&a.out, &a.name, &img, &truth).with_context(|| format!("writing into {}", a.out.display()))?;
+            let seen: Vec<String> = truth.tags.iter().map(|t| format!("tag {} {} ({:.0} px)", t.id, if t.in_view { "in view" } else { "cut" }, t.min_edge_px)).collect();
+            println!("{} {} range {:.3} m; {}", pgm.display(), json.display(), truth.range_m, seen.join(", "));
         }
         Command::Suites => {
             for (name, _) in BUILTIN_SUITES {

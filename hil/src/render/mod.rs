@@ -28,6 +28,7 @@
 //! No I/O, no clock: time is the deck's `time_s`, randomness comes from the seed and the frame
 //! number.
 
+pub mod shot;
 pub mod tags;
 
 use boatland::vision::board::BoardLayout;
