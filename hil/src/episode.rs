@@ -24,7 +24,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
+use crate::render::{exposure_views, RenderConfig, Renderer};
 use crate::scenario::{Pilot, Scenario};
+use boatland::vision::detect::{Detector, DetectorConfig};
+use boatland::vision::frame::GrayImage;
 use crate::world::{Touchdown, World};
 
 /// Physics rate of every episode, Hz. 200 Hz is the floor the issue sets; the attitude time
@@ -149,8 +152,22 @@ pub fn run_seed(seed: u64, base_name: &str, run: u32) -> u64 {
     z ^ (z >> 31)
 }
 
-/// Runs one episode of `scenario` with `seed`, flying `schedule`'s gains. `record`, when given,
-/// receives every controller tick.
+/// Where an episode's camera observations come from.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub enum CameraMode {
+    /// The geometric camera: projected tag corners with Gaussian noise (fast; the default).
+    #[default]
+    Geometric,
+    /// Rendered frames ([`crate::render`]) through the daemon's AprilTag detector
+    /// (`boatland::vision::detect`), then the same pose fit. Frames are dropped exactly when the
+    /// geometric camera would drop them (the same random stream), and delivered after the same
+    /// latency; detections with an edge under the world's `camera.min_tag_size_px` are left out
+    /// (the realism floor's 12 px).
+    Render { render: RenderConfig, detector: DetectorConfig },
+}
+
+/// Runs one episode of `scenario` with `seed`, flying `schedule`'s gains, with the geometric
+/// camera. `record`, when given, receives every controller tick.
 ///
 /// # Errors
 /// The scenario's world cannot be built (an invalid config).
@@ -158,7 +175,22 @@ pub fn run_episode(
     scenario: &Scenario,
     schedule: Box<dyn GainSchedule>,
     seed: u64,
+    record: Option<&mut dyn FnMut(&TickRecord)>,
+) -> Result<EpisodeResult, String> {
+    run_episode_with(scenario, schedule, seed, record, &CameraMode::Geometric)
+}
+
+/// [`run_episode`] with the camera of `camera`.
+///
+/// # Errors
+/// The scenario's world cannot be built (an invalid config), or the renderer or detector
+/// cannot be (an invalid render or detector config).
+pub fn run_episode_with(
+    scenario: &Scenario,
+    schedule: Box<dyn GainSchedule>,
+    seed: u64,
     mut record: Option<&mut dyn FnMut(&TickRecord)>,
+    camera_mode: &CameraMode,
 ) -> Result<EpisodeResult, String> {
     let mut world_cfg = scenario.world.clone();
     if scenario.start_jitter_m > 0.0 {
@@ -171,6 +203,14 @@ pub fn run_episode(
     }
     let layout = scenario.marker.layout();
     let mut world = World::new(&world_cfg, &layout, seed)?;
+    let mut rendered = match camera_mode {
+        CameraMode::Geometric => None,
+        CameraMode::Render { render, detector } => Some((
+            Renderer::new(render, &world.config().camera.model, &layout, seed ^ 0x5245_4E44).map_err(|e| format!("renderer: {e}"))?,
+            Detector::new(detector).map_err(|e| format!("detector: {e}"))?,
+            GrayImage::new(1, 1),
+        )),
+    };
     let mut controller = Controller::new(scenario.controller.clone(), schedule);
     let camera = scenario.controller.camera;
     let pose_options = PoseOptions::default();
@@ -242,6 +282,16 @@ pub fn run_episode(
             frames += 1;
             corners.clear();
             if world.capture(&mut corners) {
+                if let Some((renderer, detector, image)) = rendered.as_mut() {
+                    let c = renderer.config();
+                    let views = exposure_views(&world, c.exposure_time_s, c.blur_samples);
+                    renderer.render_blurred(&views, frames as u64, image);
+                    let min_edge = cfg.camera.min_tag_size_px;
+                    corners.clear();
+                    corners.extend(detector.detect(image).into_iter().filter(|d| {
+                        (0..4).all(|k| (d.corners_px[(k + 1) % 4] - d.corners_px[k]).norm() >= min_edge)
+                    }));
+                }
                 if !corners.is_empty() {
                     // The last pose the detector has *delivered* (its frame plus the latency) seeds
                     // the fit while it is recent, as a tracking detector would do it.

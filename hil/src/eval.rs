@@ -4,7 +4,7 @@
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::episode::{run_episode, run_seed, EpisodeResult};
+use crate::episode::{run_episode_with, run_seed, EpisodeResult};
 use crate::scenario::{Marker, Pilot, Scenario, Suite};
 use boatland::control::schedule::{ConstantSchedule, GainSchedule};
 
@@ -63,11 +63,13 @@ pub struct ScenarioReport {
 }
 
 /// Options of one evaluation.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Default)]
 pub struct EvalOptions {
     pub seed: u64,
     /// Overrides every scenario's run count.
     pub runs: Option<u32>,
+    /// The episodes' camera (geometric by default; rendered frames + detection).
+    pub camera: crate::episode::CameraMode,
 }
 
 /// Makes the gain schedule an episode flies; called once per episode, from any thread.
@@ -93,7 +95,7 @@ pub fn evaluate(suite: &Suite, opts: EvalOptions, schedule: ScheduleFactory) -> 
         .par_iter()
         .map(|&(i, r)| {
             let s = &suite.scenarios[i];
-            run_episode(s, schedule(s), run_seed(opts.seed, &s.base_name, r), None)
+            run_episode_with(s, schedule(s), run_seed(opts.seed, &s.base_name, r), None, &opts.camera)
         })
         .collect();
     let mut per: Vec<Vec<EpisodeResult>> = vec![Vec::new(); suite.scenarios.len()];

@@ -58,6 +58,20 @@ enum Command {
         /// Worker threads (default: one per core).
         #[arg(long)]
         threads: Option<usize>,
+        /// The camera: `geometric` (projected corners with noise, the default) or `render`
+        /// (rendered frames through the daemon's AprilTag detector, in-process).
+        #[arg(long, default_value = "geometric")]
+        camera: String,
+        /// Render settings for `--camera render` (a TOML file of `RenderConfig` keys).
+        #[arg(long)]
+        render_config: Option<PathBuf>,
+        /// libapriltag's quad decimation for `--camera render` (1 = full resolution; the
+        /// daemon's default is 2).
+        #[arg(long, default_value_t = 1.0)]
+        decimation: f32,
+        /// Only the scenarios whose name contains this (e.g. `/dual`).
+        #[arg(long)]
+        only: Option<String>,
     },
     /// Fly one episode of one scenario and print its result as JSON.
     Episode {
@@ -315,13 +329,33 @@ fn load_render_config(path: Option<&std::path::Path>) -> anyhow::Result<boatland
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
-        Command::Eval { suite, seed, runs, json, threads } => {
+        Command::Eval { suite, seed, runs, json, threads, camera, render_config, decimation, only } => {
             if let Some(n) = threads {
                 rayon::ThreadPoolBuilder::new().num_threads(n).build_global().context("starting the thread pool")?;
             }
-            let suite = suite.load()?;
+            let mut suite = suite.load()?;
+            if let Some(o) = &only {
+                suite.scenarios.retain(|s| s.name.contains(o.as_str()));
+                if suite.scenarios.is_empty() {
+                    bail!("--only {o}: no scenario of {} matches", suite.name);
+                }
+            }
+            let camera = match camera.as_str() {
+                "geometric" => {
+                    if render_config.is_some() {
+                        bail!("--render-config needs --camera render");
+                    }
+                    boatland_hil::episode::CameraMode::Geometric
+                }
+                "render" => {
+                    let detector = boatland::vision::detect::DetectorConfig { decimation, ..Default::default() };
+                    detector.validate().map_err(|(k, e)| anyhow::anyhow!("--decimation: {k}: {e}"))?;
+                    boatland_hil::episode::CameraMode::Render { render: load_render_config(render_config.as_deref())?, detector }
+                }
+                c => bail!("--camera {c}: geometric or render"),
+            };
             let started = std::time::Instant::now();
-            let reports = evaluate(&suite, EvalOptions { seed, runs }, &constant_from_config).map_err(anyhow::Error::msg)?;
+            let reports = evaluate(&suite, EvalOptions { seed, runs, camera }, &constant_from_config).map_err(anyhow::Error::msg)?;
             let episodes: usize = reports.iter().map(|r| r.episodes.len()).sum();
             let wall = started.elapsed().as_secs_f64();
             println!("suite {} (seed {seed}): {}", suite.name, suite.description);

@@ -8,7 +8,7 @@ use boatland_hil::scenario::{Marker, Pilot, Suite};
 
 fn eval(suite: &str, runs: u32, seed: u64) -> Vec<ScenarioReport> {
     let suite = Suite::builtin(suite).unwrap();
-    evaluate(&suite, EvalOptions { seed, runs: Some(runs) }, &constant_from_config).unwrap()
+    evaluate(&suite, EvalOptions { seed, runs: Some(runs), ..Default::default() }, &constant_from_config).unwrap()
 }
 
 #[test]
@@ -28,7 +28,7 @@ fn suite_results_do_not_depend_on_the_thread_count() {
     let run = |threads| {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         let reports = pool
-            .install(|| evaluate(&suite, EvalOptions { seed: 9, runs: Some(6) }, &constant_from_config))
+            .install(|| evaluate(&suite, EvalOptions { seed: 9, runs: Some(6), ..Default::default() }, &constant_from_config))
             .unwrap();
         serde_json::to_string(&reports).unwrap()
     };
