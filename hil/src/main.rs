@@ -160,9 +160,16 @@ struct RenderArgs {
     /// chessboard, ...).
     #[arg(long)]
     render_config: Option<PathBuf>,
-    /// Seed of the noise and textures.
+    /// Seed of the noise and textures (and of the scenario's world, as `episode --seed`).
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Render a scenario's world instead: the drone where the scenario starts, hovering with
+    /// the boat for --time seconds (needs --scenario; the geometry flags are ignored).
+    #[arg(long, requires = "scenario")]
+    suite: Option<String>,
+    /// The scenario (with --suite).
+    #[arg(long, requires = "suite")]
+    scenario: Option<String>,
 }
 
 #[derive(Args)]
@@ -441,7 +448,16 @@ fn main() -> anyhow::Result<()> {
                 ..Default::default()
             };
             let camera = boatland_hil::world::CameraConfig::default().model;
-            let (img, truth) = shot::render(&spec, &cfg, &camera, &layout).map_err(anyhow::Error::msg)?;
+            let (img, truth) = match (&a.suite, &a.scenario) {
+                (Some(su), Some(name)) => {
+                    let suite = Suite::builtin(su)?;
+                    let Some(sc) = suite.scenarios.iter().find(|s| &s.name == name) else {
+                        bail!("suite {su} has no scenario '{name}'");
+                    };
+                    shot::render_scenario(sc, run_seed(a.seed, &sc.base_name, 0), a.time, &cfg).map_err(anyhow::Error::msg)?
+                }
+                _ => shot::render(&spec, &cfg, &camera, &layout).map_err(anyhow::Error::msg)?,
+            };
             let (pgm, json) = shot::save(&a.out, &a.name, &img, &truth).with_context(|| format!("writing into {}", a.out.display()))?;
             let seen: Vec<String> = truth.tags.iter().map(|t| format!("tag {} {} ({:.0} px)", t.id, if t.in_view { "in view" } else { "cut" }, t.min_edge_px)).collect();
             println!("{} {} range {:.3} m; {}", pgm.display(), json.display(), truth.range_m, seen.join(", "));

@@ -55,7 +55,12 @@ pub struct TagTruth {
 /// What a still shows, truly.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ShotTruth {
+    /// How the still was set up (descriptive only when `scenario` is set: the height is then
+    /// the camera's distance to the board's plane).
     pub spec: ShotSpec,
+    /// The scenario whose world was rendered, for `--scenario` stills.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scenario: Option<String>,
     /// Rotation board → camera (row-major) and the board origin in the camera frame, m: the
     /// convention of `boatland::vision::pose::BoardPose`.
     pub rotation_cam_board: [[f64; 3]; 3],
@@ -114,10 +119,51 @@ pub fn views(spec: &ShotSpec, samples: u32) -> Vec<View> {
 /// # Errors
 /// The renderer's configuration errors.
 pub fn render(spec: &ShotSpec, cfg: &RenderConfig, camera: &CameraModel, layout: &BoardLayout) -> Result<(GrayImage, ShotTruth), super::RenderError> {
+    render_views(&views(spec, cfg.blur_samples), spec, None, cfg, camera, layout)
+}
+
+/// Renders the camera of a scenario's world (`boatland-sim render --suite S --scenario NAME`)
+/// after `time_s` of hovering where the scenario starts.
+///
+/// # Errors
+/// The world's or the renderer's configuration errors.
+pub fn render_scenario(
+    scenario: &crate::scenario::Scenario,
+    seed: u64,
+    time_s: f64,
+    cfg: &RenderConfig,
+) -> Result<(GrayImage, ShotTruth), String> {
+    let layout = scenario.marker.layout();
+    let mut world = crate::world::World::new(&scenario.world, &layout, seed)?;
+    let dt = 1.0 / crate::episode::PHYSICS_RATE_HZ;
+    while world.time_s() + dt / 2.0 < time_s && world.touchdown().is_none() {
+        world.set_setpoint(world.deck().hull_velocity_ned_mps, 0.0);
+        world.step(dt);
+    }
+    let vs = super::exposure_views(&world, cfg.exposure_time_s, cfg.blur_samples);
+    let (r, t) = vs[vs.len() / 2].board_pose_in_camera();
+    let spec = ShotSpec {
+        height_m: -(r * Vector3::z()).dot(&t),
+        time_s: world.time_s(),
+        seed,
+        deck_size_m: [2.0 * world.deck().half_size_m[0], 2.0 * world.deck().half_size_m[1]],
+        deck_height_m: world.config().boat.deck_height_m,
+        ..ShotSpec::default()
+    };
+    render_views(&vs, &spec, Some(scenario.name.clone()), cfg, &world.config().camera.model, &layout).map_err(|e| e.to_string())
+}
+
+fn render_views(
+    vs: &[View],
+    spec: &ShotSpec,
+    scenario: Option<String>,
+    cfg: &RenderConfig,
+    camera: &CameraModel,
+    layout: &BoardLayout,
+) -> Result<(GrayImage, ShotTruth), super::RenderError> {
     let renderer = Renderer::new(cfg, camera, layout, spec.seed)?;
-    let vs = views(spec, cfg.blur_samples);
     let mut img = GrayImage::new(1, 1);
-    renderer.render_blurred(&vs, 0, &mut img);
+    renderer.render_blurred(vs, 0, &mut img);
     let (r, t) = vs[vs.len() / 2].board_pose_in_camera();
     let tags = if cfg.chessboard.is_some() {
         Vec::new()
@@ -140,6 +186,7 @@ pub fn render(spec: &ShotSpec, cfg: &RenderConfig, camera: &CameraModel, layout:
         .unwrap_or_default();
     let truth = ShotTruth {
         spec: spec.clone(),
+        scenario,
         rotation_cam_board: [[r[(0, 0)], r[(0, 1)], r[(0, 2)]], [r[(1, 0)], r[(1, 1)], r[(1, 2)]], [r[(2, 0)], r[(2, 1)], r[(2, 2)]]],
         position_cam_m: t.into(),
         range_m: t.norm(),
