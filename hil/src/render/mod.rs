@@ -8,11 +8,13 @@
 //!   frame.
 //! - Per frame, the deck plane and the water plane are each a homography of the ray, so a
 //!   pixel corner maps to board or water coordinates with nine multiply-adds and a division.
-//! - Each pixel corner is classified (a tag cell, the paper, the deck, the water, the sky). A
-//!   pixel whose four corners fall in the same flat region takes its value directly; one that
-//!   straddles an edge is supersampled `supersample` x `supersample` (rays interpolated between
-//!   its corners), so edges are antialiased by area coverage; water is shaded at the centre from
-//!   a precomputed tileable texture with moving glints.
+//! - The frame is cut into 8x8 blocks. A block whose four corner rays fall in one flat region
+//!   (a tag cell, the paper, the deck, the sky) is filled; one wholly on the water is shaded
+//!   from a precomputed tileable texture with twinkling glints, its texture coordinates
+//!   interpolated in fixed point. In the other blocks each pixel corner is classified: a pixel
+//!   whose four corners share a flat region takes its value, one that straddles an edge is
+//!   supersampled (`supersample`² rays in an N-rooks pattern, interpolated between its
+//!   corners), so edges are antialiased by area coverage.
 //! - Exposure (slow seeded drift), vignetting, optional veiling glare, then sensor noise (read
 //!   noise plus shot noise, seeded by the frame number) and 8-bit quantisation.
 //! - Motion blur: [`Renderer::render_blurred`] averages the radiance of several views over the
