@@ -86,6 +86,20 @@ enum Command {
         threads: Option<usize>,
         #[command(flatten)]
         schedule: ScheduleArg,
+        /// The camera: `geometric` (projected corners with noise, the default) or `render`
+        /// (rendered frames through the daemon's AprilTag detector, in-process).
+        #[arg(long, default_value = "geometric")]
+        camera: String,
+        /// Render settings for `--camera render` (a TOML file of `RenderConfig` keys).
+        #[arg(long)]
+        render_config: Option<PathBuf>,
+        /// libapriltag's quad decimation for `--camera render` (1 = full resolution; the
+        /// daemon's default is 1.5).
+        #[arg(long, default_value_t = 1.0)]
+        decimation: f32,
+        /// Only the scenarios whose name contains this (e.g. `/dual`).
+        #[arg(long)]
+        only: Option<String>,
     },
     /// Fly one episode of one scenario and print its result as JSON.
     Episode {
@@ -134,6 +148,11 @@ enum Command {
     },
     /// List the built-in suites and their scenarios.
     Suites,
+    /// Render a still of the board (PGM) and its true pose (JSON) at a height and tilt.
+    ///
+    /// Writes DIR/NAME.pgm and DIR/NAME.json (true board pose in the camera frame, range, the
+    /// camera model, the board, the render settings, each tag's true corners in pixels).
+    Render(RenderArgs),
     /// The mock PX4 autopilot: the world in real time behind a MAVLink 2 endpoint.
     ///
     /// Prints `listening ADDRESS` once the endpoint is open, then (with --stats-every) one JSON
@@ -168,6 +187,51 @@ enum Command {
         #[arg(long)]
         keep: Option<PathBuf>,
     },
+}
+
+#[derive(Args)]
+struct RenderArgs {
+    /// Output directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// File stem of the outputs.
+    #[arg(long, default_value = "frame")]
+    name: String,
+    /// Camera height above the board, m (0.1..=50).
+    #[arg(long, default_value_t = 1.0)]
+    height: f64,
+    /// Camera tilt, deg (-60..=60).
+    #[arg(long, default_value_t = 0.0)]
+    tilt: f64,
+    /// Board yaw about its normal, deg.
+    #[arg(long, default_value_t = 0.0)]
+    yaw: f64,
+    /// Board origin offset in the camera frame, x (right) and y (down), m.
+    #[arg(long, num_args = 2, value_names = ["X", "Y"], allow_negative_numbers = true, default_values_t = [0.0, 0.0])]
+    offset: Vec<f64>,
+    /// Motion blur: the camera moves this far during the exposure, m.
+    #[arg(long, default_value_t = 0.0)]
+    blur: f64,
+    /// Time of the still, s (water and exposure drift).
+    #[arg(long, default_value_t = 0.0)]
+    time: f64,
+    /// The board: dual (default) or single.
+    #[arg(long, default_value = "dual")]
+    marker: String,
+    /// Render settings (a TOML file of `RenderConfig` keys: glare, noise, exposure,
+    /// chessboard, ...).
+    #[arg(long)]
+    render_config: Option<PathBuf>,
+    /// Seed of the noise and textures (and of the scenario's world, as `episode --seed`).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Render a scenario's world instead: the drone where the scenario starts, hovering with
+    /// the boat for --time seconds (needs --scenario; the geometry flags are ignored).
+    #[arg(long, requires = "scenario")]
+    suite: Option<String>,
+    /// The scenario (with --suite).
+    #[arg(long, requires = "suite")]
+    scenario: Option<String>,
 }
 
 #[derive(Args)]
@@ -222,6 +286,19 @@ struct AutopilotArgs {
     /// Print a JSON summary line every this many seconds.
     #[arg(long)]
     stats_every: Option<f64>,
+    /// Serve rendered camera frames (FrameHeader + GRAY8) over TCP: tcp:HOST:PORT, e.g.
+    /// tcp:127.0.0.1:5600. Prints `frames ADDRESS` once bound.
+    #[arg(long)]
+    frames: Option<String>,
+    /// The renderer's settings for the frame stream (a TOML file of `RenderConfig` keys).
+    #[arg(long, requires = "frames")]
+    render_config: Option<PathBuf>,
+    /// Frame stream latency, ms (default: the world's camera latency).
+    #[arg(long, requires = "frames")]
+    frame_latency_ms: Option<f64>,
+    /// Frame stream drop probability (default: the world's camera drop probability).
+    #[arg(long, requires = "frames")]
+    frame_drop: Option<f64>,
 }
 
 fn autopilot(a: AutopilotArgs) -> anyhow::Result<()> {
@@ -272,6 +349,24 @@ fn autopilot(a: AutopilotArgs) -> anyhow::Result<()> {
     opts.faults = Faults { drop_rx: a.drop_rx, drop_tx: a.drop_tx, latency_s: a.latency_ms / 1000.0 };
     opts.duration = a.duration.map(|d| positive("--duration", d)).transpose()?.map(std::time::Duration::from_secs_f64);
     opts.stats_every = a.stats_every.map(|d| positive("--stats-every", d)).transpose()?.map(std::time::Duration::from_secs_f64);
+    if let Some(f) = &a.frames {
+        let render = load_render_config(a.render_config.as_deref())?;
+        let mut fo = boatland_hil::autopilot::frames::FrameStreamOptions::bind(f, render).with_context(|| format!("--frames {f}"))?;
+        if let Some(ms) = a.frame_latency_ms {
+            if !(ms.is_finite() && (0.0..=10_000.0).contains(&ms)) {
+                bail!("--frame-latency-ms {ms}: within 0..=10000");
+            }
+            fo.latency_s = Some(ms / 1000.0);
+        }
+        if let Some(p) = a.frame_drop {
+            if !(0.0..=1.0).contains(&p) {
+                bail!("--frame-drop {p}: a probability within 0..=1");
+            }
+            fo.drop_probability = Some(p);
+        }
+        println!("frames {}", fo.listener.local_addr()?);
+        opts.frames = Some(fo);
+    }
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the runtime")?;
     let shown = opts.address.to_string();
     let summary = rt.block_on(async move {
@@ -401,16 +496,45 @@ fn train(
     Ok(())
 }
 
+/// A `RenderConfig` from a TOML file, or the defaults.
+fn load_render_config(path: Option<&std::path::Path>) -> anyhow::Result<boatland_hil::render::RenderConfig> {
+    let Some(p) = path else { return Ok(Default::default()) };
+    let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+    let c: boatland_hil::render::RenderConfig = toml::from_str(&text).with_context(|| format!("{}", p.display()))?;
+    c.validate().map_err(anyhow::Error::msg).with_context(|| format!("{}", p.display()))?;
+    Ok(c)
+}
+
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
-        Command::Eval { suite, seed, runs, json, threads, schedule } => {
+        Command::Eval { suite, seed, runs, json, threads, schedule, camera, render_config, decimation, only } => {
             if let Some(n) = threads {
                 rayon::ThreadPoolBuilder::new().num_threads(n).build_global().context("starting the thread pool")?;
             }
             let mut suite = suite.load()?;
+            if let Some(o) = &only {
+                suite.scenarios.retain(|s| s.name.contains(o.as_str()));
+                if suite.scenarios.is_empty() {
+                    bail!("--only {o}: no scenario of {} matches", suite.name);
+                }
+            }
+            let camera = match camera.as_str() {
+                "geometric" => {
+                    if render_config.is_some() {
+                        bail!("--render-config needs --camera render");
+                    }
+                    boatland_hil::episode::CameraMode::Geometric
+                }
+                "render" => {
+                    let detector = boatland::vision::detect::DetectorConfig { decimation, ..Default::default() };
+                    detector.validate().map_err(|(k, e)| anyhow::anyhow!("--decimation: {k}: {e}"))?;
+                    boatland_hil::episode::CameraMode::Render { render: load_render_config(render_config.as_deref())?, detector }
+                }
+                c => bail!("--camera {c}: geometric or render"),
+            };
             schedule.apply(&mut suite)?;
             let started = std::time::Instant::now();
-            let reports = evaluate(&suite, EvalOptions { seed, runs }, &schedule_of).map_err(anyhow::Error::msg)?;
+            let reports = evaluate(&suite, EvalOptions { seed, runs, camera }, &schedule_of).map_err(anyhow::Error::msg)?;
             let episodes: usize = reports.iter().map(|r| r.episodes.len()).sum();
             let wall = started.elapsed().as_secs_f64();
             println!("suite {} (seed {seed}): {}", suite.name, suite.description);
@@ -476,6 +600,42 @@ fn main() -> anyhow::Result<()> {
             }
         }
         Command::Train { seed, out, plots, quick, episodes, iterations, threads } => train(seed, out, plots, quick, episodes, iterations, threads)?,
+        Command::Render(a) => {
+            use boatland_hil::render::shot;
+            if !(0.1..=50.0).contains(&a.height) || !(-60.0..=60.0).contains(&a.tilt) || !(0.0..=1.0).contains(&a.blur) {
+                bail!("--height within 0.1..=50 m, --tilt within ±60°, --blur within 0..=1 m");
+            }
+            let layout = match a.marker.as_str() {
+                "dual" => boatland::vision::board::BoardLayout::dual(),
+                "single" => boatland::vision::board::BoardLayout::single(),
+                m => bail!("--marker {m}: dual or single"),
+            };
+            let cfg = load_render_config(a.render_config.as_deref())?;
+            let spec = shot::ShotSpec {
+                height_m: a.height,
+                tilt_deg: a.tilt,
+                yaw_deg: a.yaw,
+                offset_m: [a.offset[0], a.offset[1]],
+                blur_m: a.blur,
+                time_s: a.time,
+                seed: a.seed,
+                ..Default::default()
+            };
+            let camera = boatland_hil::world::CameraConfig::default().model;
+            let (img, truth) = match (&a.suite, &a.scenario) {
+                (Some(su), Some(name)) => {
+                    let suite = Suite::builtin(su)?;
+                    let Some(sc) = suite.scenarios.iter().find(|s| &s.name == name) else {
+                        bail!("suite {su} has no scenario '{name}'");
+                    };
+                    shot::render_scenario(sc, run_seed(a.seed, &sc.base_name, 0), a.time, &cfg).map_err(anyhow::Error::msg)?
+                }
+                _ => shot::render(&spec, &cfg, &camera, &layout).map_err(anyhow::Error::msg)?,
+            };
+            let (pgm, json) = shot::save(&a.out, &a.name, &img, &truth).with_context(|| format!("writing into {}", a.out.display()))?;
+            let seen: Vec<String> = truth.tags.iter().map(|t| format!("tag {} {} ({:.0} px)", t.id, if t.in_view { "in view" } else { "cut" }, t.min_edge_px)).collect();
+            println!("{} {} range {:.3} m; {}", pgm.display(), json.display(), truth.range_m, seen.join(", "));
+        }
         Command::Suites => {
             for (name, _) in BUILTIN_SUITES {
                 let s = Suite::builtin(name)?;
