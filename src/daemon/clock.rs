@@ -8,6 +8,36 @@
 //! that runs slow against the autopilot's instead of sticking to an old minimum. A backwards
 //! jump of `time_boot_ms` (autopilot reboot) starts over.
 
+/// The telemetry's [`ClockSync::offset_s`], published for other threads (the vision pipeline's
+/// capture thread): frames from the simulator's stream are stamped on the same autopilot boot
+/// clock, but always arrive a camera latency (45 ms) late, so a `ClockSync` of their own would
+/// take that latency for the clock offset and stamp every frame at its arrival. Telemetry
+/// messages leave the autopilot at their `time_boot_ms`, so theirs is the offset to use.
+#[derive(Debug, Clone)]
+pub struct SharedOffset(std::sync::Arc<std::sync::atomic::AtomicU64>);
+
+impl Default for SharedOffset {
+    fn default() -> Self {
+        Self(std::sync::Arc::new(std::sync::atomic::AtomicU64::new(f64::NAN.to_bits())))
+    }
+}
+
+impl SharedOffset {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Publishes an offset (`None`: unknown, e.g. after a reboot reset).
+    pub fn set(&self, offset_s: Option<f64>) {
+        self.0.store(offset_s.unwrap_or(f64::NAN).to_bits(), std::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// The last published offset, daemon seconds minus autopilot seconds.
+    pub fn get(&self) -> Option<f64> {
+        Some(f64::from_bits(self.0.load(std::sync::atomic::Ordering::Relaxed))).filter(|o| o.is_finite())
+    }
+}
+
 /// See the module doc.
 #[derive(Debug, Clone, Default)]
 pub struct ClockSync {

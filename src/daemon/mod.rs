@@ -153,7 +153,7 @@ fn tlog_path(dir: &Path, max_files: u32) -> Result<PathBuf, DaemonError> {
 /// Feeds the control loop every new attitude, velocity and range sample of the vehicle state,
 /// with its capture time on the daemon's clock ([`clock::ClockSync`]). The state is a `watch`:
 /// samples that arrive faster than this task is scheduled are coalesced (the latest wins).
-async fn telemetry(link: LinkHandle, tx: mpsc::Sender<Sample>) {
+async fn telemetry(link: LinkHandle, tx: mpsc::Sender<Sample>, offset: clock::SharedOffset) {
     use crate::link::landing_target::CaptureStamp;
     let mut state = link.state();
     let mut targets = link.landing_targets();
@@ -196,6 +196,7 @@ async fn telemetry(link: LinkHandle, tx: mpsc::Sender<Sample>) {
             let t = clock.capture_time(r.time_boot_ms, link.seconds(r.received));
             let _ = tx.try_send(Sample::Range(Timed::new(t, r.value.distance_m)));
         }
+        offset.set(clock.offset_s());
     }
 }
 
@@ -335,7 +336,10 @@ pub async fn run(resolved: Resolved, shutdown: impl Future<Output = ()>) -> Resu
     let (shutdown_tx, shutdown_rx) = watch::channel(false);
 
     let mut tasks = JoinSet::new();
-    tasks.spawn(telemetry(handle.clone(), samples_tx));
+    // The autopilot clock's offset, shared with the camera's capture thread (frames from the
+    // simulator's stream are stamped on the autopilot's boot clock).
+    let boot_offset = clock::SharedOffset::new();
+    tasks.spawn(telemetry(handle.clone(), samples_tx, boot_offset.clone()));
     tasks.spawn(monitor(handle.clone()));
     tasks.spawn(gcs(handle.clone(), mission_tx.clone(), amsl_tx));
     let shared = socket::Shared { link: handle.clone(), config: Arc::clone(&config), status: status_rx, mission: mission_tx, amsl_m: amsl_rx };
@@ -348,7 +352,7 @@ pub async fn run(resolved: Resolved, shutdown: impl Future<Output = ()>) -> Resu
         }
         None => (None, None),
     };
-    let (camera_rx, pipeline) = match camera::start(&config, epoch)? {
+    let (camera_rx, pipeline) = match camera::start(&config, epoch, boot_offset)? {
         Some((rx, p)) => (Some(rx), Some(p)),
         None => (None, None),
     };

@@ -41,6 +41,11 @@ pub struct PipelineConfig {
     pub camera: CameraModel,
     pub detector: DetectorConfig,
     pub pose: PoseOptions,
+    /// The autopilot boot clock's offset as the telemetry measures it, for sources stamped on
+    /// that clock (the simulator's stream): used once known, the pipeline's own `ClockSync`
+    /// only before (see [`crate::daemon::clock::SharedOffset`]: the frames' constant latency
+    /// would otherwise be taken for the offset and every frame stamped at its arrival).
+    pub boot_offset: Option<crate::daemon::clock::SharedOffset>,
 }
 
 /// One board pose out of one frame.
@@ -105,6 +110,7 @@ pub struct Pipeline {
 struct TimeMapper {
     clock: CaptureClock,
     sync: ClockSync,
+    boot_offset: Option<crate::daemon::clock::SharedOffset>,
     epoch: Instant,
 }
 
@@ -112,7 +118,13 @@ impl TimeMapper {
     fn map(&mut self, source_time_s: f64) -> f64 {
         let now = self.epoch.elapsed().as_secs_f64();
         match self.clock {
-            CaptureClock::AutopilotBoot => self.sync.capture_time_boot_s(source_time_s, now),
+            CaptureClock::AutopilotBoot => {
+                let own = self.sync.capture_time_boot_s(source_time_s, now);
+                match self.boot_offset.as_ref().and_then(|o| o.get()) {
+                    Some(offset) if source_time_s.is_finite() => (source_time_s + offset).min(now),
+                    _ => own,
+                }
+            }
             CaptureClock::Monotonic => {
                 let age = (monotonic_now_s() - source_time_s).clamp(0.0, 10.0);
                 now - age
@@ -142,7 +154,7 @@ impl Pipeline {
 
         let capture = {
             let (stop, health, slot) = (Arc::clone(&stop), Arc::clone(&health), Arc::clone(&slot));
-            let mut times = TimeMapper { clock: source.clock(), sync: ClockSync::new(), epoch };
+            let mut times = TimeMapper { clock: source.clock(), sync: ClockSync::new(), boot_offset: config.boot_offset.clone(), epoch };
             std::thread::Builder::new()
                 .name("vision-capture".into())
                 .spawn(move || {
@@ -320,7 +332,7 @@ mod tests {
         // Autopilot stamps 40 ms before each arrival (plus scheduling); 4 frames, one blank.
         let mut frames: Vec<Frame> = (0..4).map(|i| Frame { image: img.clone(), sequence: i, capture_time_s: 500.0 + 0.03 * i as f64 }).collect();
         frames[2].image.pixels.iter_mut().for_each(|p| *p = 128);
-        let cfg = PipelineConfig { layout, camera, detector: DetectorConfig::default(), pose: PoseOptions::default() };
+        let cfg = PipelineConfig { layout, camera, detector: DetectorConfig::default(), pose: PoseOptions::default(), boot_offset: None };
         let (tx, rx) = std::sync::mpsc::channel();
         let stop = Arc::new(AtomicBool::new(false));
         let p = Pipeline::spawn(Box::new(Canned { frames, i: 0 }), cfg, Arc::clone(&stop), Instant::now(), move |d| {
