@@ -3,8 +3,15 @@
 //! It starts two real processes with real UDP between them: the mock PX4 autopilot (this same
 //! binary, `autopilot --listen udpin:127.0.0.1:0`; its `listening ADDR` line gives the port the
 //! kernel picked) and the daemon (`boatland run`, found next to this binary in the same target
-//! directory, with a temporary config: `config/sitl.toml` with the link pointed at the mock's
-//! port and the socket, tlogs and logs in a temporary directory). Then, over the daemon's control
+//! directory, with a temporary config: `config/sitl-camera.toml` with the link pointed at the
+//! mock's port and the socket, tlogs and logs in a temporary directory).
+//!
+//! The target path ([`TargetPath`], `--target`): by default the rendered camera. The mock also
+//! gets `--frames tcp:127.0.0.1:0` and prints `frames ADDR` (a free port, as for UDP); the
+//! daemon's `[camera] source = "stream"` points at it, with `landing_target = false`, so the
+//! board the daemon flies to is what libapriltag found in the rendered frames (the mock's
+//! LANDING_TARGET messages still arrive and are ignored). `--target landing-target` flies the
+//! old path: `config/sitl.toml`, no frames, LANDING_TARGET from the mock's geometric camera. Then, over the daemon's control
 //! socket (line-delimited JSON), it arms, takes off to 4 m from the deck of the moving boat and
 //! starts the landing mission, polling `status` all along for the phases. The result is the
 //! mock's own measurement: its summary line (`--stats-every`) carries the world's `touchdown`
@@ -53,8 +60,35 @@ pub const LAND_MIN_HEIGHT_M: f64 = 0.5;
 /// `land` is sent at the latest this long after the take-off command, s, target or not.
 pub const LAND_AT_LATEST_S: f64 = 4.0;
 
-/// The config the daemon's own bench config starts from.
+/// The config the daemon's own bench config starts from (`--target landing-target`).
 const SITL_TOML: &str = include_str!("../../config/sitl.toml");
+/// The bench config with the rendered camera (`--target camera`, the default): `sitl.toml`
+/// plus `[camera] source = "stream"`.
+const SITL_CAMERA_TOML: &str = include_str!("../../config/sitl-camera.toml");
+
+/// Where the daemon's target comes from in the demo.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum TargetPath {
+    /// The mock renders the camera's frames and serves them over TCP (`--frames`); the daemon
+    /// detects the tags with libapriltag and fits the board pose (`[camera] source = "stream"`,
+    /// `landing_target = false`: the mock's LANDING_TARGET is ignored).
+    #[default]
+    Camera,
+    /// The mock's LANDING_TARGET messages (the board pose from its geometric camera); no frames.
+    LandingTarget,
+}
+
+impl std::str::FromStr for TargetPath {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "camera" => Ok(Self::Camera),
+            "landing-target" => Ok(Self::LandingTarget),
+            o => Err(format!("{o}: camera or landing-target")),
+        }
+    }
+}
 
 /// What to fly.
 #[derive(Debug, Clone)]
@@ -73,11 +107,13 @@ pub struct DemoOptions {
     pub boatland: Option<PathBuf>,
     /// Fly in this directory and keep it (`None`: a temporary directory, removed at the end).
     pub keep: Option<PathBuf>,
+    /// The daemon's target path.
+    pub target: TargetPath,
 }
 
 impl Default for DemoOptions {
     fn default() -> Self {
-        Self { suite: None, scenario: None, seed: 1, takeoff_alt_m: 4.0, timeout: Duration::from_secs(120), boatland: None, keep: None }
+        Self { suite: None, scenario: None, seed: 1, takeoff_alt_m: 4.0, timeout: Duration::from_secs(120), boatland: None, keep: None, target: TargetPath::Camera }
     }
 }
 
@@ -126,6 +162,11 @@ pub struct DemoReport {
     pub setpoint_interval_max_ms: Option<f64>,
     /// Setpoints the mock accepted up to the touchdown.
     pub setpoints: Option<u64>,
+    /// The target path that flew: `camera` (rendered frames → TCP → libapriltag in the daemon)
+    /// or `landing-target` (the mock's LANDING_TARGET).
+    pub target_path: TargetPath,
+    /// The mock's frame stream at the touchdown (captured, dropped, sent, ...), camera path only.
+    pub frames: Option<serde_json::Value>,
 }
 
 /// CPU seconds (utime + stime) and peak RSS (VmHWM, MB) of a live process (Linux).
@@ -149,7 +190,7 @@ impl DemoReport {
     pub fn text(&self) -> String {
         let ms = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1} ms"));
         format!(
-            "scenario {} (seed {}), boat at {:.2} m/s\n\
+            "scenario {} (seed {}), boat at {:.2} m/s, target from {}\n\
              phases: {}\n\
              {} at {} above the deck\n\
              touchdown: {} — error {:.4} m, vz {:.2} m/s, tilt {:.1}°, {}\n\
@@ -159,6 +200,10 @@ impl DemoReport {
             self.scenario,
             self.seed,
             self.boat_speed_mps,
+            match self.target_path {
+                TargetPath::Camera => "the rendered camera (frames over TCP, libapriltag in the daemon)",
+                TargetPath::LandingTarget => "the mock's LANDING_TARGET",
+            },
             self.phases.join(" → "),
             if self.started_in_air { "started in the air: land sent at once".to_string() } else { format!("land sent {:.2} s after the take-off command", self.land_sent_after_takeoff_s) },
             self.land_sent_at_height_m.map_or("?".into(), |h| format!("{h:.2} m")),
@@ -343,9 +388,13 @@ fn wait_line(rx: &mpsc::Receiver<String>, deadline: Instant, what: &str, f: impl
     }
 }
 
-/// The daemon's config: `config/sitl.toml` pointed at `port`, with its files under `dir`.
-pub fn daemon_config(port: u16, dir: &Path) -> anyhow::Result<String> {
-    let mut v: toml::Table = SITL_TOML.parse().context("parsing the embedded config/sitl.toml")?;
+/// The daemon's config: `config/sitl.toml` (`frames: None`) or `config/sitl-camera.toml`
+/// with its stream at `frames`, pointed at the mock's UDP `port`, with its files under `dir`.
+pub fn daemon_config(port: u16, frames: Option<std::net::SocketAddr>, dir: &Path) -> anyhow::Result<String> {
+    let mut v: toml::Table = match frames {
+        None => SITL_TOML.parse().context("parsing the embedded config/sitl.toml")?,
+        Some(_) => SITL_CAMERA_TOML.parse().context("parsing the embedded config/sitl-camera.toml")?,
+    };
     fn section<'a>(v: &'a mut toml::Table, name: &str) -> anyhow::Result<&'a mut toml::Table> {
         v.entry(name).or_insert_with(|| toml::Value::Table(Default::default())).as_table_mut().ok_or_else(|| anyhow!("[{name}] is not a table"))
     }
@@ -355,6 +404,12 @@ pub fn daemon_config(port: u16, dir: &Path) -> anyhow::Result<String> {
     link.insert("tlog_dir".into(), d("tlog"));
     section(&mut v, "socket")?.insert("path".into(), d("boatland.sock"));
     section(&mut v, "logs")?.insert("dir".into(), d("logs"));
+    if let Some(a) = frames {
+        let camera = section(&mut v, "camera")?;
+        camera.insert("source".into(), toml::Value::String("stream".into()));
+        camera.insert("stream_address".into(), toml::Value::String(a.to_string()));
+        camera.insert("landing_target".into(), toml::Value::Boolean(false));
+    }
     Ok(toml::to_string(&v)?)
 }
 
@@ -391,6 +446,11 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
     let exe = std::env::current_exe().context("locating the current executable")?;
     let mut cmd = Command::new(&exe);
     cmd.args(["autopilot", "--listen", "udpin:127.0.0.1:0", "--stats-every", "0.2", "--seed", &opts.seed.to_string()]);
+    let camera = opts.target == TargetPath::Camera;
+    if camera {
+        // A free loopback port, as for the UDP endpoint: the mock prints `frames ADDR` first.
+        cmd.args(["--frames", "tcp:127.0.0.1:0"]);
+    }
     if let Some(s) = &opts.suite {
         cmd.args(["--suite", s]);
     }
@@ -422,6 +482,12 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
             line.clear();
         }
     });
+    let frames_addr: Option<std::net::SocketAddr> = if camera {
+        let l = wait_line(&lines, t_start + Duration::from_secs(10), "the mock's `frames` line", |l| l.starts_with("frames "))?;
+        Some(l["frames ".len()..].trim().parse().with_context(|| format!("the mock's frame stream address in {l:?}"))?)
+    } else {
+        None
+    };
     let listening = wait_line(&lines, t_start + Duration::from_secs(10), "the mock's `listening` line", |l| l.starts_with("listening "))?;
     let mock_boot = Instant::now();
     let addr: std::net::SocketAddr = listening["listening ".len()..]
@@ -431,7 +497,7 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
 
     // The daemon.
     let config = dir.join("boatland.toml");
-    std::fs::write(&config, daemon_config(addr.port(), &dir)?)?;
+    std::fs::write(&config, daemon_config(addr.port(), frames_addr, &dir)?)?;
     let socket = dir.join("boatland.sock");
     let daemon = Command::new(&boatland)
         .args(["run", "--config"])
@@ -485,6 +551,8 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
         setpoint_interval_p99_ms: flown.summary["setpoint_interval_p99_ms"].as_f64(),
         setpoint_interval_max_ms: flown.summary["setpoint_interval_max_ms"].as_f64(),
         setpoints: flown.summary["setpoints"].as_u64(),
+        target_path: opts.target,
+        frames: (!flown.summary["frames"].is_null()).then(|| flown.summary["frames"].clone()),
     })
 }
 
@@ -645,4 +713,29 @@ fn fly(
         boat_speed_estimate_mps,
         started_in_air: in_air,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use boatland::daemon::config::{CameraSection, CameraSourceKind};
+    use boatland::daemon::DaemonConfig;
+
+    #[test]
+    fn the_camera_config_agrees_with_the_daemon_default_and_the_demo_points_it_at_the_mock() {
+        // config/sitl-camera.toml (embedded) and the daemon's default stream address agree.
+        let bench = DaemonConfig::from_toml_str(SITL_CAMERA_TOML, "config/sitl-camera.toml").unwrap();
+        assert_eq!(bench.camera.source, CameraSourceKind::Stream);
+        assert_eq!(bench.camera.stream_address, CameraSection::default().stream_address);
+        assert!(!bench.camera.landing_target);
+        // The demo's config: the mock's free port, LANDING_TARGET unused by the daemon.
+        let dir = std::env::temp_dir();
+        let frames: std::net::SocketAddr = "127.0.0.1:40123".parse().unwrap();
+        let c = DaemonConfig::from_toml_str(&daemon_config(14555, Some(frames), &dir).unwrap(), "demo").unwrap();
+        assert_eq!((c.camera.source, c.camera.stream_address.as_str(), c.camera.landing_target), (CameraSourceKind::Stream, "127.0.0.1:40123", false));
+        assert_eq!(c.camera.detector.decimation, bench.camera.detector.decimation);
+        // --target landing-target: no camera.
+        let c = DaemonConfig::from_toml_str(&daemon_config(14555, None, &dir).unwrap(), "demo").unwrap();
+        assert_eq!(c.camera.source, CameraSourceKind::None);
+    }
 }

@@ -186,6 +186,10 @@ enum Command {
         /// directory removed at the end.
         #[arg(long)]
         keep: Option<PathBuf>,
+        /// The daemon's target: `camera` (the mock renders frames and serves them over TCP, the
+        /// daemon detects the tags) or `landing-target` (the mock's LANDING_TARGET messages).
+        #[arg(long, default_value = "camera")]
+        target: boatland_hil::demo::TargetPath,
     },
 }
 
@@ -577,7 +581,7 @@ fn main() -> anyhow::Result<()> {
             println!("{}", serde_json::to_string_pretty(&result)?);
         }
         Command::Autopilot(a) => autopilot(a)?,
-        Command::Demo { json, suite, scenario, seed, timeout, boatland, keep } => {
+        Command::Demo { json, suite, scenario, seed, timeout, boatland, keep, target } => {
             if !(timeout.is_finite() && timeout > 0.0 && timeout <= 3600.0) {
                 bail!("--timeout {timeout}: seconds within (0, 3600]");
             }
@@ -588,6 +592,7 @@ fn main() -> anyhow::Result<()> {
                 timeout: std::time::Duration::from_secs_f64(timeout),
                 boatland,
                 keep,
+                target,
                 ..Default::default()
             };
             let report = boatland_hil::demo::run(&opts)?;

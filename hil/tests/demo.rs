@@ -1,6 +1,7 @@
 //! `boatland-sim demo --json` as a process: the mock autopilot and the daemon as real processes
-//! on loopback UDP, one landing on the deck of the boat moving at 1 m/s (issue 4's criterion:
-//! success and a landing error under 0.10 m, from the mock's BOATLAND_TOUCHDOWN report).
+//! on loopback UDP, the target through the rendered camera (the mock's frames over TCP,
+//! libapriltag in the daemon), one landing on the deck of the boat moving at 1 m/s (issues 4 and
+//! 5: success and a landing error under 0.10 m, from the mock's BOATLAND_TOUCHDOWN report).
 //!
 //! It needs the daemon binary `boatland` next to `boatland-sim` in the target directory:
 //! `cargo test --workspace` builds it (the root package's integration tests need it); with
@@ -50,16 +51,23 @@ fn demo_lands_on_the_boat_moving_at_1_mps() {
     }
     assert!(wall < Duration::from_secs(130), "the demo took {wall:?}");
     // The measurements of the run (extra fields). The daemon streams at 20 Hz
-    // (config/sitl.toml): the median interval at the mock is 50 ms within a 10 % tolerance for
-    // scheduling on a loaded 2-core machine; its CPU and memory are a companion computer's
-    // budget (a few % of a core, a few MB measured), bounded loosely here so that load on the
-    // machine does not fail the test but a busy loop or a leak would.
+    // (config/sitl-camera.toml): the median interval at the mock is 50 ms within a 10 %
+    // tolerance for scheduling on a loaded 2-core machine. CPU: the daemon now detects the tags
+    // in 640x480 frames at 30 fps (libapriltag at decimation 1.5, ~7 ms per frame under load,
+    // ~21 % of a core for detection alone), measured 30-40 % of a core over the flight (seeds
+    // 1-6; the LANDING_TARGET path is a few %): bounded at 80 % so that load on the machine does
+    // not fail the test, but a second detector, a busy loop or full-resolution decimation
+    // (~22 ms per frame, 66 % alone) would. Memory: libapriltag, OpenCV's libraries and the
+    // frame buffers, measured ~58 MB peak; bounded at 128 MB (a leak of frames at 300 kB each
+    // passes that within seconds).
     let p50 = report["setpoint_interval_p50_ms"].as_f64().expect("setpoint_interval_p50_ms");
     assert!((45.0..=55.0).contains(&p50), "{report}");
     assert!(report["setpoint_interval_p99_ms"].as_f64().is_some_and(|p| p >= p50), "{report}");
     assert!(report["setpoints"].as_u64().is_some_and(|n| n > 100), "{report}");
-    assert!(report["daemon_cpu_percent"].as_f64().is_some_and(|c| (0.0..25.0).contains(&c)), "{report}");
-    assert!(report["daemon_peak_rss_mb"].as_f64().is_some_and(|m| m > 0.5 && m < 64.0), "{report}");
+    assert_eq!(report["target_path"], "camera", "the demo flies the rendered camera by default: {report}");
+    assert!(report["frames"]["sent"].as_u64().is_some_and(|n| n > 100), "frames served: {report}");
+    assert!(report["daemon_cpu_percent"].as_f64().is_some_and(|c| (0.0..80.0).contains(&c)), "{report}");
+    assert!(report["daemon_peak_rss_mb"].as_f64().is_some_and(|m| m > 0.5 && m < 128.0), "{report}");
     assert!(report["land_to_touchdown_s"].as_f64().is_some_and(|t| t > 1.0 && t < 60.0), "{report}");
 }
 
