@@ -12,8 +12,18 @@
 //! Every flight is real time: each wait is bounded, and a flight's processes are killed when it
 //! ends, however it ends (the `Drop` of [`Mock`] and [`Daemon`], which panics unwind through).
 //! The flights are independent (own ports, sockets and directories) and run concurrently under
-//! cargo's test threads (about 30 s for the file on 2 cores). The moving-boat landing with
+//! cargo's test threads (35 s for the file on 2 cores, measured). The moving-boat landing with
 //! `land` sent in the climb (1 m/s) is `demo.rs`; here it is sent after the full take-off.
+//!
+//! The target path ([`Target`]): the flights that land or align (static deck, abort in Align,
+//! full take-off on the moving boat) fly the rendered camera, as the demo does: the mock serves
+//! frames on a free loopback port (`--frames tcp:127.0.0.1:0`) and the daemon detects the tags
+//! (config/sitl-camera.toml). The two link-loss flights (daemon SIGKILL, mock killed) keep the
+//! mock's LANDING_TARGET: they are about the link and time its failsafes to within 0.1–0.5 s,
+//! the target path plays no part in them, and every camera flight costs the machine a detector
+//! (~35 % of a core at 30 fps, measured in the demo) plus the mock's renderer (~4 ms per frame,
+//! ~12 %): three camera flights at once already ask for about 1.4 of the 2 cores, five would
+//! ask for more than the machine has and make those timings depend on the load.
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -22,6 +32,15 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
+
+/// The daemon's target path in a flight.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Target {
+    /// The mock renders frames and serves them over TCP; the daemon detects the tags.
+    Camera,
+    /// The mock's LANDING_TARGET messages.
+    LandingTarget,
+}
 
 /// The longest any single wait of these tests may take.
 const BOUND: Duration = Duration::from_secs(30);
@@ -50,6 +69,8 @@ fn temp_dir(tag: &str) -> PathBuf {
 struct Mock {
     child: Child,
     port: u16,
+    /// Its rendered camera's frame stream (`--frames`), when it serves one.
+    frames: Option<std::net::SocketAddr>,
     lines: mpsc::Receiver<String>,
     last: Option<Value>,
     /// Every summary seen, with the instant it was read.
@@ -57,11 +78,16 @@ struct Mock {
 }
 
 impl Mock {
-    /// `boatland-sim autopilot --listen udpin:127.0.0.1:PORT` (0: the kernel picks).
-    fn spawn(port: u16, scenario: &str, seed: u64) -> Mock {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_boatland-sim"))
-            .args(["autopilot", "--listen", &format!("udpin:127.0.0.1:{port}"), "--scenario", scenario])
-            .args(["--seed", &seed.to_string(), "--stats-every", &STATS_EVERY_S.to_string()])
+    /// `boatland-sim autopilot --listen udpin:127.0.0.1:PORT` (0: the kernel picks), with
+    /// `--frames tcp:127.0.0.1:0` for [`Target::Camera`].
+    fn spawn(port: u16, scenario: &str, seed: u64, target: Target) -> Mock {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_boatland-sim"));
+        cmd.args(["autopilot", "--listen", &format!("udpin:127.0.0.1:{port}"), "--scenario", scenario])
+            .args(["--seed", &seed.to_string(), "--stats-every", &STATS_EVERY_S.to_string()]);
+        if target == Target::Camera {
+            cmd.args(["--frames", "tcp:127.0.0.1:0"]);
+        }
+        let mut child = cmd
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
@@ -76,9 +102,15 @@ impl Mock {
                 }
             }
         });
-        let first = lines.recv_timeout(BOUND).expect("the mock prints `listening ADDRESS`");
+        let mut first = lines.recv_timeout(BOUND).expect("the mock prints `listening ADDRESS`");
+        let mut frames = None;
+        if target == Target::Camera {
+            // `frames ADDRESS` comes first.
+            frames = Some(first.strip_prefix("frames ").and_then(|a| a.parse().ok()).unwrap_or_else(|| panic!("{first:?}")));
+            first = lines.recv_timeout(BOUND).expect("the mock prints `listening ADDRESS`");
+        }
         let addr: std::net::SocketAddr = first.strip_prefix("listening ").and_then(|a| a.parse().ok()).unwrap_or_else(|| panic!("{first:?}"));
-        Mock { child, port: addr.port(), lines, last: None, history: Vec::new() }
+        Mock { child, port: addr.port(), frames, lines, last: None, history: Vec::new() }
     }
 
     /// The newest summary (reads whatever has arrived).
@@ -124,8 +156,8 @@ impl Drop for Mock {
     }
 }
 
-/// `boatland run` with the demo's config (config/sitl.toml pointed at the mock); killed and its
-/// directory removed when dropped.
+/// `boatland run` with the demo's config (config/sitl-camera.toml pointed at the mock's frame
+/// stream, or config/sitl.toml for LANDING_TARGET); killed and its directory removed when dropped.
 struct Daemon {
     child: Child,
     dir: PathBuf,
@@ -133,10 +165,10 @@ struct Daemon {
 }
 
 impl Daemon {
-    fn spawn(tag: &str, mock_port: u16) -> Daemon {
+    fn spawn(tag: &str, mock: &Mock) -> Daemon {
         let dir = temp_dir(tag);
         let config = dir.join("boatland.toml");
-        std::fs::write(&config, boatland_hil::demo::daemon_config(mock_port, &dir).unwrap()).unwrap();
+        std::fs::write(&config, boatland_hil::demo::daemon_config(mock.port, mock.frames, &dir).unwrap()).unwrap();
         let child = Command::new(boatland())
             .args(["run", "--config"])
             .arg(&config)
@@ -225,9 +257,9 @@ fn height(s: &Value) -> f64 {
 /// Starts a mock on the deck and a daemon on it, waits for the link, arms, takes off to 4 m and
 /// sends `land` once the climbing drone has the board in view (the demo's rule,
 /// `boatland_hil::demo`), or at the latest 4 s after the take-off command.
-fn take_off_and_land(tag: &str, scenario: &str, seed: u64) -> (Mock, Daemon) {
-    let mut mock = Mock::spawn(0, scenario, seed);
-    let daemon = Daemon::spawn(tag, mock.port);
+fn take_off_and_land(tag: &str, scenario: &str, seed: u64, target: Target) -> (Mock, Daemon) {
+    let mut mock = Mock::spawn(0, scenario, seed, target);
+    let daemon = Daemon::spawn(tag, &mock);
     daemon.wait_status("the link up and the vehicle's state", BOUND, |s| s["link"]["status"] == "up" && s["landed_state"] == "on_ground");
     assert_eq!(daemon.ok(&["arm"]).trim(), "arm: accepted");
     assert_eq!(daemon.ok(&["takeoff", "--alt", "4"]).trim(), "takeoff to 4 m: accepted");
@@ -244,7 +276,7 @@ fn take_off_and_land(tag: &str, scenario: &str, seed: u64) -> (Mock, Daemon) {
 #[test]
 fn lands_on_a_static_boat() {
     let t0 = Instant::now();
-    let (mut mock, daemon) = take_off_and_land("static", "deck-static", 1);
+    let (mut mock, daemon) = take_off_and_land("static", "deck-static", 1, Target::Camera);
     let mut phases: Vec<String> = Vec::new();
     let (_, summary) = {
         let deadline = Instant::now() + Duration::from_secs(40);
@@ -284,7 +316,7 @@ fn lands_on_a_static_boat() {
 
 #[test]
 fn abort_during_align_holds_the_vehicle() {
-    let (mut mock, daemon) = take_off_and_land("abort", "deck-static", 2);
+    let (mut mock, daemon) = take_off_and_land("abort", "deck-static", 2, Target::Camera);
     daemon.wait_status("phase align", BOUND, |s| s["phase"] == "align");
     let out = daemon.ok(&["abort"]);
     assert_eq!(out.trim(), "landing mission stopped; the vehicle is in Hold (AUTO.LOITER)");
@@ -321,7 +353,7 @@ fn abort_during_align_holds_the_vehicle() {
 
 #[test]
 fn daemon_killed_mid_flight_leaves_the_mock_failsafe_to_act() {
-    let (mut mock, mut daemon) = take_off_and_land("sigkill", "deck-linear-1.0", 3);
+    let (mut mock, mut daemon) = take_off_and_land("sigkill", "deck-linear-1.0", 3, Target::LandingTarget);
     daemon.wait_status("phase align or land", BOUND, |s| s["phase"] == "align" || s["phase"] == "land");
     let killed = Instant::now();
     daemon.kill();
@@ -353,7 +385,7 @@ fn daemon_killed_mid_flight_leaves_the_mock_failsafe_to_act() {
 
 #[test]
 fn mock_killed_mid_flight_daemon_notices_and_recovers() {
-    let (mut mock, mut daemon) = take_off_and_land("mockkill", "deck-linear-1.0", 4);
+    let (mut mock, mut daemon) = take_off_and_land("mockkill", "deck-linear-1.0", 4, Target::LandingTarget);
     daemon.wait_status("phase align or land", BOUND, |s| s["phase"] == "align" || s["phase"] == "land");
     let port = mock.port;
     let killed = Instant::now();
@@ -373,7 +405,7 @@ fn mock_killed_mid_flight_daemon_notices_and_recovers() {
 
     // A new mock on the same port (a rebooted autopilot): the daemon hears it, asks its streams
     // again, shows its state, and commands work again.
-    let mut mock2 = Mock::spawn(port, "deck-static", 5);
+    let mut mock2 = Mock::spawn(port, "deck-static", 5, Target::LandingTarget);
     assert_eq!(mock2.port, port);
     let s = daemon.wait_status("link up again", BOUND, |s| {
         s["link"]["status"] == "up" && s["landed_state"] == "on_ground" && s["armed"] == false && s["height_m"].is_number()
@@ -394,8 +426,8 @@ fn lands_after_a_full_take_off_when_the_boat_has_moved_on() {
     // ended (the mock back in Hold at 4 m), when the boat is metres ahead and out of view. The
     // board was seen in the climb: Explore flies to the predicted target (the boat-velocity
     // estimate and the drone's odometry, `mission.predict_max_s`), finds it, and lands.
-    let mut mock = Mock::spawn(0, "deck-linear-1.0", 6);
-    let daemon = Daemon::spawn("fulltakeoff", mock.port);
+    let mut mock = Mock::spawn(0, "deck-linear-1.0", 6, Target::Camera);
+    let daemon = Daemon::spawn("fulltakeoff", &mock);
     daemon.wait_status("the link up", BOUND, |s| s["link"]["status"] == "up" && s["landed_state"] == "on_ground");
     assert_eq!(daemon.ok(&["arm"]).trim(), "arm: accepted");
     assert_eq!(daemon.ok(&["takeoff", "--alt", "4"]).trim(), "takeoff to 4 m: accepted");
