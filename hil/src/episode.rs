@@ -154,6 +154,7 @@ pub fn run_seed(seed: u64, base_name: &str, run: u32) -> u64 {
 
 /// Where an episode's camera observations come from.
 #[derive(Debug, Clone, Default, PartialEq)]
+#[allow(clippy::large_enum_variant)] // one per evaluation, never in a collection
 pub enum CameraMode {
     /// The geometric camera: projected tag corners with Gaussian noise (fast; the default).
     #[default]

@@ -4,9 +4,12 @@
 //!
 //! Bounds, as a fraction of the camera-to-board range:
 //! - clean frames at 0.25–5 m: 1 % (the example bound). At 5 m the large tag is 16 px
-//!   across and a 0.3 px corner error moves the depth by ~1 % on one tag; we measured 0.1–0.5 %.
-//! - hard frames (25° tilt, 1.2 cm of motion blur (6 px: 1.2 m/s over a 10 ms exposure), glare, a tag cut by the image edge,
-//!   under-exposed): 2 %, twice the clean bound for edges the detector finds less sharply.
+//!   across and a 0.3 px corner error moves the depth by ~1 % on one tag; we measured
+//!   0.01–0.7 %.
+//! - hard frames (25° tilt; 1.2 cm of motion blur, 6 px, as 1.2 m/s over a 10 ms exposure;
+//!   glare; a tag cut by the image edge; under-exposed): 2 %, twice the clean bound for edges
+//!   the detector finds less sharply (measured 0.07–0.43 %).
+//!
 //! Which tags are used is checked too: a tag cut by the image edge is never reported, the
 //! small tag carries the estimate when the large one has left the view, and every tag wholly
 //! in view and at least 20 px across is found on the clean frames.

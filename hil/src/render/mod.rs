@@ -545,7 +545,7 @@ impl Renderer {
             let u = (h >> 11) as f64 / (1u64 << 53) as f64;
             if u < cfg.glint_density {
                 let phases = ((h >> 4) & 0xf) as u8 | 1 << (h & 3); // lit in at least one phase
-                *g = 1 + (h >> 8) as u8 % 15 | phases << 4;
+                *g = (1 + (h >> 8) as u8 % 15) | (phases << 4);
             }
         }
         let sigma = (0..256).map(|dn| (cfg.read_noise_dn * cfg.read_noise_dn + cfg.shot_noise_per_dn * dn as f64).sqrt() as f32).collect();
@@ -817,8 +817,8 @@ impl Renderer {
                 let q = q.map(|(x, y)| self.texel(g, x, y));
                 for r in 0..bh {
                     let fy = ((2 * r + 1) as i64 * 256) / (2 * bh as i64); // 8-bit fraction
-                    let l = (q[0].0 + ((q[2].0 - q[0].0) * fy >> 8), q[0].1 + ((q[2].1 - q[0].1) * fy >> 8));
-                    let rr = (q[1].0 + ((q[3].0 - q[1].0) * fy >> 8), q[1].1 + ((q[3].1 - q[1].1) * fy >> 8));
+                    let l = (q[0].0 + (((q[2].0 - q[0].0) * fy) >> 8), q[0].1 + (((q[2].1 - q[0].1) * fy) >> 8));
+                    let rr = (q[1].0 + (((q[3].0 - q[1].0) * fy) >> 8), q[1].1 + (((q[3].1 - q[1].1) * fy) >> 8));
                     let o = (row0 - band_row0 + r) * w + col0;
                     let (du, dv) = ((rr.0 - l.0) / bw as i64, (rr.1 - l.1) / bw as i64);
                     let (mut u, mut v) = (l.0 + du / 2, l.1 + dv / 2);
