@@ -301,6 +301,31 @@ mod tests {
     use crate::vision::synth::{render_board, Scene};
     use nalgebra::Vector3;
 
+    #[test]
+    fn stream_frames_take_the_telemetry_offset_not_their_latency() {
+        // The autopilot booted 100 s before the daemon's epoch (offset -100 s, as the telemetry
+        // measures it); frames captured at boot time b arrive 45 ms later. Their own ClockSync
+        // would see a constant 45 ms and take it for the offset: capture = arrival.
+        let epoch = Instant::now() - Duration::from_secs(2);
+        let offset = crate::daemon::clock::SharedOffset::new();
+        let mut own = TimeMapper { clock: CaptureClock::AutopilotBoot, sync: ClockSync::new(), boot_offset: None, epoch };
+        let mut shared = TimeMapper { clock: CaptureClock::AutopilotBoot, sync: ClockSync::new(), boot_offset: Some(offset.clone()), epoch };
+        let boot_now = || 100.0 + epoch.elapsed().as_secs_f64();
+        // Before the link has an offset: the pipeline's own sync (the arrival, here).
+        let b = boot_now() - 0.045;
+        let t = shared.map(b);
+        assert!((t - (b - 100.0 + 0.045)).abs() < 0.01, "{t}");
+        offset.set(Some(-100.0));
+        for _ in 0..3 {
+            let b = boot_now() - 0.045;
+            let (t_own, t_shared) = (own.map(b), shared.map(b));
+            assert!((t_shared - (b - 100.0)).abs() < 1e-9, "{t_shared} vs {}", b - 100.0);
+            // The own sync is 45 ms late (± scheduling).
+            assert!(t_own - t_shared > 0.04, "{t_own} {t_shared}");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
     /// Frames from memory, stamped on a fake autopilot clock, at most `n`.
     struct Canned {
         frames: Vec<Frame>,
