@@ -8,11 +8,13 @@
 //!   frame.
 //! - Per frame, the deck plane and the water plane are each a homography of the ray, so a
 //!   pixel corner maps to board or water coordinates with nine multiply-adds and a division.
-//! - Each pixel corner is classified (a tag cell, the paper, the deck, the water, the sky). A
-//!   pixel whose four corners fall in the same flat region takes its value directly; one that
-//!   straddles an edge is supersampled `supersample` x `supersample` (rays interpolated between
-//!   its corners), so edges are antialiased by area coverage; water is shaded at the centre from
-//!   a precomputed tileable texture with moving glints.
+//! - The frame is cut into 8x8 blocks. A block whose four corner rays fall in one flat region
+//!   (a tag cell, the paper, the deck, the sky) is filled; one wholly on the water is shaded
+//!   from a precomputed tileable texture with twinkling glints, its texture coordinates
+//!   interpolated in fixed point. In the other blocks each pixel corner is classified: a pixel
+//!   whose four corners share a flat region takes its value, one that straddles an edge is
+//!   supersampled (`supersample`² rays in an N-rooks pattern, interpolated between its
+//!   corners), so edges are antialiased by area coverage.
 //! - Exposure (slow seeded drift), vignetting, optional veiling glare, then sensor noise (read
 //!   noise plus shot noise, seeded by the frame number) and 8-bit quantisation.
 //! - Motion blur: [`Renderer::render_blurred`] averages the radiance of several views over the
@@ -28,6 +30,7 @@
 //! No I/O, no clock: time is the deck's `time_s`, randomness comes from the seed and the frame
 //! number.
 
+pub mod shot;
 pub mod tags;
 
 use boatland::vision::board::BoardLayout;
@@ -298,6 +301,37 @@ impl View {
     }
 }
 
+/// The camera's true view in `world` now.
+pub fn world_view(world: &crate::world::World) -> View {
+    let (c, r) = world.camera_pose();
+    View { camera_position_ned_m: c, rotation_ned_cam: r, deck: world.deck() }
+}
+
+/// `n` views evenly over an exposure of `exposure_s` centred on now (motion blur): the camera
+/// carried by the drone's velocity and body rates, the deck at each instant. `exposure_s` 0 or
+/// `n` < 2: the view now alone.
+pub fn exposure_views(world: &crate::world::World, exposure_s: f64, n: u32) -> Vec<View> {
+    let now = world_view(world);
+    if !(exposure_s > 0.0) || n < 2 {
+        return vec![now];
+    }
+    let d = world.drone();
+    let mount = world.config().camera.mount;
+    let (r_body_cam, offset) = (mount.rotation_body_cam(), mount.offset());
+    let w = Vector3::new(d.attitude.roll_rate_radps, d.attitude.pitch_rate_radps, d.attitude.yaw_rate_radps);
+    (0..n)
+        .map(|k| {
+            let dt = exposure_s * (k as f64 / (n - 1) as f64 - 0.5);
+            let r = d.rotation_ned_body * boatland::geometry::exp_so3(&(w * dt));
+            View {
+                camera_position_ned_m: d.position_ned_m + d.velocity_ned_mps * dt + r * offset,
+                rotation_ned_cam: r * r_body_cam,
+                deck: world.deck_at(world.time_s() + dt),
+            }
+        })
+        .collect()
+}
+
 /// A printed grid of square cells on the board (a tag's 8 x 8 cells, or the chessboard).
 #[derive(Debug, Clone)]
 struct Grid {
@@ -511,7 +545,7 @@ impl Renderer {
             let u = (h >> 11) as f64 / (1u64 << 53) as f64;
             if u < cfg.glint_density {
                 let phases = ((h >> 4) & 0xf) as u8 | 1 << (h & 3); // lit in at least one phase
-                *g = 1 + (h >> 8) as u8 % 15 | phases << 4;
+                *g = (1 + (h >> 8) as u8 % 15) | (phases << 4);
             }
         }
         let sigma = (0..256).map(|dn| (cfg.read_noise_dn * cfg.read_noise_dn + cfg.shot_noise_per_dn * dn as f64).sqrt() as f32).collect();
@@ -783,8 +817,8 @@ impl Renderer {
                 let q = q.map(|(x, y)| self.texel(g, x, y));
                 for r in 0..bh {
                     let fy = ((2 * r + 1) as i64 * 256) / (2 * bh as i64); // 8-bit fraction
-                    let l = (q[0].0 + ((q[2].0 - q[0].0) * fy >> 8), q[0].1 + ((q[2].1 - q[0].1) * fy >> 8));
-                    let rr = (q[1].0 + ((q[3].0 - q[1].0) * fy >> 8), q[1].1 + ((q[3].1 - q[1].1) * fy >> 8));
+                    let l = (q[0].0 + (((q[2].0 - q[0].0) * fy) >> 8), q[0].1 + (((q[2].1 - q[0].1) * fy) >> 8));
+                    let rr = (q[1].0 + (((q[3].0 - q[1].0) * fy) >> 8), q[1].1 + (((q[3].1 - q[1].1) * fy) >> 8));
                     let o = (row0 - band_row0 + r) * w + col0;
                     let (du, dv) = ((rr.0 - l.0) / bw as i64, (rr.1 - l.1) / bw as i64);
                     let (mut u, mut v) = (l.0 + du / 2, l.1 + dv / 2);
