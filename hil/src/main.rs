@@ -553,7 +553,7 @@ fn main() -> anyhow::Result<()> {
             let wall = started.elapsed().as_secs_f64();
             println!("suite {} (seed {seed}): {}", suite.name, suite.description);
             print!("{}", table(&reports));
-            println!("{episodes} episodes in {wall:.2} s wall ({:.0} episodes/s)", episodes as f64 / wall);
+            println!("{episodes} episodes in {wall:.2} s wall ({} episodes/s)", fmt_rate(episodes as f64 / wall));
             if let Some(path) = json {
                 let text = serde_json::to_string_pretty(&reports)?;
                 std::fs::write(&path, text + "\n").with_context(|| format!("writing {}", path.display()))?;
@@ -662,4 +662,14 @@ fn main() -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// A rate with enough digits to be read: whole numbers from 100 up, three significant digits
+/// below (a rendered eval runs fewer than one episode per second).
+fn fmt_rate(r: f64) -> String {
+    if r >= 100.0 {
+        format!("{r:.0}")
+    } else {
+        format!("{r:.3}").trim_end_matches('0').trim_end_matches('.').to_string()
+    }
 }
