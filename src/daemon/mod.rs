@@ -106,9 +106,15 @@ pub(crate) async fn stopped(rx: &mut watch::Receiver<bool>) {
 
 /// Civil UTC date and time of a UNIX time, for file names (no time-zone database needed).
 fn utc_stamp(t: SystemTime) -> String {
+    let (y, m, d, h, mi, s) = utc_civil(t);
+    format!("{y:04}{m:02}{d:02}-{h:02}{mi:02}{s:02}")
+}
+
+/// `t` as UTC (year, month, day, hour, minute, second), whole seconds; times before the UNIX
+/// epoch read as the epoch. Howard Hinnant's days_from_civil, inverted.
+pub fn utc_civil(t: SystemTime) -> (i64, i64, i64, i64, i64, i64) {
     let secs = t.duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0) as i64;
     let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    // Howard Hinnant's days_from_civil, inverted.
     let z = days + 719_468;
     let era = z.div_euclid(146_097);
     let doe = z - era * 146_097;
@@ -118,7 +124,7 @@ fn utc_stamp(t: SystemTime) -> String {
     let d = doy - (153 * mp + 2) / 5 + 1;
     let m = if mp < 10 { mp + 3 } else { mp - 9 };
     let y = yoe + era * 400 + i64::from(m <= 2);
-    format!("{y:04}{m:02}{d:02}-{:02}{:02}{:02}", rem / 3600, rem % 3600 / 60, rem % 60)
+    (y, m, d, rem / 3600, rem % 3600 / 60, rem % 60)
 }
 
 /// Creates `dir`, deletes the oldest `boatland-*.tlog` so that `max_files - 1` remain, and
