@@ -402,11 +402,26 @@ pub struct LimitsConfig {
     pub max_down_speed_mps: f64,
     /// Largest yaw rate, rad/s. Range 0.01..=10, default 0.785 (45 °/s).
     pub max_yaw_rate_radps: f64,
+    /// Largest change of the horizontal setpoint per second (norm of the change), m/s². Range
+    /// 0.1..=20, default 4 (tan⁻¹(4 / 9.81) = 22° of tilt to follow it: inside the 30° we allow
+    /// ourselves on PX4, whose own limit is 45°, and below `MPC_ACC_HOR_MAX` 5 m/s²). A step in
+    /// the command then asks the autopilot for no more than it can fly; raising it lets the
+    /// command jump, lowering it slows every reaction.
+    pub max_horizontal_accel_mps2: f64,
+    /// Largest change of the vertical setpoint per second, m/s². Range 0.1..=20, default 4.
+    pub max_vertical_accel_mps2: f64,
 }
 
 impl Default for LimitsConfig {
     fn default() -> Self {
-        Self { max_horizontal_speed_mps: 12.0, max_up_speed_mps: 3.0, max_down_speed_mps: 1.5, max_yaw_rate_radps: 0.785 }
+        Self {
+            max_horizontal_speed_mps: 12.0,
+            max_up_speed_mps: 3.0,
+            max_down_speed_mps: 1.5,
+            max_yaw_rate_radps: 0.785,
+            max_horizontal_accel_mps2: 4.0,
+            max_vertical_accel_mps2: 4.0,
+        }
     }
 }
 
@@ -683,6 +698,8 @@ impl ControllerConfig {
         range("limits.max_up_speed_mps", l.max_up_speed_mps, 0.1, 10.0)?;
         range("limits.max_down_speed_mps", l.max_down_speed_mps, 0.1, 10.0)?;
         range("limits.max_yaw_rate_radps", l.max_yaw_rate_radps, 0.01, 10.0)?;
+        range("limits.max_horizontal_accel_mps2", l.max_horizontal_accel_mps2, 0.1, 20.0)?;
+        range("limits.max_vertical_accel_mps2", l.max_vertical_accel_mps2, 0.1, 20.0)?;
 
         range("range.offset_m", self.range.offset_m, 0.0, 5.0)?;
         range("range.timeout_s", self.range.timeout_s, 0.01, 5.0)?;

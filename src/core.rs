@@ -3,9 +3,10 @@
 //!
 //! One tick: take in the samples (estimator), schedule the gains from (height, boat speed),
 //! apply the mission's rules (at most one transition), run the phase's setpoint law
-//! ([`crate::mission::guidance`]), and pass the result through [`sanitize`], so the setpoint is
-//! finite and inside `limits` whatever came in (NaN, infinities, stale data, absurd values,
-//! time going backwards).
+//! ([`crate::mission::guidance`]), and pass the result through [`sanitize`] and [`rate_limit`],
+//! so the setpoint is finite, inside `limits` and changes by no more than the acceleration
+//! limits allow per tick, whatever came in (NaN, infinities, stale data, absurd values, time
+//! going backwards).
 //!
 //! Never does: I/O, reading a clock, threads, async. Time comes in as `Inputs::now_s`.
 
@@ -102,6 +103,35 @@ pub fn sanitize(sp: Setpoint, limits: &LimitsConfig) -> Setpoint {
     let r = lim(limits.max_yaw_rate_radps);
     let yaw = fin(sp.yaw_rate_radps).clamp(-r, r);
     Setpoint { velocity_level_mps: [x, y, z], yaw_rate_radps: yaw }
+}
+
+/// Limits how far `next` may move from `prev` in `dt_s`: the horizontal change (a vector) to
+/// `max_horizontal_accel_mps2 · dt`, the vertical to `max_vertical_accel_mps2 · dt`. The yaw rate
+/// passes. Both inputs are sanitized setpoints, so the result is too (it lies between them).
+/// A non-finite or non-positive `dt_s` or limit leaves `next` as it is.
+pub fn rate_limit(prev: &Setpoint, next: Setpoint, dt_s: f64, limits: &LimitsConfig) -> Setpoint {
+    if !(dt_s.is_finite() && dt_s > 0.0) {
+        return next;
+    }
+    let [px, py, pz] = prev.velocity_level_mps;
+    let [nx, ny, nz] = next.velocity_level_mps;
+    let (mut x, mut y, mut z) = (nx, ny, nz);
+    let a_h = limits.max_horizontal_accel_mps2;
+    if a_h.is_finite() && a_h > 0.0 {
+        let (dx, dy) = (nx - px, ny - py);
+        let d = dx.hypot(dy);
+        let max = a_h * dt_s;
+        if d > max {
+            x = px + dx / d * max;
+            y = py + dy / d * max;
+        }
+    }
+    let a_v = limits.max_vertical_accel_mps2;
+    if a_v.is_finite() && a_v > 0.0 {
+        let max = a_v * dt_s;
+        z = pz + (nz - pz).clamp(-max, max);
+    }
+    Setpoint { velocity_level_mps: [x, y, z], yaw_rate_radps: next.yaw_rate_radps }
 }
 
 /// The controller core (see the module doc).
@@ -212,7 +242,12 @@ impl Controller {
             estimate: &est,
             gains,
         });
-        let sp = sanitize(raw, &self.config.limits);
+        // The step is bounded by the acceleration limits, from the last setpoint (dt clamped as
+        // the controllers clamp it, so a late tick cannot release a jump). The result lies
+        // between two sanitized setpoints, so it is inside the limits too.
+        let c = &self.config.control;
+        let dt_limit = if dt > 0.0 { dt.clamp(c.dt_min_s, c.dt_max_s) } else { 0.0 };
+        let sp = sanitize(rate_limit(&self.last_setpoint, sanitize(raw, &self.config.limits), dt_limit, &self.config.limits), &self.config.limits);
         self.last_setpoint = sp;
         let status = self.status(now, &est, gains, horizontal_error, boat_speed);
         self.last_status = status.clone();
@@ -277,7 +312,53 @@ mod tests {
         c.range.offset_m = 0.15;
         c.mission.velocity_feedback_gain = 0.0;
         c.mission.yaw_gain_per_s = 1.0;
+        // No acceleration limit: the bare law's values (`rate_limit` has tests of its own).
+        c.limits.max_horizontal_accel_mps2 = f64::INFINITY;
+        c.limits.max_vertical_accel_mps2 = f64::INFINITY;
         c
+    }
+
+    #[test]
+    fn rate_limit_bounds_the_step_per_tick() {
+        let l = LimitsConfig::default(); // 4 m/s² both ways
+        let prev = Setpoint { velocity_level_mps: [1.0, 0.0, 0.0], yaw_rate_radps: 0.0 };
+        let next = Setpoint { velocity_level_mps: [1.0, 12.0, 1.5], yaw_rate_radps: 0.5 };
+        let s = rate_limit(&prev, next, 0.05, &l);
+        assert!((s.velocity_level_mps[1] - 0.2).abs() < 1e-12, "{s:?}");
+        assert_eq!(s.velocity_level_mps[0], 1.0);
+        assert!((s.velocity_level_mps[2] - 0.2).abs() < 1e-12);
+        assert_eq!(s.yaw_rate_radps, 0.5);
+        // The horizontal limit is on the vector: a diagonal step is shortened as a whole.
+        let s = rate_limit(&Setpoint::default(), Setpoint { velocity_level_mps: [3.0, 4.0, 0.0], yaw_rate_radps: 0.0 }, 0.05, &l);
+        assert!((s.velocity_level_mps[0] - 0.12).abs() < 1e-12 && (s.velocity_level_mps[1] - 0.16).abs() < 1e-12, "{s:?}");
+        // A small step passes; no time, or a bad dt, changes nothing.
+        let small = Setpoint { velocity_level_mps: [1.1, 0.1, 0.0], yaw_rate_radps: 0.0 };
+        assert_eq!(rate_limit(&prev, small, 0.05, &l), small);
+        assert_eq!(rate_limit(&prev, next, 0.0, &l), next);
+        assert_eq!(rate_limit(&prev, next, f64::NAN, &l), next);
+    }
+
+    #[test]
+    fn the_cores_setpoint_never_steps_beyond_the_acceleration_limit() {
+        // Default limits; the target jumps 10 m away: 12 m/s is asked, 0.2 m/s more per tick flown.
+        let mut cfg = paper_config();
+        cfg.limits = LimitsConfig::default();
+        let mut c = Controller::new(cfg, Box::new(ConstantSchedule::default()));
+        let mut t = Tick::new(1.0, Some(3.15), Some([0.0, 0.0, 3.0]));
+        t.cmd = Some(MissionCommand::Start);
+        let mut prev = run(&mut c, t).setpoint;
+        let mut now = 1.0;
+        for i in 0..60 {
+            now += 0.05;
+            let target = if i < 20 { [0.0, 0.0, 3.0] } else { [10.0, 0.0, 3.0] };
+            let o = run(&mut c, Tick::new(now, Some(3.15), Some(target)));
+            let [x, y, z] = o.setpoint.velocity_level_mps;
+            let [px, py, pz] = prev.velocity_level_mps;
+            assert!((x - px).hypot(y - py) <= 4.0 * 0.05 + 1e-9, "tick {i}: {prev:?} -> {:?}", o.setpoint);
+            assert!((z - pz).abs() <= 4.0 * 0.05 + 1e-9);
+            prev = o.setpoint;
+        }
+        assert!(prev.velocity_level_mps[0] > 1.0, "it does move: {prev:?}");
     }
 
     fn controller() -> Controller {

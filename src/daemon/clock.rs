@@ -1,105 +1,257 @@
-//! The autopilot's clock (`time_boot_ms`) → the daemon's monotonic seconds. Pure.
+//! The autopilot's clock (`time_boot_ms`, `time_usec`) → the daemon's monotonic seconds. Pure.
 //!
-//! A sample measured at autopilot time `b` arrives at daemon time `r = b + offset + delay`, with
-//! `delay >= 0` (transport, queues, our scheduling). The smallest `r - b` seen is the best
-//! estimate of `offset` (the least delayed sample); the capture time of a sample is then
-//! `b + offset`, never later than its arrival. The estimate creeps up by
-//! [`ClockSync::DRIFT_PER_S`] per second of autopilot time, so that it follows a daemon clock
-//! that runs slow against the autopilot's instead of sticking to an old minimum. A backwards
-//! jump of `time_boot_ms` (autopilot reboot) starts over.
+//! A sample stamped at autopilot time `b` arrives at daemon time `r = b + offset(b) + delay`,
+//! with `delay >= 0` (transport, queues, our scheduling). The two clocks do not tick at the same
+//! rate: PX4 SIH's boot clock runs 0.4–0.8 % slow against this machine's monotonic clock
+//! (AUTOPILOTS.md: 40.0 s → 39.68–39.84 s), ArduCopter SITL's ~150 ppm slow, a real
+//! autopilot's crystal some ppm off. So `offset(b) = c + s·(b - b_ref)` is a line, fitted to the
+//! *lower envelope* of the `(b, r - b)` points:
+//!
+//! - the samples are grouped in buckets of [`ClockSync::BUCKET_S`] of autopilot time; a bucket
+//!   keeps its least delayed sample (its smallest `r - b`);
+//! - the skew `s` is the Theil–Sen slope (the median of the pairwise slopes) of the last
+//!   [`ClockSync::WINDOW_S`] of bucket minima, refitted when a bucket closes, limited to
+//!   ±[`ClockSync::MAX_SKEW`] (±2.5 %, beyond which the clock is broken, not drifting); a
+//!   stalled or delayed bucket does not tilt a median;
+//! - the intercept `c` is the highest line of that slope that lies under every bucket minimum
+//!   (and under the current sample): delays are never negative, so the least delayed samples
+//!   carry the offset.
+//!
+//! The capture time of a sample is then `b + offset(b)`, never later than its arrival. With
+//! less than [`ClockSync::MIN_FIT_SPAN_S`] of buckets the skew is 0 (the first seconds).
+//! A `time_boot_ms` that steps back by more than [`ClockSync::REBOOT_BACKSTEP_S`] (autopilot
+//! reboot), or a sample that arrives more than [`ClockSync::JUMP_S`] *before* the fitted line
+//! says it was sent (the autopilot's clock jumped forward), starts over.
+//!
+//! Timestamps that arrive late by design (a `LANDING_TARGET`'s capture time, a frame's) are
+//! mapped with [`ClockSync::map_boot_s`], which does not touch the fit: they would only ever
+//! sit above the envelope, but the telemetry (sent at its `time_boot_ms`) is what defines it.
 
-/// The telemetry's [`ClockSync::offset_s`], published for other threads (the vision pipeline's
-/// capture thread): frames from the simulator's stream are stamped on the same autopilot boot
-/// clock, but always arrive a camera latency (45 ms) late, so a `ClockSync` of their own would
-/// take that latency for the clock offset and stamp every frame at its arrival. Telemetry
-/// messages leave the autopilot at their `time_boot_ms`, so theirs is the offset to use.
-#[derive(Debug, Clone)]
-pub struct SharedOffset(std::sync::Arc<std::sync::atomic::AtomicU64>);
+use std::collections::VecDeque;
+use std::sync::{Arc, Mutex};
 
-impl Default for SharedOffset {
-    fn default() -> Self {
-        Self(std::sync::Arc::new(std::sync::atomic::AtomicU64::new(f64::NAN.to_bits())))
+/// The fitted map from autopilot seconds to daemon seconds: `daemon = boot + c + s·(boot - ref)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClockModel {
+    /// The autopilot time the line is anchored at, s.
+    pub ref_boot_s: f64,
+    /// Daemon minus autopilot seconds at `ref_boot_s`.
+    pub offset_s: f64,
+    /// d(offset)/d(boot): how much faster the daemon's clock runs than the autopilot's
+    /// (+0.006: the autopilot's clock is 0.6 % slow).
+    pub skew: f64,
+}
+
+impl ClockModel {
+    /// The offset at autopilot time `boot_s`.
+    pub fn offset_at(&self, boot_s: f64) -> f64 {
+        self.offset_s + self.skew * (boot_s - self.ref_boot_s)
+    }
+
+    /// `boot_s` on the daemon's clock (no arrival bound).
+    pub fn to_daemon(&self, boot_s: f64) -> f64 {
+        boot_s + self.offset_at(boot_s)
     }
 }
 
-impl SharedOffset {
+/// The telemetry's [`ClockModel`], published for other threads (the vision pipeline's capture
+/// thread): frames from the simulator's stream are stamped on the same autopilot boot clock,
+/// but always arrive a camera latency (45 ms) late, so a `ClockSync` of their own would take
+/// that latency for the clock offset and stamp every frame at its arrival. Telemetry messages
+/// leave the autopilot at their `time_boot_ms`, so theirs is the model to use.
+#[derive(Debug, Clone, Default)]
+pub struct SharedClock(Arc<Mutex<Option<ClockModel>>>);
+
+impl SharedClock {
     pub fn new() -> Self {
         Self::default()
     }
 
-    /// Publishes an offset (`None`: unknown, e.g. after a reboot reset).
-    pub fn set(&self, offset_s: Option<f64>) {
-        self.0.store(offset_s.unwrap_or(f64::NAN).to_bits(), std::sync::atomic::Ordering::Relaxed);
+    /// Publishes a model (`None`: unknown, e.g. after a reboot reset).
+    pub fn set(&self, model: Option<ClockModel>) {
+        *self.0.lock().unwrap_or_else(|e| e.into_inner()) = model;
     }
 
-    /// The last published offset, daemon seconds minus autopilot seconds.
-    pub fn get(&self) -> Option<f64> {
-        Some(f64::from_bits(self.0.load(std::sync::atomic::Ordering::Relaxed))).filter(|o| o.is_finite())
+    /// The last published model.
+    pub fn get(&self) -> Option<ClockModel> {
+        *self.0.lock().unwrap_or_else(|e| e.into_inner())
     }
+}
+
+/// One bucket's least delayed sample: autopilot time and `received - boot`, s.
+#[derive(Debug, Clone, Copy)]
+struct Point {
+    boot_s: f64,
+    d_s: f64,
 }
 
 /// See the module doc.
 #[derive(Debug, Clone, Default)]
 pub struct ClockSync {
-    offset_s: Option<f64>,
+    /// Closed buckets, oldest first, at most `WINDOW_S` of them.
+    closed: VecDeque<Point>,
+    /// The bucket being filled: its index and its least delayed sample.
+    open: Option<(i64, Point)>,
+    skew: f64,
+    /// The intercept at `ref_boot_s` (the newest autopilot time seen).
+    model: Option<ClockModel>,
     last_boot_s: Option<f64>,
     /// Resets after a reboot (or a jump).
     pub resets: u64,
 }
 
 impl ClockSync {
-    /// How fast the offset may grow without a new minimum: 200 ppm, beyond any crystal's drift.
-    pub const DRIFT_PER_S: f64 = 2e-4;
+    /// A bucket of autopilot time, s: its least delayed sample stands for it.
+    pub const BUCKET_S: f64 = 0.5;
+    /// The fit spans this much autopilot time, s.
+    pub const WINDOW_S: f64 = 60.0;
+    /// Below this span of buckets the skew is taken as 0, s.
+    pub const MIN_FIT_SPAN_S: f64 = 2.0;
+    /// The largest skew believed: ±2.5 % (PX4 SIH: −0.4…−0.8 %).
+    pub const MAX_SKEW: f64 = 0.025;
     /// A `time_boot_ms` this far behind the last one is a reboot, s (streams arrive slightly out
     /// of order over UDP).
     pub const REBOOT_BACKSTEP_S: f64 = 1.0;
+    /// A sample arriving this long before the fitted line says it was sent means the autopilot's
+    /// clock jumped forward, s.
+    pub const JUMP_S: f64 = 0.5;
 
     pub fn new() -> Self {
         Self::default()
     }
 
-    /// The capture time on the daemon's clock of a sample stamped `time_boot_ms` that arrived
-    /// at `received_s`. Without an autopilot timestamp, the arrival time.
+    /// The capture time on the daemon's clock of a telemetry sample stamped `time_boot_ms` that
+    /// arrived at `received_s`; the sample joins the fit. Without an autopilot timestamp, the
+    /// arrival time.
     pub fn capture_time(&mut self, time_boot_ms: Option<u32>, received_s: f64) -> f64 {
         let Some(ms) = time_boot_ms else { return received_s };
         self.capture_time_boot_s(ms as f64 / 1000.0, received_s)
     }
 
-    /// As [`ClockSync::capture_time`] for a timestamp already in autopilot seconds (the frame
-    /// stream's microseconds, `time_usec`).
+    /// As [`ClockSync::capture_time`] for a timestamp already in autopilot seconds.
     pub fn capture_time_boot_s(&mut self, boot_s: f64, received_s: f64) -> f64 {
-        if !boot_s.is_finite() {
+        if !boot_s.is_finite() || !received_s.is_finite() {
             return received_s;
         }
-        if let Some(last) = self.last_boot_s {
-            if boot_s + Self::REBOOT_BACKSTEP_S < last {
-                self.offset_s = None;
-                self.last_boot_s = None;
-                self.resets += 1;
-            }
-        }
-        let candidate = received_s - boot_s;
-        let offset = match (self.offset_s, self.last_boot_s) {
-            (Some(o), Some(last)) => {
-                let aged = o + Self::DRIFT_PER_S * (boot_s - last).max(0.0);
-                aged.min(candidate)
-            }
-            _ => candidate,
-        };
-        self.offset_s = Some(offset);
-        self.last_boot_s = Some(self.last_boot_s.map_or(boot_s, |l| l.max(boot_s)));
-        (boot_s + offset).min(received_s)
+        self.observe(boot_s, received_s);
+        self.map_boot_s(boot_s, received_s)
     }
 
-    /// The current offset estimate (daemon seconds minus autopilot seconds).
+    /// The capture time of a late-by-design stamp (a frame's, a `LANDING_TARGET`'s) on the
+    /// current fit, without changing it; the arrival time while there is no fit.
+    pub fn map_boot_s(&self, boot_s: f64, received_s: f64) -> f64 {
+        map_with(self.model.as_ref(), boot_s, received_s)
+    }
+
+    /// The current model (`None` before the first sample and after a reset).
+    pub fn model(&self) -> Option<ClockModel> {
+        self.model
+    }
+
+    /// The current offset at the newest autopilot time (daemon seconds minus autopilot seconds).
     pub fn offset_s(&self) -> Option<f64> {
-        self.offset_s
+        self.model.map(|m| m.offset_s)
+    }
+
+    /// The fitted skew (see [`ClockModel::skew`]).
+    pub fn skew(&self) -> f64 {
+        self.skew
+    }
+
+    fn reset(&mut self) {
+        self.closed.clear();
+        self.open = None;
+        self.skew = 0.0;
+        self.model = None;
+        self.last_boot_s = None;
+        self.resets += 1;
+    }
+
+    fn observe(&mut self, boot_s: f64, received_s: f64) {
+        if let Some(last) = self.last_boot_s {
+            if boot_s + Self::REBOOT_BACKSTEP_S < last {
+                self.reset();
+            }
+        }
+        let d = received_s - boot_s;
+        if let Some(m) = self.model {
+            if d < m.offset_at(boot_s) - Self::JUMP_S {
+                self.reset();
+            }
+        }
+        let p = Point { boot_s, d_s: d };
+        let index = (boot_s / Self::BUCKET_S).floor() as i64;
+        match &mut self.open {
+            Some((i, best)) if *i == index => {
+                if d < best.d_s {
+                    *best = p;
+                }
+            }
+            Some((i, _)) if index < *i => {
+                // A reordered sample of an already closed bucket: it may still lower the line.
+            }
+            _ => {
+                if let Some((_, done)) = self.open.take() {
+                    self.closed.push_back(done);
+                    while self.closed.front().is_some_and(|f| boot_s - f.boot_s > Self::WINDOW_S) {
+                        self.closed.pop_front();
+                    }
+                    self.skew = self.fit_skew();
+                }
+                self.open = Some((index, p));
+            }
+        }
+        let newest = self.last_boot_s.map_or(boot_s, |l| l.max(boot_s));
+        self.last_boot_s = Some(newest);
+        // The highest line of slope `skew` under every bucket minimum and this sample.
+        let s = self.skew;
+        let under = |q: &Point| q.d_s - s * (q.boot_s - newest);
+        let mut c = under(&p);
+        for q in self.closed.iter().chain(self.open.as_ref().map(|(_, q)| q)) {
+            c = c.min(under(q));
+        }
+        self.model = Some(ClockModel { ref_boot_s: newest, offset_s: c, skew: s });
+    }
+
+    /// The Theil–Sen slope of the closed buckets, 0 while they span less than `MIN_FIT_SPAN_S`.
+    fn fit_skew(&self) -> f64 {
+        let (Some(first), Some(last)) = (self.closed.front(), self.closed.back()) else { return 0.0 };
+        if last.boot_s - first.boot_s < Self::MIN_FIT_SPAN_S {
+            return 0.0;
+        }
+        let pts: Vec<Point> = self.closed.iter().copied().collect();
+        let mut slopes = Vec::with_capacity(pts.len() * (pts.len() - 1) / 2);
+        for (i, a) in pts.iter().enumerate() {
+            for b in &pts[i + 1..] {
+                let dt = b.boot_s - a.boot_s;
+                // Only pairs at least a second apart: a millisecond of jitter over half a second
+                // is a 0.2 % slope.
+                if dt >= 1.0 {
+                    slopes.push((b.d_s - a.d_s) / dt);
+                }
+            }
+        }
+        if slopes.is_empty() {
+            return 0.0;
+        }
+        let mid = slopes.len() / 2;
+        let (_, m, _) = slopes.select_nth_unstable_by(mid, f64::total_cmp);
+        m.clamp(-Self::MAX_SKEW, Self::MAX_SKEW)
+    }
+}
+
+/// `boot_s` on the daemon's clock by `model`, never later than its arrival.
+pub fn map_with(model: Option<&ClockModel>, boot_s: f64, received_s: f64) -> f64 {
+    match model {
+        Some(m) if boot_s.is_finite() => m.to_daemon(boot_s).min(received_s),
+        _ => received_s,
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
 
     #[test]
     fn least_delayed_sample_sets_the_offset() {
@@ -107,26 +259,28 @@ mod tests {
         // Autopilot booted 100 s before the daemon's epoch; delays 30, 10, 50 ms.
         assert!((c.capture_time(Some(200_000), 100.030) - 100.030).abs() < 1e-9);
         assert!((c.capture_time(Some(200_100), 100.110) - 100.110).abs() < 1e-9);
-        // A late sample gets the earlier, smaller offset: captured 50 ms (minus drift) before it arrived.
+        // A late sample gets the earlier, smaller offset: captured 50 ms before it arrived.
         let t = c.capture_time(Some(200_200), 100.250);
-        assert!((t - 100.210).abs() < 1e-4, "{t}");
-        assert!(t <= 100.250);
+        assert!((t - 100.210).abs() < 1e-9, "{t}");
         // No timestamp: the arrival time.
         assert_eq!(c.capture_time(None, 7.0), 7.0);
-        // Microsecond stamps (the frame stream) go through the same offset.
+        // Microsecond stamps (the frame stream) go through the same model.
         let t = c.capture_time_boot_s(200.300_250, 100.400);
-        assert!((t - 100.310_25).abs() < 1e-4, "{t}");
+        assert!((t - 100.310_25).abs() < 1e-9, "{t}");
     }
 
     #[test]
     fn a_late_message_gets_the_telemetry_offset() {
         // Telemetry 10 ms late sets the offset; a LANDING_TARGET captured at boot 200.000 s that
-        // arrives 45 ms later is placed at its capture, not its arrival.
+        // arrives 45 ms later is placed at its capture, not its arrival, and does not move the fit.
         let mut c = ClockSync::new();
         c.capture_time(Some(199_990), 100.000);
-        let t = c.capture_time_boot_s(200.000, 100.055);
-        assert!((t - 100.010).abs() < 1e-3, "{t}");
-        assert!((c.offset_s().unwrap() - (100.000 - 199.990)).abs() < 1e-5, "the late one does not move the offset (beyond the drift allowance)");
+        let before = c.model();
+        let t = c.map_boot_s(200.000, 100.055);
+        assert!((t - 100.010).abs() < 1e-9, "{t}");
+        assert_eq!(c.model(), before);
+        // Without a fit yet: the arrival.
+        assert_eq!(ClockSync::new().map_boot_s(5.0, 1.0), 1.0);
     }
 
     #[test]
@@ -138,5 +292,85 @@ mod tests {
         let t = c.capture_time(Some(1_000), 11.0);
         assert_eq!(c.resets, 1);
         assert_eq!(t, 11.0);
+    }
+
+    /// A simulated autopilot clock running `rate` times real time, booted `boot0` s before the
+    /// daemon, telemetry at `hz` with seeded delays (a 1 ms floor, exponential tail, and now and
+    /// then a 40-200 ms stall), for `duration_s`. Returns the worst capture-time error after
+    /// `settle_s`, and the final skew.
+    fn drifting_run(rate: f64, boot0: f64, hz: f64, duration_s: f64, settle_s: f64, seed: u64) -> (f64, f64) {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut c = ClockSync::new();
+        let mut worst: f64 = 0.0;
+        let n = (duration_s * hz) as usize;
+        for i in 0..n {
+            let sent = i as f64 / hz; // daemon seconds
+            let boot = boot0 + sent * rate;
+            let ms = (boot * 1000.0).floor();
+            let mut delay = 0.001 + -0.004 * (1.0 - rng.gen::<f64>()).ln();
+            if rng.gen::<f64>() < 0.01 {
+                delay += rng.gen_range(0.04..0.2);
+            }
+            let t = c.capture_time(Some(ms as u32), sent + delay);
+            assert!(t <= sent + delay, "a capture time after the arrival");
+            // The true send time of the stamp `ms` (the stamp truncates to the millisecond).
+            let true_t = (ms / 1000.0 - boot0) / rate;
+            if sent > settle_s {
+                worst = worst.max((t - true_t).abs());
+            }
+        }
+        (worst, c.skew())
+    }
+
+    #[test]
+    fn follows_a_clock_off_by_two_percent_for_ten_minutes() {
+        // PX4 SIH's -0.8 %, a 2 % fast and a 2 % slow clock, ArduPilot's -150 ppm, 10 minutes of
+        // 50 Hz telemetry each. The old offset-only sync (200 ppm of drift allowed) was 4 ms
+        // further off per second of uptime at -0.8 %, i.e. 2.4 s after 10 minutes.
+        for (rate, seed) in [(0.992, 1), (1.02, 2), (0.98, 3), (1.0 - 150e-6, 4)] {
+            let (worst, skew) = drifting_run(rate, 123.4, 50.0, 600.0, 5.0, seed);
+            assert!(worst < 0.006, "rate {rate}: worst capture-time error {worst} s");
+            let want = 1.0 / rate - 1.0;
+            assert!((skew - want).abs() < 2e-4, "rate {rate}: skew {skew} vs {want}");
+        }
+    }
+
+    #[test]
+    fn the_fit_follows_an_offset_jump_and_a_reboot_in_a_drifting_run() {
+        let mut c = ClockSync::new();
+        let rate = 0.994;
+        // 60 s, then the autopilot reboots (boot time restarts at 0.5 s) and runs on.
+        for i in 0..3000 {
+            let sent = i as f64 * 0.02;
+            let boot = 50.0 + sent * rate;
+            c.capture_time(Some((boot * 1000.0) as u32), sent + 0.002);
+        }
+        assert!((c.skew() - (1.0 / rate - 1.0)).abs() < 1e-4, "{}", c.skew());
+        let resets = c.resets;
+        let mut worst: f64 = 0.0;
+        for i in 0..3000 {
+            let sent = 60.0 + i as f64 * 0.02;
+            let boot = 0.5 + (sent - 60.0) * rate;
+            let ms = (boot * 1000.0).floor();
+            let t = c.capture_time(Some(ms as u32), sent + 0.002);
+            if sent > 65.0 {
+                worst = worst.max((t - (60.0 + (ms / 1000.0 - 0.5) / rate)).abs());
+            }
+        }
+        assert_eq!(c.resets, resets + 1);
+        assert!(worst < 0.004, "{worst}");
+        // A forward jump of the autopilot's clock by 10 s: samples "arrive before they were sent"
+        // on the old line: start over, and follow.
+        let resets = c.resets;
+        let t = c.capture_time(Some(200_000), 120.002);
+        assert_eq!(c.resets, resets + 1);
+        assert_eq!(t, 120.002);
+    }
+
+    #[test]
+    fn the_skew_is_bounded() {
+        // A broken clock running 10 % fast is fitted at the bound, not followed.
+        let (_, skew) = drifting_run(1.1, 0.0, 50.0, 30.0, 5.0, 9);
+        assert_eq!(skew, -ClockSync::MAX_SKEW);
     }
 }

@@ -15,8 +15,9 @@
 //!   hovering while `DO_SET_MODE` asks for Hold (AUTO.LOITER); then it stops.
 //! - PX4 leaves OFFBOARD by itself (failsafe, pilot) or the link is lost: the stream stops at
 //!   once, the core is aborted, the status says why.
-//! - Touchdown: the core asks for a disarm; the daemon sends it once; the stream stops when the
-//!   vehicle is disarmed (PX4's own auto-disarm counts too).
+//! - Touchdown: the core asks for a disarm; the daemon sends it once the autopilot's land
+//!   detector reports ON_GROUND (until then the core keeps pressing down), retrying once a
+//!   second; the stream stops when the vehicle is disarmed (PX4's own auto-disarm counts too).
 //!
 //! Commands that wait for the autopilot (OFFBOARD entry, hold, disarm) run in their own small
 //! tasks and report back on a channel, so the loop never blocks on the link.
@@ -107,6 +108,8 @@ pub(crate) struct ControlLoop {
     /// until its own land detector agrees, ~0.5 s after the core's touchdown rule).
     disarm_attempts: u32,
     disarm_due: Option<Instant>,
+    /// Touchdown: the core's rule fired but the autopilot does not report ON_GROUND yet.
+    awaiting_land_detector: bool,
     last_error: Option<String>,
     ticks: u64,
     ticks_late: u64,
@@ -142,6 +145,7 @@ impl ControlLoop {
             queued: None,
             disarm_attempts: 0,
             disarm_due: None,
+            awaiting_land_detector: false,
             last_error: None,
             ticks: 0,
             ticks_late: 0,
@@ -480,7 +484,16 @@ impl ControlLoop {
         }
         if out.phase == Phase::Touchdown {
             let due = self.disarm_attempts == 0 || self.disarm_due.is_some_and(|t| Instant::now() >= t);
-            if out.disarm_request && due && state.armed == Some(true) && self.disarm_attempts < MAX_DISARM_ATTEMPTS {
+            // The autopilot's land detector must agree first: PX4 refuses a disarm before it
+            // reports ON_GROUND ("Disarming denied: not landed", AUTOPILOTS.md), and a disarm
+            // asked in the air on our rule alone would drop the vehicle. An autopilot that sends
+            // no EXTENDED_SYS_STATE (landed unknown) is disarmed on the core's rule.
+            let agreed = landed(state) != Some(false);
+            if !agreed && !self.awaiting_land_detector {
+                self.awaiting_land_detector = true;
+                tracing::info!("touchdown: pressing down until the autopilot's land detector reports on ground");
+            }
+            if out.disarm_request && agreed && due && state.armed == Some(true) && self.disarm_attempts < MAX_DISARM_ATTEMPTS {
                 self.disarm_attempts += 1;
                 self.disarm_due = None;
                 let link = self.link.clone();
@@ -493,6 +506,7 @@ impl ControlLoop {
         } else {
             self.disarm_attempts = 0;
             self.disarm_due = None;
+            self.awaiting_land_detector = false;
         }
         if !out.active && self.offboard == Offboard::Off && !self.pending_abort.is_empty() {
             self.answer_aborts(Ok("landing mission stopped".into()));
@@ -521,6 +535,7 @@ impl ControlLoop {
                 tx_frames: stats.tx_frames,
                 garbage_bytes: stats.garbage_bytes,
                 crc_errors: stats.crc_errors,
+                unknown_messages: stats.unknown_messages,
             },
             armed: state.armed,
             mode: state.px4_mode.map(|m| m.name()),

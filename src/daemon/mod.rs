@@ -159,7 +159,7 @@ fn tlog_path(dir: &Path, max_files: u32) -> Result<PathBuf, DaemonError> {
 /// Feeds the control loop every new attitude, velocity and range sample of the vehicle state,
 /// with its capture time on the daemon's clock ([`clock::ClockSync`]). The state is a `watch`:
 /// samples that arrive faster than this task is scheduled are coalesced (the latest wins).
-async fn telemetry(link: LinkHandle, tx: mpsc::Sender<Sample>, offset: clock::SharedOffset) {
+async fn telemetry(link: LinkHandle, tx: mpsc::Sender<Sample>, shared: clock::SharedClock) {
     use crate::link::landing_target::CaptureStamp;
     let mut state = link.state();
     let mut targets = link.landing_targets();
@@ -173,7 +173,8 @@ async fn telemetry(link: LinkHandle, tx: mpsc::Sender<Sample>, offset: clock::Sh
                     Ok(t) => {
                         let received = link.seconds(t.received);
                         let capture_time_s = match t.stamp {
-                            CaptureStamp::Boot(b) => clock.capture_time_boot_s(b, received),
+                            // Captured before it was sent: mapped on the telemetry's fit, never fitted.
+                            CaptureStamp::Boot(b) => clock.map_boot_s(b, received),
                             CaptureStamp::Age(a) => received - a,
                             CaptureStamp::Arrival => received,
                         };
@@ -202,7 +203,7 @@ async fn telemetry(link: LinkHandle, tx: mpsc::Sender<Sample>, offset: clock::Sh
             let t = clock.capture_time(r.time_boot_ms, link.seconds(r.received));
             let _ = tx.try_send(Sample::Range(Timed::new(t, r.value.distance_m)));
         }
-        offset.set(clock.offset_s());
+        shared.set(clock.model());
     }
 }
 
@@ -344,7 +345,7 @@ pub async fn run(resolved: Resolved, shutdown: impl Future<Output = ()>) -> Resu
     let mut tasks = JoinSet::new();
     // The autopilot clock's offset, shared with the camera's capture thread (frames from the
     // simulator's stream are stamped on the autopilot's boot clock).
-    let boot_offset = clock::SharedOffset::new();
+    let boot_offset = clock::SharedClock::new();
     tasks.spawn(telemetry(handle.clone(), samples_tx, boot_offset.clone()));
     tasks.spawn(monitor(handle.clone()));
     tasks.spawn(gcs(handle.clone(), mission_tx.clone(), amsl_tx));

@@ -5,7 +5,8 @@
 //! ```text
 //! {"cmd":"arm"}                 arm (MAV_CMD_COMPONENT_ARM_DISARM 1)
 //! {"cmd":"disarm"}              disarm
-//! {"cmd":"takeoff","alt_m":4.0} NAV_TAKEOFF to alt_m (optional, default mission.takeoff_alt_m)
+//! {"cmd":"takeoff","alt_m":4.0} NAV_TAKEOFF to alt_m (optional, default mission.takeoff_alt_m); the
+//!                               reply comes once the vehicle has climbed (half of alt_m, at most 1 m)
 //! {"cmd":"land"}                start the landing mission: OFFBOARD, then Explore → Align → Land
 //! {"cmd":"abort"}               stop the mission, hand the vehicle to the autopilot's hold
 //! {"cmd":"status"}              the daemon's status (see `DaemonStatus`)
@@ -232,25 +233,80 @@ fn link_ready(shared: &Shared) -> Result<(), String> {
 }
 
 async fn command(shared: &Shared, what: &str, cmd: crate::link::Command) -> String {
-    if let Err(e) = link_ready(shared) {
-        return reply_err(&format!("{what}: {e}"));
+    match run_command(shared, what, cmd).await {
+        Ok(()) => reply_ok(message(format!("{what}: accepted"))),
+        Err(text) => reply_err(&text),
     }
+}
+
+/// Sends `cmd` and judges its outcome; `Err` is the reply's error text.
+async fn run_command(shared: &Shared, what: &str, cmd: crate::link::Command) -> Result<(), String> {
+    link_ready(shared).map_err(|e| format!("{what}: {e}"))?;
     match shared.link.command(cmd).await {
         Ok(CommandOutcome::Accepted) => {
             tracing::info!("{what}: accepted by the autopilot");
-            reply_ok(message(format!("{what}: accepted")))
+            Ok(())
         }
         Ok(o @ CommandOutcome::Refused { .. }) => {
             let text = format!("{what} refused by the autopilot: {}", describe(&o));
             tracing::warn!("{text}");
-            reply_err(&text)
+            Err(text)
         }
         Ok(o @ CommandOutcome::TimedOut { .. }) => {
             let text = format!("{what}: timeout, {}", describe(&o));
             tracing::warn!("{text}");
-            reply_err(&text)
+            Err(text)
         }
-        Err(e) => reply_err(&format!("{what}: {e}")),
+        Err(e) => Err(format!("{what}: {e}")),
+    }
+}
+
+/// How long `takeoff` waits for the climb after the autopilot accepted (PX4 SIH: spool-up 1 s,
+/// then the take-off ramp; 8–11 s from the ground to a 4 m hover, AUTOPILOTS.md).
+const TAKEOFF_CLIMB_TIMEOUT: Duration = Duration::from_secs(20);
+
+/// The climb that makes a take-off real: half the height asked, at most 1 m, m.
+fn climb_needed_m(alt_m: f64) -> f64 {
+    (0.5 * alt_m).min(1.0)
+}
+
+/// Waits until the vehicle has climbed [`climb_needed_m`] above where it was when `takeoff`
+/// was sent (LOCAL_POSITION_NED), while armed. An ACCEPTED take-off proves nothing: PX4 accepts
+/// a param7 below its altitude AMSL, stays on the ground ("Already higher than takeoff
+/// altitude") and disarms itself 10 s later (AUTOPILOTS.md).
+async fn climbed(shared: &Shared, start_z: Option<f64>, alt_m: f64) -> Result<String, String> {
+    let need = climb_needed_m(alt_m);
+    let t0 = tokio::time::Instant::now();
+    let mut state = shared.link.state();
+    let mut start_z = start_z;
+    let wait = async {
+        loop {
+            {
+                let s = state.borrow_and_update();
+                if s.armed == Some(false) {
+                    return Err("the vehicle disarmed without climbing (with PX4, param7 is read above sea level: \
+                                check mission.takeoff_altitude)"
+                        .to_string());
+                }
+                if let Some(z) = s.position_ned_m.map(|p| p.value.z) {
+                    let z0 = *start_z.get_or_insert(z);
+                    if z0 - z >= need {
+                        return Ok(format!("climbing ({:.1} m up after {:.1} s)", z0 - z, t0.elapsed().as_secs_f64()));
+                    }
+                }
+            }
+            if state.changed().await.is_err() {
+                return Err("the link closed".to_string());
+            }
+        }
+    };
+    match tokio::time::timeout(TAKEOFF_CLIMB_TIMEOUT, wait).await {
+        Ok(r) => r,
+        Err(_) => Err(format!(
+            "the vehicle has not climbed {need:.1} m within {:.0} s (with PX4, param7 is read above sea level: \
+             check mission.takeoff_altitude; no LOCAL_POSITION_NED counts as no climb)",
+            TAKEOFF_CLIMB_TIMEOUT.as_secs_f64()
+        )),
     }
 }
 
@@ -303,7 +359,22 @@ pub(crate) async fn handle(line: &str, shared: &Shared) -> String {
                     }
                 },
             };
-            command(shared, &format!("takeoff to {alt} m"), companion::takeoff(param7)).await
+            let what = format!("takeoff to {alt} m");
+            let start_z = shared.link.state().borrow().position_ned_m.map(|p| p.value.z);
+            if let Err(text) = run_command(shared, &what, companion::takeoff(param7)).await {
+                return reply_err(&text);
+            }
+            match climbed(shared, start_z, alt).await {
+                Ok(text) => {
+                    tracing::info!("{what}: {text}");
+                    reply_ok(message(format!("{what}: accepted; {text}")))
+                }
+                Err(text) => {
+                    let text = format!("{what}: accepted, but {text}");
+                    tracing::warn!("{text}");
+                    reply_err(&text)
+                }
+            }
         }
         Request::Land => mission(shared, MissionCommand::Start).await,
         Request::Abort => mission(shared, MissionCommand::Abort).await,

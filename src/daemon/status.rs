@@ -21,9 +21,11 @@ pub struct LinkReport {
     pub boots: u32,
     pub rx_frames: u64,
     pub tx_frames: u64,
-    /// Bytes and frames the decoder skipped (noise, CRC errors, unknown messages).
+    /// Bytes the decoder skipped as line noise (not part of any frame: false starts, CRC errors).
     pub garbage_bytes: u64,
     pub crc_errors: u64,
+    /// Whole frames of messages outside our dialect (PX4 streams ids 8, 380, 411, 436), skipped.
+    pub unknown_messages: u64,
 }
 
 /// The daemon's state for `status`.

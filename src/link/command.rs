@@ -2,6 +2,13 @@
 //! the matching `COMMAND_ACK`, re-send with `confirmation` incremented when none arrives in
 //! time, keep waiting (without re-sending) while the autopilot answers `MAV_RESULT_IN_PROGRESS`.
 //!
+//! Judged by the *last* final ack: PX4 (main since 2025-04) answers DO_SET_MODE with two final
+//! acks 2–4 ms apart, an unconditional ACCEPTED from its MAVLink receiver and then commander's
+//! real result (armed OFFBOARD without a setpoint stream: ACCEPTED, then TEMPORARILY_REJECTED;
+//! AUTOPILOTS.md). So after a final ack the command waits [`CommandConfig::final_ack_window`]
+//! for another; each later final ack replaces the outcome (and restarts the window). A mode is
+//! then confirmed by the heartbeat (`px4::enter_offboard`), not by an ack.
+//!
 //! An ack matches when its `command` is ours, it comes from the system (and component, unless
 //! we broadcast to component 0) we addressed, and its `target_system` is us or 0 (acks without
 //! the MAVLink 2 extension fields carry 0). MAVLink cannot tell two outstanding commands with
@@ -26,11 +33,20 @@ pub struct CommandConfig {
     pub retries: u8,
     /// After an IN_PROGRESS ack, how long to wait for the next ack. Default 5 s.
     pub in_progress_timeout: Duration,
+    /// After a final ack, how long to wait for a later one that overrides it. Default 100 ms
+    /// (PX4's second DO_SET_MODE ack follows 2–4 ms after the first on UDP; the margin covers a
+    /// serial link and our scheduling).
+    pub final_ack_window: Duration,
 }
 
 impl Default for CommandConfig {
     fn default() -> Self {
-        Self { ack_timeout: Duration::from_secs(1), retries: 3, in_progress_timeout: Duration::from_secs(5) }
+        Self {
+            ack_timeout: Duration::from_secs(1),
+            retries: 3,
+            in_progress_timeout: Duration::from_secs(5),
+            final_ack_window: Duration::from_millis(100),
+        }
     }
 }
 
@@ -86,6 +102,8 @@ pub(crate) async fn run(
     let mut acks = link.inner().acks_tx.subscribe();
     let mut attempts: u8 = 0;
     let mut in_progress = false;
+    // The last final outcome so far, and until when a later final ack may override it.
+    let mut settled: Option<(CommandOutcome, Instant)> = None;
     'attempts: for confirmation in 0..=cfg.retries {
         let [p1, p2, p3, p4, p5, p6, p7] = cmd.params;
         let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
@@ -105,9 +123,13 @@ pub(crate) async fn run(
         attempts += 1;
         let mut deadline = Instant::now() + cfg.ack_timeout;
         loop {
-            let ack = match timeout_at(deadline, acks.recv()).await {
-                Err(_elapsed) if in_progress => break 'attempts,
-                Err(_elapsed) => continue 'attempts,
+            let wait_until = settled.map_or(deadline, |(_, until)| until);
+            let ack = match timeout_at(wait_until, acks.recv()).await {
+                Err(_elapsed) => match settled {
+                    Some((outcome, _)) => return Ok(outcome),
+                    None if in_progress => break 'attempts,
+                    None => continue 'attempts,
+                },
                 Ok(Err(RecvError::Lagged(_))) => continue,
                 Ok(Err(RecvError::Closed)) => return Err(LinkError::Closed),
                 Ok(Ok(ack)) => ack,
@@ -119,14 +141,21 @@ pub(crate) async fn run(
             if ack.command != cmd.command || !from_target || !to_us {
                 continue;
             }
-            match ack.result {
-                MavResult::MAV_RESULT_ACCEPTED => return Ok(CommandOutcome::Accepted),
+            let outcome = match ack.result {
+                MavResult::MAV_RESULT_ACCEPTED => CommandOutcome::Accepted,
                 MavResult::MAV_RESULT_IN_PROGRESS => {
-                    in_progress = true;
-                    deadline = Instant::now() + cfg.in_progress_timeout;
+                    if settled.is_none() {
+                        in_progress = true;
+                        deadline = Instant::now() + cfg.in_progress_timeout;
+                    }
+                    continue;
                 }
-                result => return Ok(CommandOutcome::Refused { result, result_param2: ack.result_param2 }),
+                result => CommandOutcome::Refused { result, result_param2: ack.result_param2 },
+            };
+            if cfg.final_ack_window.is_zero() {
+                return Ok(outcome);
             }
+            settled = Some((outcome, Instant::now() + cfg.final_ack_window));
         }
     }
     Ok(CommandOutcome::TimedOut { attempts, in_progress })

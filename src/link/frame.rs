@@ -48,7 +48,8 @@ pub struct LinkStats {
     pub garbage_bytes: AtomicU64,
     /// Frame candidates whose checksum did not match.
     pub crc_errors: AtomicU64,
-    /// Frame candidates with a message id the dialect does not define (no CRC_EXTRA to check).
+    /// Whole frames of a message id the dialect does not define (another dialect's messages:
+    /// PX4 streams some), skipped without a CRC check (no CRC_EXTRA); not garbage.
     pub unknown_messages: AtomicU64,
     /// Frame candidates with incompatibility flags other than "signed".
     pub unsupported_flags: AtomicU64,
@@ -125,10 +126,10 @@ impl LinkStats {
 }
 
 impl LinkStatsSnapshot {
-    /// Every frame candidate or byte that was skipped as corrupt or foreign.
+    /// Every frame candidate that was skipped as corrupt or rejected (messages of other
+    /// dialects, `unknown_messages`, are not counted: they are traffic, not faults).
     pub fn rejected_total(&self) -> u64 {
         self.crc_errors
-            + self.unknown_messages
             + self.unsupported_flags
             + self.decode_errors
             + self.truncated_frames
@@ -288,14 +289,28 @@ impl Decoder {
             }
             let msgid = u32::from_le_bytes([b[7], b[8], b[9], 0]);
             let extra_crc = MavMessage::extra_crc(msgid);
-            if extra_crc == 0 && MavMessage::default_message_from_id(msgid).is_none() {
-                LinkStats::add(&stats.unknown_messages, 1);
-                LinkStats::add(&stats.garbage_bytes, 1);
-                pos += 1;
-                continue;
-            }
             let signed = incompat & IFLAG_SIGNED != 0;
             let frame_len = HEADER_LEN + payload_len + CRC_LEN + if signed { SIGNATURE_LEN } else { 0 };
+            if extra_crc == 0 && MavMessage::default_message_from_id(msgid).is_none() {
+                // Its CRC cannot be checked without the message's CRC_EXTRA. A whole frame that
+                // ends where its datagram ends, or right before the next start byte, is a real
+                // message of a dialect we do not know (PX4 streams ids 8, 380, 411, 436 that
+                // common.xml lacks: AUTOPILOTS.md): skipped whole and counted as unknown, not as
+                // line noise. Anything else is a false start (one byte of garbage), so that
+                // garbage can never swallow the valid frame behind it. On a stream the byte after
+                // the frame decides, so it waits for it.
+                let whole = (datagram && avail == frame_len) || (avail > frame_len && b[frame_len] == STX_V2);
+                if whole {
+                    LinkStats::add(&stats.unknown_messages, 1);
+                    pos += frame_len;
+                } else if !datagram && avail <= frame_len {
+                    break; // on a stream: wait for the rest and the byte after it
+                } else {
+                    LinkStats::add(&stats.garbage_bytes, 1);
+                    pos += 1;
+                }
+                continue;
+            }
             if avail < frame_len {
                 break; // wait for the rest (or count as truncated below)
             }
@@ -467,11 +482,59 @@ mod tests {
     fn unknown_message_id_is_skipped_not_swallowing_the_next_frame() {
         let f = Encoder::new(1, 1, None).encode(&heartbeat());
         // A false start claiming 200 bytes of an unknown message, right before a valid frame.
+        // On a stream it is judged once 210 bytes have come (they do not end on a start byte).
         let mut stream = vec![0xFD, 200, 0, 0, 0, 1, 1, 0xAA, 0xBB, 0xCC];
-        stream.extend_from_slice(&f);
+        for _ in 0..12 {
+            stream.extend_from_slice(&f);
+        }
         let (frames, stats) = decode_stream(&[&stream]);
-        assert_eq!(frames.len(), 1);
-        assert_eq!(stats.unknown_messages, 1);
+        assert_eq!(frames.len(), 12);
+        assert_eq!((stats.unknown_messages, stats.garbage_bytes), (0, 10));
+        // In a datagram at once.
+        let stats = Arc::new(LinkStats::default());
+        let mut out = Vec::new();
+        Decoder::new(Arc::clone(&stats), None).push_datagram(&stream[..10 + f.len()], &mut out);
+        assert_eq!(out.len(), 1);
+        assert_eq!(stats.snapshot().garbage_bytes, 10);
+    }
+
+    /// A whole MAVLink 2 frame of message `id` with `n` payload bytes (its CRC as a dialect that
+    /// knew it would have made it: anything, we cannot check it).
+    fn foreign_frame(id: u32, n: u8) -> Vec<u8> {
+        let [a, b, c, _] = id.to_le_bytes();
+        let mut v = vec![0xFD, n, 0, 0, 7, 1, 1, a, b, c];
+        v.extend((0..n).map(|i| i.wrapping_mul(37)));
+        v.extend([0x12, 0x34]);
+        v
+    }
+
+    #[test]
+    fn messages_outside_the_dialect_are_unknown_not_garbage() {
+        // PX4's ids 8, 380, 411, 436 between known frames, in one datagram and on a stream.
+        let hb = Encoder::new(1, 1, None).encode(&heartbeat());
+        let mut bytes = Vec::new();
+        for id in [8u32, 380, 411, 436] {
+            bytes.extend_from_slice(&hb);
+            bytes.extend(foreign_frame(id, 20));
+        }
+        let stats = Arc::new(LinkStats::default());
+        let mut d = Decoder::new(Arc::clone(&stats), None);
+        let mut out = Vec::new();
+        d.push_datagram(&bytes, &mut out);
+        assert_eq!(out.len(), 4);
+        let s = stats.snapshot();
+        assert_eq!((s.unknown_messages, s.garbage_bytes), (4, 0), "{s:?}");
+        // A datagram holding only a foreign frame.
+        d.push_datagram(&foreign_frame(436, 9), &mut out);
+        assert_eq!(stats.snapshot().unknown_messages, 5);
+        // On a stream, split anywhere: a foreign frame is judged by the byte after it, so the
+        // last one waits for the next frame.
+        let (frames, s) = decode_stream(&[&bytes[..30], &bytes[30..77], &bytes[77..]]);
+        assert_eq!((frames.len(), s.unknown_messages, s.garbage_bytes), (4, 3, 0), "{s:?}");
+        bytes.extend_from_slice(&hb);
+        let (frames, s) = decode_stream(&[&bytes[..30], &bytes[30..77], &bytes[77..]]);
+        assert_eq!(frames.len(), 5);
+        assert_eq!((s.unknown_messages, s.garbage_bytes), (4, 0), "{s:?}");
     }
 
     #[test]

@@ -277,7 +277,7 @@ mod tests {
         VehicleState {
             attitude: Some(Stamped { value: Attitude { roll_rad: roll, pitch_rad: pitch, yaw_rad: yaw, ..Default::default() }, received: now, time_boot_ms: None }),
             position_ned_m: Some(Stamped { value: Vector3::new(10.0, 5.0, -3.0), received: now, time_boot_ms: None }),
-            range: Some(Stamped { value: Range { distance_m: 3.0, min_m: 0.05, max_m: 40.0 }, received: now, time_boot_ms: None }),
+            range: Some(Stamped { value: Range { distance_m: 3.0, min_m: 0.05, max_m: 40.0, below_min: false }, received: now, time_boot_ms: None }),
             ..Default::default()
         }
     }

@@ -172,6 +172,8 @@ pub struct Range {
     /// The sensor's valid interval, metres.
     pub min_m: f64,
     pub max_m: f64,
+    /// The reading was below `min_m` (`distance_m` is then `min_m`).
+    pub below_min: bool,
 }
 
 /// Everything the link knows about the autopilot. `None` until the first message of its kind.
@@ -291,14 +293,15 @@ impl StateTracker {
                 Some(m.time_boot_ms)
             }
             MavMessage::DISTANCE_SENSOR(m) => {
-                // Downward sensors only; a reading outside [min, max] is "no reading" (LiDAR-Lite
-                // reports max + 1 when it sees nothing).
-                if m.orientation == MavSensorOrientation::MAV_SENSOR_ROTATION_PITCH_270
-                    && m.current_distance >= m.min_distance
-                    && m.current_distance <= m.max_distance
-                {
+                // Downward sensors only; a reading above max is "no reading" (LiDAR-Lite
+                // reports max + 1 when it sees nothing). One below min is "closer than min": PX4
+                // SIH reads 0 cm with its feet on the deck (AUTOPILOTS.md), so it is delivered as
+                // the minimum itself, the farthest the surface can be (`below_min` says so).
+                if m.orientation == MavSensorOrientation::MAV_SENSOR_ROTATION_PITCH_270 && m.current_distance <= m.max_distance {
+                    let below_min = m.current_distance < m.min_distance;
                     let r = Range {
-                        distance_m: m.current_distance as f64 / 100.0,
+                        distance_m: m.current_distance.max(m.min_distance) as f64 / 100.0,
+                        below_min,
                         min_m: m.min_distance as f64 / 100.0,
                         max_m: m.max_distance as f64 / 100.0,
                     };
@@ -424,6 +427,10 @@ mod tests {
         tr.on_message(&hdr(), &ds(4001, MavSensorOrientation::MAV_SENSOR_ROTATION_PITCH_270), t0);
         tr.on_message(&hdr(), &ds(100, MavSensorOrientation::MAV_SENSOR_ROTATION_NONE), t0);
         assert_eq!(tr.state().range.unwrap().value.distance_m, 2.53);
+        // PX4 SIH on the deck: 0 cm, below the 5 cm minimum: "at most 5 cm".
+        tr.on_message(&hdr(), &ds(0, MavSensorOrientation::MAV_SENSOR_ROTATION_PITCH_270), t0);
+        let r = tr.state().range.unwrap().value;
+        assert_eq!((r.distance_m, r.below_min), (0.05, true));
     }
 
     #[test]

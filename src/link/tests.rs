@@ -157,7 +157,7 @@ fn attitude(t_ms: u32, roll: f32) -> MavMessage {
 fn config(address: Address) -> LinkConfig {
     let mut c = LinkConfig::new(address);
     c.streams.clear();
-    c.command = CommandConfig { ack_timeout: Duration::from_millis(100), retries: 3, in_progress_timeout: Duration::from_millis(500) };
+    c.command = CommandConfig { ack_timeout: Duration::from_millis(100), retries: 3, in_progress_timeout: Duration::from_millis(500), final_ack_window: Duration::from_millis(30) };
     c
 }
 
@@ -233,6 +233,38 @@ async fn command_refused_with_its_result() {
         outcome.unwrap(),
         CommandOutcome::Refused { result: MavResult::MAV_RESULT_TEMPORARILY_REJECTED, result_param2: 0 }
     );
+}
+
+#[tokio::test]
+async fn the_last_of_two_final_acks_is_the_outcome() {
+    // PX4 main: DO_SET_MODE gets an unconditional ACCEPTED from the MAVLink receiver, then
+    // commander's real answer 2-4 ms later (AUTOPILOTS.md). The second one is the truth.
+    let (link, mut fake) = udp_pair(config, None).await;
+    let (outcome, ()) = tokio::join!(link.command(px4::set_mode(Px4Mode::OFFBOARD)), async {
+        let f = fake.recv_where(|m| matches!(m, MavMessage::COMMAND_LONG(_))).await;
+        let MavMessage::COMMAND_LONG(c) = f.message else { unreachable!() };
+        fake.ack(c.command, MavResult::MAV_RESULT_ACCEPTED).await;
+        tokio::time::sleep(Duration::from_millis(3)).await;
+        fake.ack(c.command, MavResult::MAV_RESULT_TEMPORARILY_REJECTED).await;
+    });
+    assert_eq!(outcome.unwrap(), CommandOutcome::Refused { result: MavResult::MAV_RESULT_TEMPORARILY_REJECTED, result_param2: 0 });
+    // And the other way round: a refusal corrected by an ACCEPTED is accepted.
+    let (outcome, ()) = tokio::join!(link.command(px4::set_mode(Px4Mode::HOLD)), async {
+        let f = fake.recv_where(|m| matches!(m, MavMessage::COMMAND_LONG(_))).await;
+        let MavMessage::COMMAND_LONG(c) = f.message else { unreachable!() };
+        fake.ack(c.command, MavResult::MAV_RESULT_TEMPORARILY_REJECTED).await;
+        fake.ack(c.command, MavResult::MAV_RESULT_ACCEPTED).await;
+    });
+    assert_eq!(outcome.unwrap(), CommandOutcome::Accepted);
+    // A single ack still ends the command, one window (30 ms here) after it.
+    let t0 = Instant::now();
+    let (outcome, ()) = tokio::join!(link.command(px4::arm(true, false)), async {
+        let f = fake.recv_where(|m| matches!(m, MavMessage::COMMAND_LONG(_))).await;
+        let MavMessage::COMMAND_LONG(c) = f.message else { unreachable!() };
+        fake.ack(c.command, MavResult::MAV_RESULT_ACCEPTED).await;
+    });
+    assert_eq!(outcome.unwrap(), CommandOutcome::Accepted);
+    assert!(t0.elapsed() >= Duration::from_millis(30), "the window was waited");
 }
 
 #[tokio::test]

@@ -29,7 +29,9 @@
 //! - [`Reason::AutopilotLanded`]: the autopilot reports landed → Touchdown.
 //! - [`Reason::TouchdownDetected`]: h < `touchdown_height_m` and |v_z| < `touchdown_speed_mps`
 //!   for `touchdown_dwell_s` → Touchdown.
-//! - Above the commit height (h > `commit_height_m`, or h unknown) only:
+//! - Above the commit height only (h > `commit_height_m`, or h unknown before Land has seen a
+//!   height at or below it: once committed, a height lost low down — the range below its
+//!   minimum at the deck, as PX4 SIH's reads 0 cm there — does not take the drone back up):
 //!   - [`Reason::LandTargetLost`]: target age >= `land_lost_timeout_s` → Align (which holds the
 //!     altitude; its own `TargetLost` rule then takes it to Explore).
 //!   - [`Reason::ErrorGrew`]: error > `land_abort_factor` × the alignment radius for
@@ -148,6 +150,8 @@ pub struct Mission {
     aligned_since_s: Option<f64>,
     diverged_since_s: Option<f64>,
     still_since_s: Option<f64>,
+    /// Land's last known height was at or below `commit_height_m` (cleared on every phase entry).
+    committed: bool,
     last: Option<Transition>,
 }
 
@@ -165,7 +169,7 @@ fn dwell(since: &mut Option<f64>, cond: bool, now: f64, dwell_s: f64) -> bool {
 impl Mission {
     /// A mission in Idle.
     pub fn new(cfg: MissionConfig) -> Self {
-        Self { cfg, phase: Phase::Idle, entered_s: 0.0, aligned_since_s: None, diverged_since_s: None, still_since_s: None, last: None }
+        Self { cfg, phase: Phase::Idle, entered_s: 0.0, aligned_since_s: None, diverged_since_s: None, still_since_s: None, committed: false, last: None }
     }
 
     /// The current phase.
@@ -245,7 +249,13 @@ impl Mission {
                 if dwell(&mut self.still_since_s, low_and_still, now, c.touchdown_dwell_s) {
                     return Some((Phase::Touchdown, Reason::TouchdownDetected));
                 }
-                let above_commit = h.is_none_or(|h| h > c.commit_height_m);
+                if let Some(h) = h {
+                    self.committed = h <= c.commit_height_m;
+                }
+                let above_commit = match h {
+                    Some(h) => h > c.commit_height_m,
+                    None => !self.committed,
+                };
                 if above_commit && !age.is_some_and(|a| a < c.land_lost_timeout_s) {
                     return Some((Phase::Align, Reason::LandTargetLost));
                 }
@@ -263,6 +273,7 @@ impl Mission {
         self.aligned_since_s = None;
         self.diverged_since_s = None;
         self.still_since_s = None;
+        self.committed = false;
         self.last = Some(t);
         t
     }
@@ -384,9 +395,21 @@ mod tests {
         assert_eq!(m.step(&committed(11.5)), None);
         let t = m.step(&Situation { height_m: Some(0.300_001), ..committed(11.6) }).unwrap();
         assert_eq!(t.reason, Reason::LandTargetLost);
-        // Unknown height counts as above the commit height.
+        // Unknown height counts as above the commit height...
         let mut m = started(Phase::Land, 10.0);
         assert!(m.step(&Situation { height_m: None, ..committed(10.5) }).is_some());
+        // ... unless Land has been at or below it: the range lost at the deck keeps it committed.
+        let mut m = started(Phase::Land, 10.0);
+        assert_eq!(m.step(&committed(10.5)), None);
+        assert_eq!(m.step(&Situation { height_m: None, ..committed(10.6) }), None);
+        assert_eq!(m.step(&Situation { height_m: None, ..committed(12.0) }), None);
+        // A known height above it again un-commits (a bounce, a wave).
+        assert!(m.step(&Situation { height_m: Some(0.6), ..committed(12.1) }).is_some());
+        // Re-entering Land starts uncommitted.
+        let mut m = started(Phase::Land, 10.0);
+        assert_eq!(m.step(&committed(10.5)), None);
+        m.enter(Phase::Land, Reason::Aligned, 11.0);
+        assert!(m.step(&Situation { height_m: None, ..committed(11.1) }).is_some());
     }
 
     #[test]

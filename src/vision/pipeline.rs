@@ -41,11 +41,11 @@ pub struct PipelineConfig {
     pub camera: CameraModel,
     pub detector: DetectorConfig,
     pub pose: PoseOptions,
-    /// The autopilot boot clock's offset as the telemetry measures it, for sources stamped on
+    /// The autopilot boot clock's fit (offset and skew) as the telemetry measures it, for sources stamped on
     /// that clock (the simulator's stream): used once known, the pipeline's own `ClockSync`
-    /// only before (see [`crate::daemon::clock::SharedOffset`]: the frames' constant latency
+    /// only before (see [`crate::daemon::clock::SharedClock`]: the frames' constant latency
     /// would otherwise be taken for the offset and every frame stamped at its arrival).
-    pub boot_offset: Option<crate::daemon::clock::SharedOffset>,
+    pub boot_offset: Option<crate::daemon::clock::SharedClock>,
 }
 
 /// One board pose out of one frame.
@@ -110,7 +110,7 @@ pub struct Pipeline {
 struct TimeMapper {
     clock: CaptureClock,
     sync: ClockSync,
-    boot_offset: Option<crate::daemon::clock::SharedOffset>,
+    boot_offset: Option<crate::daemon::clock::SharedClock>,
     epoch: Instant,
 }
 
@@ -121,8 +121,8 @@ impl TimeMapper {
             CaptureClock::AutopilotBoot => {
                 let own = self.sync.capture_time_boot_s(source_time_s, now);
                 match self.boot_offset.as_ref().and_then(|o| o.get()) {
-                    Some(offset) if source_time_s.is_finite() => (source_time_s + offset).min(now),
-                    _ => own,
+                    Some(model) => crate::daemon::clock::map_with(Some(&model), source_time_s, now),
+                    None => own,
                 }
             }
             CaptureClock::Monotonic => {
@@ -307,7 +307,8 @@ mod tests {
         // measures it); frames captured at boot time b arrive 45 ms later. Their own ClockSync
         // would see a constant 45 ms and take it for the offset: capture = arrival.
         let epoch = Instant::now() - Duration::from_secs(2);
-        let offset = crate::daemon::clock::SharedOffset::new();
+        let offset = crate::daemon::clock::SharedClock::new();
+        let model = |o: f64| Some(crate::daemon::clock::ClockModel { ref_boot_s: 0.0, offset_s: o, skew: 0.0 });
         let mut own = TimeMapper { clock: CaptureClock::AutopilotBoot, sync: ClockSync::new(), boot_offset: None, epoch };
         let mut shared = TimeMapper { clock: CaptureClock::AutopilotBoot, sync: ClockSync::new(), boot_offset: Some(offset.clone()), epoch };
         let boot_now = || 100.0 + epoch.elapsed().as_secs_f64();
@@ -315,7 +316,7 @@ mod tests {
         let b = boot_now() - 0.045;
         let t = shared.map(b);
         assert!((t - (b - 100.0 + 0.045)).abs() < 0.01, "{t}");
-        offset.set(Some(-100.0));
+        offset.set(model(-100.0));
         for _ in 0..3 {
             let b = boot_now() - 0.045;
             let (t_own, t_shared) = (own.map(b), shared.map(b));
