@@ -89,6 +89,8 @@ pub(crate) struct Channels {
     /// Board poses from the vision pipeline (`[camera]` set), and its health for `status`.
     pub camera: Option<mpsc::Receiver<TargetObservation>>,
     pub camera_health: Option<Arc<std::sync::Mutex<CameraHealth>>>,
+    /// The telemetry's fit of the autopilot's clock (for `status`).
+    pub clock: super::clock::SharedClock,
 }
 
 pub(crate) struct ControlLoop {
@@ -536,6 +538,7 @@ impl ControlLoop {
                 garbage_bytes: stats.garbage_bytes,
                 crc_errors: stats.crc_errors,
                 unknown_messages: stats.unknown_messages,
+                clock_skew_ppm: ch.clock.get().map(|m| m.skew * 1e6),
             },
             armed: state.armed,
             mode: state.px4_mode.map(|m| m.name()),

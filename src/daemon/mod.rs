@@ -359,7 +359,7 @@ pub async fn run(resolved: Resolved, shutdown: impl Future<Output = ()>) -> Resu
         }
         None => (None, None),
     };
-    let (camera_rx, pipeline) = match camera::start(&config, epoch, boot_offset)? {
+    let (camera_rx, pipeline) = match camera::start(&config, epoch, boot_offset.clone())? {
         Some((rx, p)) => (Some(rx), Some(p)),
         None => (None, None),
     };
@@ -371,6 +371,7 @@ pub async fn run(resolved: Resolved, shutdown: impl Future<Output = ()>) -> Resu
         shutdown: shutdown_rx,
         camera_health: pipeline.as_ref().map(|p| p.health()),
         camera: camera_rx,
+        clock: boot_offset,
     };
     let mut control_task = tokio::spawn(control::ControlLoop::new(handle.clone(), Arc::clone(&config), core).run(channels));
 

@@ -276,6 +276,7 @@ fn climb_needed_m(alt_m: f64) -> f64 {
 /// altitude") and disarms itself 10 s later (AUTOPILOTS.md).
 async fn climbed(shared: &Shared, start_z: Option<f64>, alt_m: f64) -> Result<String, String> {
     let need = climb_needed_m(alt_m);
+    // Armed comes with the 1 Hz heartbeat: only one newer than the command can say "disarmed".
     let t0 = tokio::time::Instant::now();
     let mut state = shared.link.state();
     let mut start_z = start_z;
@@ -283,7 +284,8 @@ async fn climbed(shared: &Shared, start_z: Option<f64>, alt_m: f64) -> Result<St
         loop {
             {
                 let s = state.borrow_and_update();
-                if s.armed == Some(false) {
+                let fresh_heartbeat = s.heartbeat.as_ref().is_some_and(|h| h.received > t0);
+                if fresh_heartbeat && s.armed == Some(false) {
                     return Err("the vehicle disarmed without climbing (with PX4, param7 is read above sea level: \
                                 check mission.takeoff_altitude)"
                         .to_string());
