@@ -30,10 +30,11 @@ pub struct ControllerConfig {
     /// The Align-stage velocity ramp (paper eq. 8).
     pub ramp: RampConfig,
     /// The constant gain schedule's gains; a trained neural-network schedule replaces them when
-    /// one is loaded. Default [`Gains::tuned_sim`] (kp 3.5, ki 4.0, kd 0.6, beta 2.15 s), tuned
-    /// with `boatland-sim eval` on the default world, whose PX4-like drone answers a velocity
-    /// step as slowly as PX4's SIH does; the paper's best PSO gains ([`Gains::paper`], kp 1.565,
-    /// ki 0.121, kd 0.245) were found for the paper's Gazebo drone and land 2–3 times wider here.
+    /// one is loaded. Default [`Gains::tuned_px4`] (kp 2.0, ki 1.0, kd 0.6, beta 2.15 s),
+    /// designed for margin against PX4 SIH's measured velocity response and chosen with
+    /// `boatland-sim eval` on the default world, whose drone follows that response; the paper's
+    /// best PSO gains ([`Gains::paper`], kp 1.565, ki 0.121, kd 0.245) were found for the paper's
+    /// Gazebo drone.
     pub gains: Gains,
     /// Which schedule flies when no `gains_file` is set: `"constant"` (default: `gains`, and
     /// this config's `descent.alpha`) or `"trained"` (the committed
@@ -83,7 +84,7 @@ impl Default for ControllerConfig {
             control: Default::default(),
             descent: Default::default(),
             ramp: Default::default(),
-            gains: Gains::tuned_sim(),
+            gains: Gains::tuned_px4(),
             schedule: ScheduleKind::Constant,
             gains_file: None,
             estimate: Default::default(),
@@ -340,14 +341,15 @@ pub struct MissionConfig {
     /// (0 disables yaw tracking). Keeps the board's axes under the camera on a turning boat;
     /// raising it turns faster and couples more pose noise into yaw.
     pub yaw_gain_per_s: f64,
-    /// Velocity-error feedback gain k_v, dimensionless. Range 0..=5, default 4.3 (tuned with the
-    /// gains, see [`Gains::tuned_sim`]). Our addition
-    /// beyond the paper: the horizontal command becomes `v_des + k_v (v_des - v_drone)`, with
-    /// `v_des` the tracking law's output and `v_drone` the autopilot's measured velocity. PX4's
-    /// velocity loop is slow against gusts (a 2 m/s step reaches 1.27 m/s after 1 s); this raises
-    /// its effective gain by (1 + k_v) without touching the autopilot's parameters. 0 flies the
-    /// paper's law; raising it rejects gusts harder; on the simulated drone the loop stays damped
-    /// up to 5, beyond which the link's latency makes it ring.
+    /// Velocity-error feedback gain k_v, dimensionless. Range 0..=5, default 1.0 (designed with
+    /// the gains, see [`Gains::tuned_px4`]). Our addition beyond the paper: the horizontal
+    /// command becomes `v_des + k_v (v_des - v_drone)`, with `v_des` the tracking law's output
+    /// and `v_drone` the autopilot's measured velocity. PX4's velocity loop is slow against
+    /// gusts (a 2 m/s step reaches 1.27 m/s after 1 s); this raises its effective gain by
+    /// (1 + k_v) without touching the autopilot's parameters. 0 flies the paper's law. On PX4
+    /// SIH's response (gain 0.8, τ 0.6 s, 0.1–0.2 s delay) with the default gains the loop keeps
+    /// 41–57° of phase margin at 1.0; at 2 it falls to −22–34°, and version 1's 4.3 oscillated
+    /// in every flight on real PX4 (`scripts/loop-margin.py`, AUTOPILOTS.md).
     pub velocity_feedback_gain: f64,
     /// Radius of the velocity-error feedback's zone, m. Range 0..=100, default 2.0: the gain fades
     /// from `velocity_feedback_gain` at zero error to 0 at this distance (see the guidance doc).
@@ -374,7 +376,7 @@ impl Default for MissionConfig {
             touchdown_dwell_s: 0.3,
             feedforward_gain: 1.0,
             yaw_gain_per_s: 0.7,
-            velocity_feedback_gain: 4.3,
+            velocity_feedback_gain: 1.0,
             velocity_feedback_zone_m: 2.0,
         }
     }
@@ -743,7 +745,7 @@ mod tests {
     fn defaults_are_the_briefs() {
         let c = ControllerConfig::default();
         assert_eq!(c.control.period_s(), 0.05);
-        assert_eq!(c.gains, Gains::tuned_sim());
+        assert_eq!(c.gains, Gains::tuned_px4());
         // The constant schedule's own default stays the paper's best PSO gains.
         assert_eq!(Gains::default(), Gains::paper());
         assert_eq!((Gains::paper().kp, Gains::paper().ki, Gains::paper().kd, Gains::paper().beta_s), (1.565, 0.121, 0.245, 2.15));
@@ -843,7 +845,7 @@ mod tests {
         let mut plain = ControllerConfig::default();
         assert_eq!(plain.schedule, ScheduleKind::Constant);
         assert!(plain.load_gains_file("x", "").unwrap().is_none());
-        assert_eq!(plain.schedule(None).gains(1.0, 1.0), Gains::tuned_sim());
+        assert_eq!(plain.schedule(None).gains(1.0, 1.0), Gains::tuned_px4());
         assert_eq!(plain.descent.alpha, DescentConfig::default().alpha);
         // No file, schedule = "trained": the embedded trained one, with its alpha, whatever
         // is on the disk.

@@ -44,8 +44,9 @@ impl SuiteArg {
 #[derive(Args)]
 struct ScheduleArg {
     /// Constant gains for every scenario: `paper` (Kp 1.565 Ki 0.121 Kd 0.245, beta 2.15 s) or
-    /// `tuned-sim` (Kp 3.5 Ki 4.0 Kd 0.6, the config's default).
-    #[arg(long, value_parser = ["paper", "tuned-sim"], conflicts_with = "gains_file")]
+    /// `tuned-px4` (Kp 2.0 Ki 1.0 Kd 0.6, the config's default) or `tuned-sim` (Kp 3.5 Ki 4.0
+    /// Kd 0.6, version 1's, for comparison).
+    #[arg(long, value_parser = ["paper", "tuned-px4", "tuned-sim"], conflicts_with = "gains_file")]
     gains: Option<String>,
     /// A trained gains file for every scenario (its network and its descent alpha).
     #[arg(long)]
@@ -57,7 +58,11 @@ impl ScheduleArg {
         use boatland::control::Gains;
         use boatland_hil::scenario::ScheduleOverride;
         let o = match (&self.gains, &self.gains_file) {
-            (Some(name), _) => ScheduleOverride::Constant(if name == "paper" { Gains::paper() } else { Gains::tuned_sim() }),
+            (Some(name), _) => ScheduleOverride::Constant(match name.as_str() {
+                "paper" => Gains::paper(),
+                "tuned-sim" => Gains::tuned_sim(),
+                _ => Gains::tuned_px4(),
+            }),
             (None, Some(path)) => ScheduleOverride::File(path.clone(), std::sync::Arc::new(boatland::gains::GainsFile::load(path)?)),
             (None, None) => return Ok(()),
         };

@@ -40,12 +40,22 @@ impl Gains {
         Self { kp: 1.565, ki: 0.121, kd: 0.245, beta_s: 2.15 }
     }
 
-    /// Constant gains tuned for the simulated PX4-like drone of `boatland-hil` on the default
-    /// world (random search with `boatland-sim eval --suite paper-table`, validated on a second
-    /// seed): stiffer than the paper's because PX4's velocity loop (as in its SIH) is slower than
-    /// the paper's Gazebo drone. The controller config's default.
+    /// Constant gains tuned on version 1's world (random search with `boatland-sim eval --suite
+    /// paper-table`), with velocity-error feedback 4.3. That world's drone answered a velocity
+    /// step faster than PX4 SIH does; on real PX4 (and on today's world, which follows SIH's
+    /// step) these gains with that feedback oscillate (phase margin about −40°:
+    /// `scripts/loop-margin.py --kp 3.5 --ki 4 --kd 0.6`). Kept for comparison.
     pub fn tuned_sim() -> Self {
         Self { kp: 3.5, ki: 4.0, kd: 0.6, beta_s: 2.15 }
+    }
+
+    /// Constant gains designed against PX4 SIH's measured velocity response (first order,
+    /// gain 0.8, τ 0.6 s, 0.1–0.2 s of delay) with velocity-error feedback 1.0: phase margin
+    /// 41–57°, gain margin ≥ 5.8 dB over that delay range (`scripts/loop-margin.py --kp 2 --ki 1
+    /// --kd 0.6 --k 1`), then chosen among the candidates with ≥ 40° by the landing error on the
+    /// paper-table's dual rows in the default world (README). The controller config's default.
+    pub fn tuned_px4() -> Self {
+        Self { kp: 2.0, ki: 1.0, kd: 0.6, beta_s: 2.15 }
     }
 
     /// Largest gain value [`Gains::sanitized`] lets through.

@@ -304,7 +304,7 @@ mod tests {
     fn header_and_row_have_the_same_columns() {
         let out = crate::core::Controller::new(
             crate::config::ControllerConfig::default(),
-            Box::new(crate::control::schedule::ConstantSchedule::new(crate::control::Gains::tuned_sim())),
+            Box::new(crate::control::schedule::ConstantSchedule::new(crate::control::Gains::tuned_px4())),
         )
         .tick(&crate::types::Inputs {
             now_s: 1.0,

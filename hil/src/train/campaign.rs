@@ -58,7 +58,7 @@ pub const DESCENT_HEIGHT_M: f64 = 5.0;
 /// The search space's hard bounds (PSO's absorbing walls) and the network's output ranges:
 /// Kp, Ki, Kd, beta. Wider than the paper's initial ranges (which PSO starts from): the
 /// simulated PX4-like drone needs stiffer gains than the paper's Gazebo drone (see
-/// `Gains::tuned_sim`, kp 3.5 ki 4.0).
+/// `Gains::tuned_px4`, kp 2.0 ki 1.0).
 pub const TRACKING_BOUNDS: [(f64, f64); 4] = [(0.0, 8.0), (0.0, 6.0), (0.0, 2.0), (0.0, 4.0)];
 /// The descent particle's bounds: Kp, Ki, Kd, alpha (1/m; the config's floor 0.01 applies).
 pub const DESCENT_BOUNDS: [(f64, f64); 4] = [(0.0, 8.0), (0.0, 6.0), (0.0, 2.0), (0.0, 6.0)];
@@ -533,7 +533,7 @@ mod tests {
     fn the_scenarios_build_and_fly() {
         let cfg = CampaignConfig::full(1);
         let s = tracking_scenario(1.3, 2.9, cfg.tracking_window_s);
-        let c = tracking_episode(&s, Gains::tuned_sim(), 7, 1.3, &cfg.tracking_design()).unwrap();
+        let c = tracking_episode(&s, Gains::tuned_px4(), 7, 1.3, &cfg.tracking_design()).unwrap();
         assert!(c.is_finite() && c < FAILURE_COST, "{c}");
         let d = descent_episode(&descent_scenario(), &[3.5, 4.0, 0.6, 3.2], 7, &cfg.cost).unwrap();
         assert!(d < FAILURE_COST, "{d}");
