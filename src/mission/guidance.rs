@@ -1,7 +1,9 @@
 //! The setpoint law of each phase: which controllers run and how their outputs combine.
 //!
 //! - Idle, Abort: zero.
-//! - Touchdown: as Land horizontally, v_z = v_min (press down until the autopilot disarms).
+//! - Touchdown: the drone's own velocity horizontally (no horizontal acceleration on the deck;
+//!   the feed-forward without a fresh velocity), v_z = v_min (press down until the autopilot
+//!   disarms).
 //! - Explore: climb at `search_climb_mps` until `search_height_m` (no climb without a height),
 //!   and hold horizontally; but while the last observation is younger than `predict_max_s` and
 //!   the boat velocity is valid, fly towards the predicted target: feed-forward + PID.
@@ -16,8 +18,8 @@
 //! addition beyond the paper, whose integrator alone has to learn the boat's speed. Limits are
 //! applied afterwards by the core's `sanitize`.
 //!
-//! Velocity-error feedback (our addition, `velocity_feedback_gain` k_v): in Align, Land and
-//! Touchdown the horizontal command `v_des` becomes `v_des + k (v_des - v_drone)`, with the
+//! Velocity-error feedback (our addition, `velocity_feedback_gain` k_v): in Align and Land the
+//! horizontal command `v_des` becomes `v_des + k (v_des - v_drone)`, with the
 //! drone's measured velocity rotated into the level frame and k fading linearly from k_v at zero
 //! error to 0 at `velocity_feedback_zone_m`. It stiffens PX4's slow velocity loop against gusts
 //! while the drone holds over the target, and stays out of a pursuit, where it would only
@@ -123,11 +125,18 @@ impl Guidance {
         let (horizontal, down) = match inp.phase {
             Phase::Idle | Phase::Abort => ([0.0; 2], 0.0),
             Phase::Touchdown => {
-                // Until the autopilot disarms: keep riding the deck (feed-forward + PID, as in
-                // Land) and press down at the minimum descent rate. A zero horizontal setpoint
-                // here would drag the feet across a moving deck.
-                let v = match err {
-                    Some(e) => add(ff, self.pid.next(e, inp.dt_s, &inp.gains)),
+                // Until the autopilot disarms: press down at the minimum descent rate, and ask
+                // for no horizontal acceleration: the drone's own velocity (the deck's, once the
+                // feet are on it), so nothing tilts the airframe against the deck's friction.
+                // A zero setpoint would drag the feet across a moving deck; tracking the board
+                // (PID) would wind up against it (on PX4 SIH under the bridge: 5.6 m/s asked, 44°
+                // of tilt on the ground, and no ON_GROUND); the feed-forward alone is the
+                // fallback without a fresh velocity.
+                let v = match est.drone_velocity_ned_mps {
+                    Some(v) => {
+                        let (s, c) = est.yaw_rad.sin_cos();
+                        [c * v.x + s * v.y, -s * v.x + c * v.y]
+                    }
                     None => ff,
                 };
                 (v, self.descent.v_min_mps)
@@ -179,7 +188,7 @@ impl Guidance {
             }
         };
         let horizontal = match (inp.phase, est.drone_velocity_ned_mps, err) {
-            (Phase::Align | Phase::Land | Phase::Touchdown, Some(v), Some(e)) => {
+            (Phase::Align | Phase::Land, Some(v), Some(e)) => {
                 // Velocity-error feedback (module doc): v_des + k (v_des - v_drone), level frame,
                 // with k fading from k_v at zero error to 0 at the feedback zone's edge.
                 let zone = m.velocity_feedback_zone_m;
