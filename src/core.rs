@@ -312,7 +312,10 @@ mod tests {
         c.range.offset_m = 0.15;
         c.mission.velocity_feedback_gain = 0.0;
         c.mission.yaw_gain_per_s = 1.0;
-        // No acceleration limit: the bare law's values (`rate_limit` has tests of its own).
+        // No height tracking, no acceleration limit: the bare law's values (both have tests of
+        // their own).
+        c.descent.height_gain_per_s = 0.0;
+        c.descent.height_integral_per_s2 = 0.0;
         c.limits.max_horizontal_accel_mps2 = f64::INFINITY;
         c.limits.max_vertical_accel_mps2 = f64::INFINITY;
         c

@@ -10,7 +10,9 @@
 //! - Align: `ramp(PID(e)) + feed-forward` while t_align < beta (the paper's ramp on the PID's
 //!   output; the measured boat velocity is matched at once), pass-through after; v_z = 0 (constant height). While the ramp holds the command back
 //!   towards the error, the PID does not integrate on that axis (`control.ramp_holds_integrator`).
-//! - Land: feed-forward + PID(e), no ramp; v_z from the tanh descent (0 without a height).
+//! - Land: feed-forward + PID(e), no ramp; v_z from the tanh descent along a reference height,
+//!   with a PI term on the measured height above it (`descent.height_gain_per_s`; 0 without a
+//!   height).
 //! - Yaw (Align, Land): `yaw_gain_per_s` × the board's yaw relative to the heading; 0 without a
 //!   fresh board pose.
 //!
@@ -52,6 +54,7 @@ pub struct Guidance {
     pid: HorizontalPid,
     ramp: Ramp,
     descent: TanhDescent,
+    height_tracking: HeightTracking,
     ramp_cfg: RampConfig,
     mission: MissionConfig,
     dt_min_s: f64,
@@ -60,6 +63,52 @@ pub struct Guidance {
     /// The feed-forward of the last tick, level frame, m/s (Align's ramp restarts from the
     /// command minus it).
     last_ff: [f64; 2],
+}
+
+/// Land's height tracking (see `DescentConfig::height_gain_per_s`): a reference height that
+/// descends on the tanh profile from where Land began, and a PI term on the measured height's
+/// distance above it.
+#[derive(Debug, Clone)]
+struct HeightTracking {
+    kp_per_s: f64,
+    ki_per_s2: f64,
+    i_max_mps: f64,
+    reference_m: Option<f64>,
+    integral_mps: f64,
+}
+
+impl HeightTracking {
+    fn new(c: &crate::config::DescentConfig) -> Self {
+        Self { kp_per_s: c.height_gain_per_s, ki_per_s2: c.height_integral_per_s2, i_max_mps: c.height_integral_max_mps, reference_m: None, integral_mps: 0.0 }
+    }
+
+    fn reset(&mut self) {
+        self.reference_m = None;
+        self.integral_mps = 0.0;
+    }
+
+    /// v_z (down) at measured height `h`: the profile's speed at the reference, plus the PI
+    /// correction on `h` minus the reference; never a climb. The reference starts at `h` (so the
+    /// first tick is the bare profile) and then moves down by `dt` of the profile per tick,
+    /// never below 0.
+    fn next(&mut self, descent: &TanhDescent, h: f64, dt: f64) -> f64 {
+        if self.kp_per_s == 0.0 && self.ki_per_s2 == 0.0 {
+            return descent.next(h); // the paper's open profile
+        }
+        let r = *self.reference_m.get_or_insert(h);
+        let v_ref = descent.next(r);
+        self.reference_m = Some((r - v_ref * dt).max(0.0));
+        let e = h - r;
+        if e.is_finite() && dt > 0.0 {
+            self.integral_mps = (self.integral_mps + self.ki_per_s2 * e * dt).clamp(0.0, self.i_max_mps);
+        }
+        let v = v_ref + self.kp_per_s * e + self.integral_mps;
+        if v.is_finite() {
+            v.max(0.0)
+        } else {
+            0.0
+        }
+    }
 }
 
 fn add(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
@@ -73,6 +122,7 @@ impl Guidance {
             pid: HorizontalPid::new(PidLimits::from(&cfg.control)),
             ramp: Ramp::default(),
             descent: TanhDescent::from(&cfg.descent),
+            height_tracking: HeightTracking::new(&cfg.descent),
             ramp_cfg: cfg.ramp,
             mission: cfg.mission,
             dt_min_s: cfg.control.dt_min_s,
@@ -86,6 +136,7 @@ impl Guidance {
     pub fn reset(&mut self) {
         self.pid.reset();
         self.ramp.start([0.0, 0.0]);
+        self.height_tracking.reset();
     }
 
     /// The PID (for status and tests).
@@ -105,7 +156,7 @@ impl Guidance {
         match t.to {
             Phase::Explore => self.pid.reset(),
             Phase::Align => self.ramp.start([flying_mps[0] - self.last_ff[0], flying_mps[1] - self.last_ff[1]]),
-            Phase::Land => {}
+            Phase::Land => self.height_tracking.reset(),
             Phase::Idle | Phase::Abort => self.reset(),
             Phase::Touchdown => {}
         }
@@ -184,7 +235,8 @@ impl Guidance {
                     Some(e) => add(ff, self.pid.next(e, inp.dt_s, &inp.gains)),
                     None => ff,
                 };
-                (v, est.height_m.map_or(0.0, |h| self.descent.next(h)))
+                let dt = if inp.dt_s > 0.0 { inp.dt_s.clamp(self.dt_min_s, self.dt_max_s) } else { 0.0 };
+                (v, est.height_m.map_or(0.0, |h| self.height_tracking.next(&self.descent, h, dt)))
             }
         };
         let horizontal = match (inp.phase, est.drone_velocity_ned_mps, err) {
@@ -201,5 +253,54 @@ impl Guidance {
             _ => horizontal,
         };
         Setpoint { velocity_level_mps: [horizontal[0], horizontal[1], down], yaw_rate_radps: yaw_rate }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::DescentConfig;
+
+    /// Flies a descent from 4 m where the autopilot's vertical velocity estimate is `bias` m/s
+    /// too fast downwards (so it sinks `bias` slower than asked): the time to reach the deck.
+    fn descent_time(cfg: &DescentConfig, bias: f64) -> Option<f64> {
+        let descent = TanhDescent::from(cfg);
+        let mut ht = HeightTracking::new(cfg);
+        let (mut h, dt) = (4.0f64, 0.05);
+        for i in 0..2400 {
+            if h <= 0.0 {
+                return Some(i as f64 * dt);
+            }
+            let v = ht.next(&descent, h, dt);
+            assert!(v.is_finite() && v >= 0.0);
+            h -= (v - bias).max(-0.5) * dt;
+        }
+        None
+    }
+
+    #[test]
+    fn height_tracking_lands_through_an_estimate_bias() {
+        let tracked = DescentConfig::default();
+        let open = DescentConfig { height_gain_per_s: 0.0, height_integral_per_s2: 0.0, ..tracked };
+        // No bias: about the same descent either way.
+        let (a, b) = (descent_time(&open, 0.0).unwrap(), descent_time(&tracked, 0.0).unwrap());
+        assert!((a - b).abs() < 1.0, "{a} {b}");
+        // 0.25 m/s of bias (PX4 SIH near the deck): the open profile hovers, tracking lands.
+        assert_eq!(descent_time(&open, 0.25), None);
+        let t = descent_time(&tracked, 0.25).expect("lands");
+        assert!(t < 15.0, "{t}");
+    }
+
+    #[test]
+    fn height_tracking_starts_on_the_profile_and_never_climbs() {
+        let cfg = DescentConfig::default();
+        let descent = TanhDescent::from(&cfg);
+        let mut ht = HeightTracking::new(&cfg);
+        assert_eq!(ht.next(&descent, 3.0, 0.05), descent.next(3.0));
+        // Far below the reference (a wave lifted the deck): no climb.
+        assert_eq!(ht.next(&descent, 0.5, 0.05), 0.0);
+        ht.reset();
+        assert_eq!(ht.next(&descent, 1.0, 0.05), descent.next(1.0));
+        assert_eq!(ht.next(&descent, f64::NAN, 0.05), 0.0);
     }
 }
