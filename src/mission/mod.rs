@@ -27,8 +27,10 @@
 //!
 //! Land (tanh descent + PID):
 //! - [`Reason::AutopilotLanded`]: the autopilot reports landed → Touchdown.
-//! - [`Reason::TouchdownDetected`]: h < `touchdown_height_m` and |v_z| < `touchdown_speed_mps`
-//!   for `touchdown_dwell_s` → Touchdown.
+//! - [`Reason::TouchdownDetected`]: h < `touchdown_height_m` and still (|v_z| <
+//!   `touchdown_speed_mps`, or h within [`TOUCHDOWN_HEIGHT_STEADY_M`] of where it first went
+//!   below `touchdown_height_m`) for `touchdown_dwell_s` → Touchdown. The daemon still disarms
+//!   only once the autopilot's land detector agrees.
 //! - Above the commit height only (h > `commit_height_m`, or h unknown before Land has seen a
 //!   height at or below it: once committed, a height lost low down — the range below its
 //!   minimum at the deck, as PX4 SIH's reads 0 cm there — does not take the drone back up):
@@ -142,6 +144,10 @@ pub struct Situation {
     pub time_went_backwards: bool,
 }
 
+/// How little the measured height may change during `touchdown_dwell_s` for the drone to count
+/// as still on the deck without the autopilot's vertical speed, m (two LiDAR-Lite steps).
+pub const TOUCHDOWN_HEIGHT_STEADY_M: f64 = 0.02;
+
 /// The phase state machine (see the module doc for its rules).
 #[derive(Debug, Clone)]
 pub struct Mission {
@@ -153,6 +159,8 @@ pub struct Mission {
     still_since_s: Option<f64>,
     /// Land's last known height was at or below `commit_height_m` (cleared on every phase entry).
     committed: bool,
+    /// The height when it first fell below `touchdown_height_m` (cleared when it rises above).
+    low_since_height_m: Option<f64>,
     last: Option<Transition>,
 }
 
@@ -170,7 +178,7 @@ fn dwell(since: &mut Option<f64>, cond: bool, now: f64, dwell_s: f64) -> bool {
 impl Mission {
     /// A mission in Idle.
     pub fn new(cfg: MissionConfig) -> Self {
-        Self { cfg, phase: Phase::Idle, entered_s: 0.0, aligned_since_s: None, diverged_since_s: None, still_since_s: None, committed: false, last: None }
+        Self { cfg, phase: Phase::Idle, entered_s: 0.0, aligned_since_s: None, diverged_since_s: None, still_since_s: None, committed: false, low_since_height_m: None, last: None }
     }
 
     /// The current phase.
@@ -245,8 +253,21 @@ impl Mission {
                 if s.landed == Some(true) {
                     return Some((Phase::Touchdown, Reason::AutopilotLanded));
                 }
-                let low_and_still = h.is_some_and(|h| h < c.touchdown_height_m)
-                    && s.vertical_speed_mps.is_some_and(|v| v.abs() < c.touchdown_speed_mps);
+                // Still: the autopilot's vertical speed is small, or the measured height has not
+                // moved by more than `TOUCHDOWN_HEIGHT_STEADY_M` since the dwell began (PX4's
+                // EKF was seen 0.2-0.3 m/s off near the deck: on the deck its v_z is no proof).
+                let low = h.is_some_and(|h| h < c.touchdown_height_m);
+                let slow = s.vertical_speed_mps.is_some_and(|v| v.abs() < c.touchdown_speed_mps);
+                let steady = match (h, self.low_since_height_m) {
+                    (Some(h), Some(h0)) => (h - h0).abs() <= TOUCHDOWN_HEIGHT_STEADY_M,
+                    _ => false,
+                };
+                if low && self.low_since_height_m.is_none() {
+                    self.low_since_height_m = h;
+                } else if !low {
+                    self.low_since_height_m = None;
+                }
+                let low_and_still = low && (slow || steady);
                 if dwell(&mut self.still_since_s, low_and_still, now, c.touchdown_dwell_s) {
                     return Some((Phase::Touchdown, Reason::TouchdownDetected));
                 }
@@ -275,6 +296,7 @@ impl Mission {
         self.diverged_since_s = None;
         self.still_since_s = None;
         self.committed = false;
+        self.low_since_height_m = None;
         self.last = Some(t);
         t
     }
@@ -428,8 +450,17 @@ mod tests {
         let mut m = started(Phase::Land, 10.0);
         assert_eq!(m.step(&low(11.0, 0.05, 0.0)), None);
         assert_eq!(m.step(&low(12.0, 0.05, 0.0)), None);
-        assert_eq!(m.step(&low(12.1, 0.0, 0.2)), None);
+        assert_eq!(m.step(&low(12.1, 0.04, 0.2)), None);
+        assert_eq!(m.step(&low(12.2, 0.019, 0.2)), None, "still sinking: 2.1 cm since 12.1");
         assert_eq!(m.step(&low(13.0, 0.0, 0.2)), None);
+        // A biased v_z (0.25 m/s "down" on the deck), but the measured height is steady: touchdown
+        // after the dwell.
+        let mut m = started(Phase::Land, 10.0);
+        assert_eq!(m.step(&low(11.0, 0.01, 0.25)), None, "the first low tick only sets the reference");
+        assert_eq!(m.step(&low(11.25, 0.0, 0.25)), None);
+        assert_eq!(m.step(&low(11.549_999, 0.02, 0.25)), None);
+        let t = m.step(&low(11.55, 0.005, 0.25)).unwrap();
+        assert_eq!((t.to, t.reason), (Phase::Touchdown, Reason::TouchdownDetected));
         // Touchdown stays until Start.
         let mut m = started(Phase::Touchdown, 10.0);
         assert_eq!(m.step(&low(20.0, 3.0, 1.0)), None);
