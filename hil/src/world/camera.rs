@@ -5,6 +5,10 @@
 //!
 //! Noise and drops use separate streams, so changing the drop probability does not change the
 //! noise of the frames that survive.
+//!
+//! The true camera ([`TrueCamera`]) is the config's calibration perturbed by a seeded error
+//! (SPEC's floor: fx, fy ±1 %, principal point ±2 px, mount ±1°), drawn once per world from its
+//! own stream: the controller, told the calibration, sees a lens slightly unlike it.
 
 use super::boat::DeckState;
 use super::config::CameraConfig;
@@ -16,9 +20,46 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
-/// The true camera.
+/// The camera as it really is: lens and mount.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrueCamera {
+    pub model: CameraModel,
+    /// Camera → body rotation (the calibrated mount's, times the mount error).
+    pub rotation_body_cam: Matrix3<f64>,
+    /// Optical centre in the body frame, m (the calibrated offset: the error is rotational).
+    pub offset_body: Vector3<f64>,
+}
+
+impl TrueCamera {
+    /// The calibration in `cfg` exactly (no error).
+    pub fn nominal(cfg: &CameraConfig) -> Self {
+        Self { model: cfg.model, rotation_body_cam: cfg.mount.rotation_body_cam(), offset_body: cfg.mount.offset() }
+    }
+
+    /// The calibration with `cfg.calibration_*` errors drawn from `rng`, each uniform within
+    /// its bound: fx and fy (each its own factor), cx and cy, then the mount's roll, pitch and
+    /// yaw (a rotation of the camera in its own frame). Always seven draws, so the bounds do
+    /// not shift the stream.
+    pub fn draw(cfg: &CameraConfig, rng: &mut ChaCha8Rng) -> Self {
+        let mut u = || 2.0 * rng.gen::<f64>() - 1.0;
+        let f = cfg.calibration_focal_error;
+        let pp = cfg.calibration_principal_point_error_px;
+        let m = cfg.calibration_mount_error_deg.to_radians();
+        let mut model = cfg.model;
+        model.fx *= 1.0 + f * u();
+        model.fy *= 1.0 + f * u();
+        model.cx += pp * u();
+        model.cy += pp * u();
+        let (rx, ry, rz) = (m * u(), m * u(), m * u());
+        let err = boatland::geometry::rot_z(rz) * boatland::geometry::rot_y(ry) * boatland::geometry::rot_x(rx);
+        Self { model, rotation_body_cam: cfg.mount.rotation_body_cam() * err, offset_body: cfg.mount.offset() }
+    }
+}
+
+/// The geometric camera.
 #[derive(Debug, Clone)]
 pub struct GeometricCamera {
+    truth: TrueCamera,
     model: CameraModel,
     rotation_body_cam: Matrix3<f64>,
     offset_body: Vector3<f64>,
@@ -32,11 +73,13 @@ pub struct GeometricCamera {
 }
 
 impl GeometricCamera {
-    pub fn new(cfg: &CameraConfig, layout: &BoardLayout, rng_noise: ChaCha8Rng, rng_drop: ChaCha8Rng) -> GeometricCamera {
+    /// Projects through `truth`; noise, drops and the tag size floor from `cfg`.
+    pub fn new(truth: &TrueCamera, cfg: &CameraConfig, layout: &BoardLayout, rng_noise: ChaCha8Rng, rng_drop: ChaCha8Rng) -> GeometricCamera {
         GeometricCamera {
-            model: cfg.model,
-            rotation_body_cam: cfg.mount.rotation_body_cam(),
-            offset_body: cfg.mount.offset(),
+            truth: *truth,
+            model: truth.model,
+            rotation_body_cam: truth.rotation_body_cam,
+            offset_body: truth.offset_body,
             sigma_px: cfg.corner_noise_sigma_px,
             drop_probability: cfg.drop_probability,
             min_edge_px: cfg.min_tag_size_px,
@@ -44,6 +87,11 @@ impl GeometricCamera {
             rng_noise,
             rng_drop,
         }
+    }
+
+    /// The lens and mount it projects with.
+    pub fn true_camera(&self) -> &TrueCamera {
+        &self.truth
     }
 
     /// The camera's optical centre in NED and the rotation camera → NED, for the drone at `p`, `r`.
@@ -102,7 +150,7 @@ mod tests {
     }
 
     fn camera(cfg: CameraConfig) -> GeometricCamera {
-        GeometricCamera::new(&cfg, &BoardLayout::dual(), ChaCha8Rng::seed_from_u64(1), ChaCha8Rng::seed_from_u64(2))
+        GeometricCamera::new(&TrueCamera::nominal(&cfg), &cfg, &BoardLayout::dual(), ChaCha8Rng::seed_from_u64(1), ChaCha8Rng::seed_from_u64(2))
     }
 
     fn exact() -> CameraConfig {

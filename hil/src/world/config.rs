@@ -84,8 +84,13 @@ pub struct DroneParams {
     pub foot_half_spacing_m: f64,
     /// Feet below the centre of mass along body z, m.
     pub gear_height_m: f64,
+    /// Transport delay from a setpoint's arrival to the velocity loop flying it, s (PX4's
+    /// receiver → offboard → trajectory → position controller path; SIH shows 0.1–0.2 s; realism
+    /// floor >= 0.1). Applies to every axis and the yaw rate.
+    pub setpoint_delay_s: f64,
     /// Horizontal velocity loop proportional gain, (m/s²)/(m/s) (PX4 `MPC_XY_VEL_P_ACC`),
-    /// calibrated against the PX4 SIH step response.
+    /// calibrated with the drag, the integrator and the delay against the PX4 SIH step response
+    /// (see `world::drone`).
     pub vel_xy_p_per_s: f64,
     /// Horizontal velocity loop integral gain, (m/s²)/m (PX4 `MPC_XY_VEL_I_ACC`).
     pub vel_xy_i_per_s2: f64,
@@ -114,8 +119,10 @@ pub struct DroneParams {
 impl DroneParams {
     /// The 3DR Iris (the paper's simulated drone).
     pub fn iris() -> Self {
-        // Drag: 0.40 /s linear, the rest of the 5 m/s² budget at 11 m/s quadratic.
-        let lin = 0.40;
+        // Drag: 0.45 /s linear, the rest of the 5 m/s² budget at 11 m/s quadratic. The linear
+        // part, the velocity gains and the setpoint delay are fitted together to PX4 SIH's 2 m/s
+        // step response (world::drone's table).
+        let lin = 0.45;
         Self {
             mass_kg: 1.5,
             max_thrust_to_weight: 2.0,
@@ -130,8 +137,9 @@ impl DroneParams {
             drag_vertical_per_s: 0.3,
             foot_half_spacing_m: 0.12,
             gear_height_m: 0.12,
-            vel_xy_p_per_s: 1.3,
-            vel_xy_i_per_s2: 0.15,
+            setpoint_delay_s: 0.13,
+            vel_xy_p_per_s: 1.6,
+            vel_xy_i_per_s2: 0.05,
             vel_xy_d: 0.1,
             vel_z_p_per_s: 4.0,
             vel_z_i_per_s2: 2.0,
@@ -233,6 +241,8 @@ drone_config! {
     foot_half_spacing_m: 0.02, 2.0;
     /// Overrides the gear height below the centre of mass, m, 0.01..1.
     gear_height_m: 0.01, 1.0;
+    /// Overrides the setpoint transport delay, s, 0..1 (floor >= 0.1).
+    setpoint_delay_s: 0.0, 1.0;
     /// Overrides the horizontal velocity P gain, 1/s, 0..20.
     vel_xy_p_per_s: 0.0, 20.0;
     /// Overrides the horizontal velocity I gain, 1/s², 0..20.
@@ -430,9 +440,10 @@ impl Default for RangeConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CameraConfig {
-    /// The true intrinsics and distortion (the detector may be given a different calibration).
+    /// The calibrated intrinsics and distortion (what the controller is told; the true lens
+    /// differs by the `calibration_*` errors).
     pub model: CameraModel,
-    /// The true mount on the airframe.
+    /// The calibrated mount on the airframe (the true one differs by `calibration_mount_error_deg`).
     pub mount: CameraMount,
     /// Gaussian noise on each corner coordinate, px, 0..20. Default 0.5 (floor >= 0.5).
     pub corner_noise_sigma_px: f64,
@@ -446,6 +457,15 @@ pub struct CameraConfig {
     /// A tag counts only if its shortest edge is at least this long, px, 0..1000. Default 12
     /// (floor). It must also lie wholly inside the image.
     pub min_tag_size_px: f64,
+    /// `model` and `mount` are the calibration the controller is given; the true camera the
+    /// world projects and renders with differs from it by a seeded error (its own stream): fx
+    /// and fy each by a factor uniform in 1 ± this, 0..0.2. Default 0.01 (floor ±1 %).
+    pub calibration_focal_error: f64,
+    /// ... the principal point, each coordinate uniform in ± this, px, 0..50. Default 2 (floor).
+    pub calibration_principal_point_error_px: f64,
+    /// ... the mount's rotation, roll, pitch and yaw each uniform in ± this, deg, 0..10.
+    /// Default 1 (floor).
+    pub calibration_mount_error_deg: f64,
 }
 
 impl Default for CameraConfig {
@@ -458,6 +478,9 @@ impl Default for CameraConfig {
             rate_hz: 30.0,
             drop_probability: 0.02,
             min_tag_size_px: 12.0,
+            calibration_focal_error: 0.01,
+            calibration_principal_point_error_px: 2.0,
+            calibration_mount_error_deg: 1.0,
         }
     }
 }
@@ -480,8 +503,29 @@ pub struct TelemetryConfig {
     /// `LOCAL_POSITION_NED` rate).
     pub velocity_rate_hz: f64,
     /// Autopilot-to-controller latency the episode runner applies, s, 0..1. Default 0.012
-    /// (floor >= 0.010).
+    /// (floor >= 0.010). The mock autopilot applies it to every message each way (its MAVLink
+    /// link latency).
     pub latency_s: f64,
+    /// The position estimate's slowly wandering error (an Ornstein–Uhlenbeck process per
+    /// axis): stationary σ per horizontal axis, m, 0..10. Default 0.11. With the two below and
+    /// the velocity bias it makes position and velocity disagree as PX4's GPS-aided EKF2 does
+    /// (AUTOPILOTS.md: |Δpos/Δt − vel| rms over 0.5 s windows 0.25–0.29 m/s on SIH, whose GPS
+    /// has 0.2 m of white noise; floor >= 0.25, see [`super::sensors::estimate_disagreement_rms`]).
+    pub position_error_sigma_m: f64,
+    /// ... σ of the vertical axis, m, 0..10. Default 0.08.
+    pub position_error_vertical_sigma_m: f64,
+    /// ... its correlation time, s, 0.05..600. Default 1.5.
+    pub position_error_time_constant_s: f64,
+    /// The velocity estimate's slowly wandering bias (Ornstein–Uhlenbeck per axis; the vertical
+    /// axis gets half): stationary σ per horizontal axis, m/s, 0..2. Default 0.04. It is on top
+    /// of `velocity_noise_sigma_mps` (white).
+    pub velocity_bias_sigma_mps: f64,
+    /// ... its correlation time, s, 0.05..600. Default 5.
+    pub velocity_bias_time_constant_s: f64,
+    /// The mock autopilot's boot clock (`time_boot_ms` and every autopilot timestamp) runs at
+    /// `(1 + this)` times real time, -0.05..0.05. Default -0.006: PX4 SIH's ran 0.4–0.8 % slow
+    /// (AUTOPILOTS.md; floor |this| >= 0.004).
+    pub boot_clock_rate_error: f64,
 }
 
 impl Default for TelemetryConfig {
@@ -493,6 +537,12 @@ impl Default for TelemetryConfig {
             velocity_noise_sigma_mps: 0.03,
             velocity_rate_hz: 30.0,
             latency_s: 0.012,
+            position_error_sigma_m: 0.11,
+            position_error_vertical_sigma_m: 0.08,
+            position_error_time_constant_s: 1.5,
+            velocity_bias_sigma_mps: 0.04,
+            velocity_bias_time_constant_s: 5.0,
+            boot_clock_rate_error: -0.006,
         }
     }
 }
@@ -628,6 +678,15 @@ impl WorldConfig {
         check("telemetry.velocity_noise_sigma_mps", t.velocity_noise_sigma_mps, 0.0, 2.0)?;
         check("telemetry.velocity_rate_hz", t.velocity_rate_hz, 1.0, 1000.0)?;
         check("telemetry.latency_s", t.latency_s, 0.0, 1.0)?;
+        check("telemetry.position_error_sigma_m", t.position_error_sigma_m, 0.0, 10.0)?;
+        check("telemetry.position_error_vertical_sigma_m", t.position_error_vertical_sigma_m, 0.0, 10.0)?;
+        check("telemetry.position_error_time_constant_s", t.position_error_time_constant_s, 0.05, 600.0)?;
+        check("telemetry.velocity_bias_sigma_mps", t.velocity_bias_sigma_mps, 0.0, 2.0)?;
+        check("telemetry.velocity_bias_time_constant_s", t.velocity_bias_time_constant_s, 0.05, 600.0)?;
+        check("telemetry.boot_clock_rate_error", t.boot_clock_rate_error, -0.05, 0.05)?;
+        check("camera.calibration_focal_error", c.calibration_focal_error, 0.0, 0.2)?;
+        check("camera.calibration_principal_point_error_px", c.calibration_principal_point_error_px, 0.0, 50.0)?;
+        check("camera.calibration_mount_error_deg", c.calibration_mount_error_deg, 0.0, 10.0)?;
 
         let s = &self.start;
         check("start.height_above_deck_m", s.height_above_deck_m, 0.3, 200.0)?;
@@ -667,6 +726,11 @@ impl WorldConfig {
         easier(p.max_down_speed_mps > 1.5, "drone.max_down_speed_mps");
         easier(p.drag_linear_per_s < pf.drag_linear_per_s, "drone.drag_linear_per_s");
         easier(p.drag_quadratic_per_m < pf.drag_quadratic_per_m, "drone.drag_quadratic_per_m");
+        easier(p.setpoint_delay_s < 0.1, "drone.setpoint_delay_s");
+        // Whatever the gains: a velocity step faster than PX4 SIH's anywhere on its curve.
+        let step = super::drone::velocity_step_response(p, 0.0, 0.005);
+        let faster = super::drone::PX4_SIH_STEP.iter().zip(&step).any(|(&(_, px4), v)| *v > px4 + super::drone::STEP_TOLERANCE_MPS);
+        easier(faster, "drone.velocity_step_response");
         let (w, wf) = (&self.waves, &f.waves);
         easier(w.calm, "waves.calm");
         easier(w.heave_amplitude_m < wf.heave_amplitude_m, "waves.heave_amplitude_m");
@@ -689,6 +753,11 @@ impl WorldConfig {
         easier(t.attitude_noise_sigma_deg < tf.attitude_noise_sigma_deg, "telemetry.attitude_noise_sigma_deg");
         easier(t.attitude_rate_hz > tf.attitude_rate_hz, "telemetry.attitude_rate_hz");
         easier(t.latency_s < 0.010, "telemetry.latency_s");
+        easier(t.boot_clock_rate_error.abs() < 0.004, "telemetry.boot_clock_rate_error");
+        easier(super::sensors::estimate_disagreement_rms(t, 1, 300.0) < 0.25, "telemetry.estimate_disagreement");
+        easier(c.calibration_focal_error < 0.01, "camera.calibration_focal_error");
+        easier(c.calibration_principal_point_error_px < 2.0, "camera.calibration_principal_point_error_px");
+        easier(c.calibration_mount_error_deg < 1.0, "camera.calibration_mount_error_deg");
         v
     }
 }

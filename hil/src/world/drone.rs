@@ -13,13 +13,27 @@
 //! off it), and the tilt limit holds exactly because the commanded axis stays in the tilt cone
 //! and the cone is convex.
 //!
-//! Calibration (Iris, see the tests): a 2 m/s velocity step gives ≈0.76 m/s after 0.5 s and
-//! ≈1.27 m/s after 1 s (PX4 SIH: 0.70 and 1.27), ≈1.68 after 3 s (SIH 1.53); full acceleration
-//! holds 11 m/s against the drag.
+//! The setpoint reaches the velocity loop through a transport delay (`setpoint_delay_s`, 0.13 s):
+//! PX4's path from the MAVLink receiver through the offboard mode, the trajectory setpoint and
+//! the position controller, which real PX4 SIH shows as 0.1–0.2 s before the drone moves.
+//!
+//! Calibration (Iris, test `velocity_step_follows_px4_sih_whole_curve`), against PX4 SIH's 2 m/s
+//! velocity step from hover (OFFBOARD, LOCAL_NED setpoints at 20 Hz; AUTOPILOTS.md):
+//!
+//! | after | 0.29 s | 0.69 s | 1 s | 2 s | 3 s |
+//! |---|---|---|---|---|---|
+//! | PX4 SIH, m/s | 0.2 | 1.0 | 1.25–1.27 | 1.53 | 1.59 |
+//! | this model (200 Hz physics), m/s | 0.229 | 0.973 | 1.283 | 1.565 | 1.602 |
+//!
+//! About first order with τ ≈ 0.6 s and gain ≈ 0.8 over 3 s: a P gain of 1.6 against 0.45 /s of
+//! linear drag sets both, the small integrator (0.05) only creeps towards the setpoint, and the
+//! delay plus the attitude lag give the slow start. Full acceleration (5 m/s²) holds 11 m/s
+//! against the drag.
 
 use super::config::DroneParams;
 use boatland::types::Attitude;
 use nalgebra::{Matrix3, Vector3};
+use std::collections::VecDeque;
 use std::f64::consts::PI;
 
 /// Gravity, m/s².
@@ -66,6 +80,12 @@ pub struct Drone {
     int_z: f64,
     sp_velocity: Vector3<f64>,
     sp_yaw_rate: f64,
+    /// The drone's own clock, s: the sum of its steps (for the setpoint delay line).
+    clock_s: f64,
+    /// Setpoints on their way to the velocity loop: `(due on clock_s, velocity, yaw rate)`, in
+    /// order. At most one per step (a later one in the same step replaces it), so it holds
+    /// `setpoint_delay_s / dt + 1` entries; its capacity is reserved at construction.
+    delay_line: VecDeque<(f64, Vector3<f64>, f64)>,
     /// `(dt, 1/effective attitude tau, yaw gain, motor gain)` of the last step.
     cache: (f64, f64, f64, f64),
 }
@@ -100,9 +120,12 @@ impl Drone {
             int_z: 0.0,
             sp_velocity: Vector3::zeros(),
             sp_yaw_rate: 0.0,
+            clock_s: 0.0,
+            delay_line: VecDeque::with_capacity(512),
             cache: (f64::NAN, 0.0, 0.0, 0.0),
         };
         d.set_setpoint(velocity, 0.0);
+        d.apply_pending(f64::INFINITY);
         d.update_pose(0.0);
         d
     }
@@ -115,15 +138,34 @@ impl Drone {
         &self.state
     }
 
-    /// The (limited) velocity setpoint in NED, m/s, and yaw rate setpoint, rad/s.
+    /// The (limited) velocity setpoint in NED, m/s, and yaw rate setpoint, rad/s, that the
+    /// velocity loop flies now (the last one through the delay line).
     pub fn setpoint(&self) -> (Vector3<f64>, f64) {
         (self.sp_velocity, self.sp_yaw_rate)
+    }
+
+    /// The newest setpoint given, delayed or not.
+    pub fn latest_setpoint(&self) -> (Vector3<f64>, f64) {
+        self.delay_line.back().map_or((self.sp_velocity, self.sp_yaw_rate), |&(_, v, r)| (v, r))
+    }
+
+    /// Moves every setpoint due by `clock` from the delay line to the velocity loop.
+    #[inline]
+    fn apply_pending(&mut self, clock: f64) {
+        while let Some(&(due, v, r)) = self.delay_line.front() {
+            if due > clock + 1e-12 {
+                break;
+            }
+            self.sp_velocity = v;
+            self.sp_yaw_rate = r;
+            self.delay_line.pop_front();
+        }
     }
 
     /// Sets the velocity setpoint (NED, m/s) and yaw rate setpoint (rad/s, clockwise from above),
     /// limited as PX4 does: horizontal speed to `max_horizontal_speed_mps`, up and down speeds to
     /// their limits, the yaw rate to `max_yaw_rate_degps`. Non-finite values are ignored
-    /// (the previous setpoint is kept).
+    /// (the previous setpoint is kept). The velocity loop flies it `setpoint_delay_s` later.
     pub fn set_setpoint(&mut self, velocity_ned_mps: Vector3<f64>, yaw_rate_radps: f64) {
         if !(velocity_ned_mps.iter().all(|v| v.is_finite()) && yaw_rate_radps.is_finite()) {
             return;
@@ -137,14 +179,27 @@ impl Drone {
             v.y *= k;
         }
         v.z = v.z.clamp(-p.max_up_speed_mps, p.max_down_speed_mps);
-        self.sp_velocity = v;
-        self.sp_yaw_rate = yaw_rate_radps.clamp(-self.yaw_rate_max, self.yaw_rate_max);
+        let r = yaw_rate_radps.clamp(-self.yaw_rate_max, self.yaw_rate_max);
+        let due = self.clock_s + p.setpoint_delay_s;
+        match self.delay_line.back_mut() {
+            Some(last) if last.0 >= due => *last = (due, v, r),
+            _ => {
+                if self.delay_line.len() == self.delay_line.capacity() {
+                    // Setpoints faster than the steps and a long delay: fly the oldest now.
+                    let (_, v0, r0) = self.delay_line.pop_front().unwrap();
+                    self.sp_velocity = v0;
+                    self.sp_yaw_rate = r0;
+                }
+                self.delay_line.push_back((due, v, r));
+            }
+        }
     }
 
     /// Puts the drone in steady flight at its current velocity in air moving at `wind_ned_mps`:
     /// integrators holding the drag, attitude and thrust to match (what PX4 has converged to
     /// after hovering a while), acceleration zero.
     pub fn trim(&mut self, wind_ned_mps: &Vector3<f64>) {
+        self.apply_pending(f64::INFINITY);
         let drag = self.drag(wind_ned_mps);
         self.int_xy = [-drag.x, -drag.y];
         self.int_z = -drag.z;
@@ -179,8 +234,22 @@ impl Drone {
         Vector3::new((cy * f.x + sy * f.y) * k, (-sy * f.x + cy * f.y) * k, f.z * k)
     }
 
-    /// Advances the drone by `dt_s` in air moving at `wind_ned_mps`.
+    /// Advances the drone by `dt_s` in air moving at `wind_ned_mps`: the setpoint delay line,
+    /// then the dynamics.
     pub fn step(&mut self, dt_s: f64, wind_ned_mps: &Vector3<f64>) {
+        self.advance_setpoints(dt_s);
+        self.fly(dt_s, wind_ned_mps);
+    }
+
+    /// Advances the setpoint delay line alone by `dt_s` (on the deck, where the dynamics do not
+    /// run, the setpoints still arrive).
+    pub fn advance_setpoints(&mut self, dt_s: f64) {
+        self.clock_s += dt_s;
+        self.apply_pending(self.clock_s);
+    }
+
+    /// The dynamics over `dt_s`, after [`Self::advance_setpoints`] for the same step.
+    pub fn fly(&mut self, dt_s: f64, wind_ned_mps: &Vector3<f64>) {
         let p = self.params;
         if self.cache.0 != dt_s {
             self.cache = (
@@ -381,6 +450,34 @@ fn small_angle(s: f64, c: f64) -> f64 {
     }
 }
 
+/// PX4 SIH's 2 m/s velocity step from hover (AUTOPILOTS.md): `(seconds after the step, m/s)`.
+/// 1.26 is the middle of the measured 1.25–1.27.
+pub const PX4_SIH_STEP: [(f64, f64); 5] = [(0.29, 0.2), (0.69, 1.0), (1.0, 1.26), (2.0, 1.53), (3.0, 1.59)];
+
+/// How close the world's drone must follow [`PX4_SIH_STEP`], m/s.
+pub const STEP_TOLERANCE_MPS: f64 = 0.08;
+
+/// The drone's speed along its 2 m/s velocity step from a trimmed hover in still air (the
+/// setpoint, north, given at t = 0; the drone heading `yaw_rad`), at [`PX4_SIH_STEP`]'s times,
+/// stepping the physics at `dt_s`.
+pub fn velocity_step_response(params: DroneParams, yaw_rad: f64, dt_s: f64) -> [f64; 5] {
+    let mut d = Drone::new(params, Vector3::new(0.0, 0.0, -10.0), Vector3::zeros(), yaw_rad);
+    d.trim(&Vector3::zeros());
+    d.set_setpoint(Vector3::new(2.0, 0.0, 0.0), 0.0);
+    let mut out = [0.0; 5];
+    let n = (PX4_SIH_STEP[4].0 / dt_s).round() as usize;
+    for k in 1..=n {
+        d.step(dt_s, &Vector3::zeros());
+        let t = k as f64 * dt_s;
+        for (i, &(at, _)) in PX4_SIH_STEP.iter().enumerate() {
+            if (t - at).abs() < dt_s / 2.0 + 1e-9 && out[i] == 0.0 {
+                out[i] = d.state().velocity_ned_mps.x;
+            }
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -393,39 +490,62 @@ mod tests {
         d
     }
 
-    /// Speed along north at 0.5, 1 and 3 s after a 2 m/s north step from hover.
-    fn step_response(params: DroneParams, yaw: f64) -> [f64; 3] {
-        let mut d = Drone::new(params, Vector3::new(0.0, 0.0, -10.0), Vector3::zeros(), yaw);
-        d.trim(&Vector3::zeros());
-        d.set_setpoint(Vector3::new(2.0, 0.0, 0.0), 0.0);
-        let mut out = [0.0; 3];
-        for k in 1..=600 {
-            d.step(DT, &Vector3::zeros());
-            match k {
-                100 => out[0] = d.state().velocity_ned_mps.x,
-                200 => out[1] = d.state().velocity_ned_mps.x,
-                600 => out[2] = d.state().velocity_ned_mps.x,
-                _ => {}
-            }
-        }
-        out
+    /// Speed along north at [`PX4_SIH_STEP`]'s times after a 2 m/s north step from hover.
+    fn step_response(params: DroneParams, yaw: f64) -> [f64; 5] {
+        velocity_step_response(params, yaw, DT)
     }
 
     #[test]
-    fn velocity_step_matches_px4_sih() {
-        // PX4 SIH: 0.70 m/s after 0.5 s, 1.27 after 1 s, 1.53 after 3 s.
-        let [a, b, c] = step_response(DroneParams::iris(), 0.0);
-        eprintln!("iris 2 m/s step: {a:.3} {b:.3} {c:.3}");
-        assert!((b - 1.27).abs() <= 0.1, "1 s: {b}");
-        assert!((a - 0.70).abs() <= 0.1, "0.5 s: {a}");
-        assert!(c > 1.45 && c < 2.0, "3 s: {c}");
+    fn velocity_step_follows_px4_sih_whole_curve() {
+        // PX4 SIH (AUTOPILOTS.md): 0.2 m/s after 0.29 s, 1.0 after 0.69 s, 1.25-1.27 after 1 s,
+        // 1.53 after 2 s, 1.59 after 3 s (never 1.8 within 3 s).
+        let r = step_response(DroneParams::iris(), 0.0);
+        eprintln!("iris 2 m/s step at {:?} s: {r:.3?}", PX4_SIH_STEP.map(|p| p.0));
+        for (k, &(t, want)) in PX4_SIH_STEP.iter().enumerate() {
+            assert!((r[k] - want).abs() <= STEP_TOLERANCE_MPS, "after {t} s: {} (PX4 SIH {want})", r[k]);
+        }
+        // The delay: nothing moves in the first 0.1 s.
+        let mut d = hover(DroneParams::iris());
+        d.set_setpoint(Vector3::new(2.0, 0.0, 0.0), 0.0);
+        for _ in 0..(0.1 / DT) as usize {
+            d.step(DT, &Vector3::zeros());
+        }
+        assert!(d.state().velocity_ned_mps.x.abs() < 1e-9, "{}", d.state().velocity_ned_mps.x);
+        assert_eq!(d.setpoint().0, Vector3::zeros());
+        assert_eq!(d.latest_setpoint().0, Vector3::new(2.0, 0.0, 0.0));
         // The heading hardly matters (the Euler-angle response is not exactly rotation
         // invariant).
-        let r = step_response(DroneParams::iris(), 2.0);
-        assert!((r[1] - b).abs() < 0.01, "{r:?}");
-        let [a, b, c] = step_response(DroneParams::hexacopter(), 0.0);
-        eprintln!("hexacopter 2 m/s step: {a:.3} {b:.3} {c:.3}");
-        assert!((b - 1.27).abs() <= 0.1, "hex 1 s: {b}");
+        let y = step_response(DroneParams::iris(), 2.0);
+        assert!((y[2] - r[2]).abs() < 0.01, "{y:?}");
+        // The physics step does not change the curve: the mock's 250 Hz gives the same.
+        let m = velocity_step_response(DroneParams::iris(), 0.0, 0.004);
+        assert!(m.iter().zip(&r).all(|(a, b)| (a - b).abs() < 0.03), "{m:?} vs {r:?}");
+        let h = step_response(DroneParams::hexacopter(), 0.0);
+        eprintln!("hexacopter 2 m/s step: {h:.3?}");
+        assert!((h[2] - 1.26).abs() <= 0.1, "hex 1 s: {h:?}");
+    }
+
+    #[test]
+    fn setpoints_keep_their_order_and_delay_through_the_line() {
+        let mut d = hover(DroneParams::iris());
+        // Two setpoints in one step: the later wins; then 20 Hz setpoints, each flown 0.13 s on.
+        d.set_setpoint(Vector3::new(1.0, 0.0, 0.0), 0.0);
+        d.set_setpoint(Vector3::new(0.5, 0.0, 0.0), 0.0);
+        let delay = DroneParams::iris().setpoint_delay_s;
+        let mut flown = Vec::new();
+        for k in 1..=200 {
+            if k % 10 == 0 {
+                d.set_setpoint(Vector3::new(0.0, k as f64 * 0.01, 0.0), 0.0);
+            }
+            d.step(DT, &Vector3::zeros());
+            flown.push(d.setpoint().0);
+        }
+        let at = |t: f64| flown[(t / DT).round() as usize - 1];
+        assert_eq!(at(delay - DT), Vector3::zeros());
+        assert_eq!(at(delay), Vector3::new(0.5, 0.0, 0.0));
+        // The one given before step 50 (at 49 DT) is flown from 49 DT + delay on.
+        assert_eq!(at(49.0 * DT + delay), Vector3::new(0.0, 0.5, 0.0));
+        assert_eq!(at(49.0 * DT + delay - DT), Vector3::new(0.0, 0.4, 0.0));
     }
 
     #[test]

@@ -2,7 +2,8 @@
 //! ([`drone`]), a boat with waves ([`boat`]), wind and gusts ([`wind`]), deck and water contact
 //! ([`contact`]), the LiDAR-Lite and telemetry ([`sensors`]), and a geometric camera
 //! ([`camera`]), all configured by [`config::WorldConfig`] (whose default is SPEC's realism
-//! floor).
+//! floor). The config's camera is the calibration the controller knows; the world projects
+//! with a true camera that differs from it by a seeded error ([`camera::TrueCamera`]).
 //!
 //! # Invariants
 //! - Simulated time only: no I/O, no clock, no threads. Time advances in [`World::step`].
@@ -58,6 +59,8 @@ mod stream {
     pub const VELOCITY: u64 = 5;
     pub const CAMERA_NOISE: u64 = 6;
     pub const CAMERA_DROP: u64 = 7;
+    pub const ESTIMATE: u64 = 8;
+    pub const CALIBRATION: u64 = 9;
 }
 
 fn rng(seed: u64, stream: u64) -> ChaCha8Rng {
@@ -144,8 +147,14 @@ impl World {
             wind,
             contact,
             range: RangeSensor::new(&cfg.range, rng(seed, stream::RANGE)),
-            telemetry: Telemetry::new(&cfg.telemetry, rng(seed, stream::ATTITUDE), rng(seed, stream::VELOCITY)),
-            camera: GeometricCamera::new(&cfg.camera, layout, rng(seed, stream::CAMERA_NOISE), rng(seed, stream::CAMERA_DROP)),
+            telemetry: Telemetry::new(&cfg.telemetry, rng(seed, stream::ATTITUDE), rng(seed, stream::VELOCITY), rng(seed, stream::ESTIMATE)),
+            camera: GeometricCamera::new(
+                &camera::TrueCamera::draw(&cfg.camera, &mut rng(seed, stream::CALIBRATION)),
+                &cfg.camera,
+                layout,
+                rng(seed, stream::CAMERA_NOISE),
+                rng(seed, stream::CAMERA_DROP),
+            ),
             touchdown: None,
             phase,
             rate_integrals: (0.0, 0.0),
@@ -177,6 +186,7 @@ impl World {
             Phase::Airborne => self.step_airborne(dt_s, t1, &wind),
             Phase::OnDeck { p_board, r_board_body } => {
                 let v0 = self.drone.state().velocity_ned_mps;
+                self.drone.advance_setpoints(dt_s);
                 let takeoff = self.drone.setpoint().0.z < -TAKEOFF_SPEED_MPS;
                 let deck = self.boat.deck(t1);
                 self.deck_cache = Some(deck);
@@ -184,7 +194,7 @@ impl World {
                     // Fly one step freely; the drone has left when its centre rose relative to
                     // the deck (the contact force would pull). The feet are not tested: levelling
                     // off a tilted deck dips one foot by more than the first step's climb.
-                    self.drone.step(dt_s, &wind);
+                    self.drone.fly(dt_s, &wind);
                     let lifted = deck.to_board(&self.drone.state().position_ned_m).z > p_board.z;
                     if lifted {
                         self.drone.lift_off();
@@ -322,14 +332,37 @@ impl World {
         self.range.sample(&s.position_ned_m, &s.rotation_ned_body, &deck)
     }
 
+    /// A LiDAR-Lite reading now before its range limits, m; `None` when nothing is below.
+    pub fn sample_range_unclipped(&mut self) -> Option<f64> {
+        let deck = self.deck_now();
+        let s = self.drone.state();
+        self.range.sample_unclipped(&s.position_ned_m, &s.rotation_ned_body, &deck)
+    }
+
     /// Noisy attitude telemetry now.
     pub fn sample_attitude(&mut self) -> Attitude {
         self.telemetry.attitude(self.drone.state())
     }
 
-    /// Noisy NED velocity telemetry now, m/s.
+    /// The autopilot's NED velocity estimate now (bias + white noise), m/s.
     pub fn sample_velocity(&mut self) -> Vector3<f64> {
-        self.telemetry.velocity(self.drone.state())
+        self.telemetry.velocity(self.drone.state(), self.time_s)
+    }
+
+    /// The autopilot's NED velocity estimate now without its white noise (its bias only), m/s.
+    pub fn sample_velocity_smooth(&mut self) -> Vector3<f64> {
+        self.telemetry.velocity_smooth(self.drone.state(), self.time_s)
+    }
+
+    /// The autopilot's NED position estimate now (the truth + its wandering error), m.
+    pub fn sample_position(&mut self) -> Vector3<f64> {
+        self.telemetry.position(self.drone.state(), self.time_s)
+    }
+
+    /// The true camera (the calibration in the config perturbed by its seeded error): the
+    /// lens the world projects with and a renderer must use.
+    pub fn true_camera(&self) -> &camera::TrueCamera {
+        self.camera.true_camera()
     }
 
     /// A camera frame now: fills `out` with the visible tags' corners. Returns false when the

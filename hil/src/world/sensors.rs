@@ -1,6 +1,14 @@
-//! The LiDAR-Lite range sensor and the autopilot's attitude and velocity telemetry, sampled "now"
-//! from the true state (rates and latencies are the episode runner's business). Each has its own
-//! seeded random stream.
+//! The LiDAR-Lite range sensor and the autopilot's attitude, velocity and position estimates,
+//! sampled "now" from the true state (rates and latencies are the episode runner's business).
+//! Each has its own seeded random stream.
+//!
+//! The position and velocity estimates carry the errors of a GPS-aided EKF (PX4's EKF2 as
+//! AUTOPILOTS.md measured it on SIH): the position wanders off the truth (an Ornstein–Uhlenbeck
+//! error per axis, σ 0.11 m horizontally, τ 1.5 s), the velocity has white noise (0.03 m/s) on
+//! a slowly wandering bias (σ 0.04 m/s, τ 5 s). The two then disagree: |Δpos/Δt − vel| rms over
+//! 0.5 s windows ([`estimate_disagreement_rms`]) is 0.27 m/s on the default (PX4 SIH 0.25–0.29;
+//! test `estimates_disagree_like_px4_ekf2`). The error processes advance with the time of each
+//! sample (exact discretisation), so their statistics do not depend on the sample rate.
 
 use super::boat::DeckState;
 use super::config::{RangeConfig, TelemetryConfig};
@@ -53,17 +61,22 @@ impl RangeSensor {
     /// nothing is below. One noise draw per call, hit or not, so the stream does not depend on
     /// the geometry.
     pub fn sample(&mut self, p: &Vector3<f64>, r: &Matrix3<f64>, deck: &DeckState) -> Option<f64> {
+        self.sample_unclipped(p, r, deck).filter(|d| *d >= self.cfg.min_m && *d <= self.cfg.max_m)
+    }
+
+    /// [`Self::sample`] before the `min_m..=max_m` limits (the same draw): `None` only when
+    /// nothing is below. The mock autopilot reports a reading under the minimum as 0 cm.
+    pub fn sample_unclipped(&mut self, p: &Vector3<f64>, r: &Matrix3<f64>, deck: &DeckState) -> Option<f64> {
         let u: f64 = self.rng.gen();
         let origin = p + r * self.offset;
         let dir = Vector3::new(r[(0, 2)], r[(1, 2)], r[(2, 2)]);
         let d = ray_distance(&origin, &dir, deck)? + (2.0 * u - 1.0) * self.cfg.noise_half_width_m;
         let q = self.cfg.quantisation_m;
-        let d = if q > 0.0 { (d / q).round() * q } else { d };
-        (d >= self.cfg.min_m && d <= self.cfg.max_m).then_some(d)
+        Some(if q > 0.0 { (d / q).round() * q } else { d })
     }
 }
 
-/// Attitude and velocity telemetry with Gaussian noise.
+/// Attitude telemetry with Gaussian noise; position and velocity estimates with an EKF's errors.
 #[derive(Debug, Clone)]
 pub struct Telemetry {
     att_sigma: f64,
@@ -71,17 +84,80 @@ pub struct Telemetry {
     vel_sigma: f64,
     rng_attitude: ChaCha8Rng,
     rng_velocity: ChaCha8Rng,
+    errors: EstimateErrors,
+}
+
+/// The slowly wandering errors of the position estimate and the velocity estimate's bias.
+#[derive(Debug, Clone)]
+struct EstimateErrors {
+    /// Stationary σ per axis of the position error, m, and of the velocity bias, m/s.
+    pos_sigma: Vector3<f64>,
+    bias_sigma: Vector3<f64>,
+    pos_tau: f64,
+    bias_tau: f64,
+    position_m: Vector3<f64>,
+    bias_mps: Vector3<f64>,
+    /// Time the errors were last advanced to, s.
+    time_s: f64,
+    rng: ChaCha8Rng,
+}
+
+impl EstimateErrors {
+    fn new(cfg: &TelemetryConfig, mut rng: ChaCha8Rng) -> Self {
+        let h = cfg.position_error_sigma_m;
+        let b = cfg.velocity_bias_sigma_mps;
+        let pos_sigma = Vector3::new(h, h, cfg.position_error_vertical_sigma_m);
+        let bias_sigma = Vector3::new(b, b, 0.5 * b);
+        // Start in the stationary distribution (the EKF has been running since boot).
+        let mut draw = |s: &Vector3<f64>| s.map(|x| x * rng.sample::<f64, _>(StandardNormal));
+        let position_m = draw(&pos_sigma);
+        let bias_mps = draw(&bias_sigma);
+        Self { pos_sigma, bias_sigma, pos_tau: cfg.position_error_time_constant_s, bias_tau: cfg.velocity_bias_time_constant_s, position_m, bias_mps, time_s: 0.0, rng }
+    }
+
+    /// Advances both processes to `t_s` (no-op unless later than the last call).
+    fn advance(&mut self, t_s: f64) {
+        let dt = t_s - self.time_s;
+        if !(dt > 0.0) {
+            return;
+        }
+        self.time_s = t_s;
+        let (ap, ab) = ((-dt / self.pos_tau).exp(), (-dt / self.bias_tau).exp());
+        let (kp, kb) = ((1.0 - ap * ap).sqrt(), (1.0 - ab * ab).sqrt());
+        for i in 0..3 {
+            let n1: f64 = self.rng.sample(StandardNormal);
+            let n2: f64 = self.rng.sample(StandardNormal);
+            self.position_m[i] = ap * self.position_m[i] + kp * self.pos_sigma[i] * n1;
+            self.bias_mps[i] = ab * self.bias_mps[i] + kb * self.bias_sigma[i] * n2;
+        }
+    }
 }
 
 impl Telemetry {
-    pub fn new(cfg: &TelemetryConfig, rng_attitude: ChaCha8Rng, rng_velocity: ChaCha8Rng) -> Telemetry {
+    /// Attitude noise from `rng_attitude`, the velocity's white noise from `rng_velocity`, the
+    /// estimates' wandering errors from `rng_estimate`.
+    pub fn new(cfg: &TelemetryConfig, rng_attitude: ChaCha8Rng, rng_velocity: ChaCha8Rng, rng_estimate: ChaCha8Rng) -> Telemetry {
         Telemetry {
             att_sigma: cfg.attitude_noise_sigma_deg.to_radians(),
             rate_sigma: cfg.rate_noise_sigma_degps.to_radians(),
             vel_sigma: cfg.velocity_noise_sigma_mps,
             rng_attitude,
             rng_velocity,
+            errors: EstimateErrors::new(cfg, rng_estimate),
         }
+    }
+
+    /// The position estimate at `t_s` for the true state `s`: truth + the wandering error.
+    pub fn position(&mut self, s: &DroneState, t_s: f64) -> Vector3<f64> {
+        self.errors.advance(t_s);
+        s.position_ned_m + self.errors.position_m
+    }
+
+    /// The velocity estimate at `t_s` without its white noise (truth + bias): what an EKF's
+    /// smoother outputs (`GLOBAL_POSITION_INT`'s velocity).
+    pub fn velocity_smooth(&mut self, s: &DroneState, t_s: f64) -> Vector3<f64> {
+        self.errors.advance(t_s);
+        s.velocity_ned_mps + self.errors.bias_mps
     }
 
     /// The drone's attitude with noise on the angles and the rates (yaw wrapped to ±pi).
@@ -101,15 +177,64 @@ impl Telemetry {
         }
     }
 
-    /// The drone's NED velocity with noise on each component.
-    pub fn velocity(&mut self, s: &DroneState) -> Vector3<f64> {
+    /// The velocity estimate at `t_s`: truth + the wandering bias + white noise on each
+    /// component.
+    pub fn velocity(&mut self, s: &DroneState, t_s: f64) -> Vector3<f64> {
         let n = Vector3::new(
             self.rng_velocity.sample::<f64, _>(StandardNormal),
             self.rng_velocity.sample::<f64, _>(StandardNormal),
             self.rng_velocity.sample::<f64, _>(StandardNormal),
         );
-        s.velocity_ned_mps + n * self.vel_sigma
+        self.velocity_smooth(s, t_s) + n * self.vel_sigma
     }
+}
+
+/// The statistic AUTOPILOTS.md measured on PX4 SIH's `LOCAL_POSITION_NED`: over windows of
+/// 0.5 s, the norm of (position change / 0.5 s − the window's mean velocity estimate, by the
+/// trapezoid rule), rms over all windows (one starting at every sample). Measured on `cfg`'s
+/// estimate model, sampled at `velocity_rate_hz` for `duration_s` of a drone cruising at
+/// (3, -2, 0.5) m/s (the truth cancels: Δpos/Δt of the truth is its velocity), seed `seed`.
+pub fn estimate_disagreement_rms(cfg: &TelemetryConfig, seed: u64, duration_s: f64) -> f64 {
+    use rand::SeedableRng;
+    let mut t = Telemetry::new(cfg, ChaCha8Rng::seed_from_u64(seed), ChaCha8Rng::seed_from_u64(seed ^ 1), ChaCha8Rng::seed_from_u64(seed ^ 2));
+    let v_true = Vector3::new(3.0, -2.0, 0.5);
+    let mut s = DroneState {
+        position_ned_m: Vector3::zeros(),
+        velocity_ned_mps: v_true,
+        acceleration_ned_mps2: Vector3::zeros(),
+        rotation_ned_body: Matrix3::identity(),
+        attitude: Attitude::default(),
+        thrust_mps2: 9.81,
+        landed: false,
+    };
+    let dt = 1.0 / cfg.velocity_rate_hz;
+    let n = (duration_s / dt) as usize;
+    let mut samples = Vec::with_capacity(n);
+    for k in 0..n {
+        let time = k as f64 * dt;
+        s.position_ned_m = v_true * time;
+        samples.push((t.position(&s, time), t.velocity(&s, time)));
+    }
+    disagreement_rms(&samples, dt, 0.5)
+}
+
+/// [`estimate_disagreement_rms`]'s statistic on `(position, velocity)` samples `dt_s` apart,
+/// windows of `window_s`.
+pub fn disagreement_rms(samples: &[(Vector3<f64>, Vector3<f64>)], dt_s: f64, window_s: f64) -> f64 {
+    let w = ((window_s / dt_s).round() as usize).max(1);
+    let span = w as f64 * dt_s;
+    let (mut sum2, mut count) = (0.0, 0usize);
+    for k in 0..samples.len().saturating_sub(w) {
+        let dp = (samples[k + w].0 - samples[k].0) / span;
+        let mut v = (samples[k].1 + samples[k + w].1) * 0.5;
+        for j in k + 1..k + w {
+            v += samples[j].1;
+        }
+        let v = v / w as f64;
+        sum2 += (dp - v).norm_squared();
+        count += 1;
+    }
+    (sum2 / count.max(1) as f64).sqrt()
 }
 
 #[cfg(test)]
@@ -164,7 +289,8 @@ mod tests {
 
     #[test]
     fn telemetry_noise_statistics() {
-        let mut t = Telemetry::new(&TelemetryConfig::default(), ChaCha8Rng::seed_from_u64(2), ChaCha8Rng::seed_from_u64(3));
+        let quiet = TelemetryConfig { velocity_bias_sigma_mps: 0.0, ..TelemetryConfig::default() };
+        let mut t = Telemetry::new(&quiet, ChaCha8Rng::seed_from_u64(2), ChaCha8Rng::seed_from_u64(3), ChaCha8Rng::seed_from_u64(4));
         let s = DroneState {
             position_ned_m: Vector3::zeros(),
             velocity_ned_mps: Vector3::new(1.0, 2.0, 0.5),
@@ -180,11 +306,48 @@ mod tests {
             let a = t.attitude(&s);
             sr += a.roll_rad - 0.1;
             sr2 += (a.roll_rad - 0.1).powi(2);
-            sv2 += (t.velocity(&s).x - 1.0).powi(2);
+            sv2 += (t.velocity(&s, 0.0).x - 1.0).powi(2);
         }
         let nf = n as f64;
         assert!((sr / nf).abs() < 1e-4);
         assert!(((sr2 / nf).sqrt().to_degrees() - 0.2).abs() < 0.005);
         assert!(((sv2 / nf).sqrt() - 0.03).abs() < 0.001);
+    }
+
+    #[test]
+    fn estimates_disagree_like_px4_ekf2() {
+        // PX4 SIH: |Δpos/Δt − vel| rms over 0.5 s windows 0.25–0.29 m/s (AUTOPILOTS.md).
+        let cfg = TelemetryConfig::default();
+        let stats: Vec<f64> = (1..=4).map(|seed| estimate_disagreement_rms(&cfg, seed, 600.0)).collect();
+        eprintln!("|dpos/dt - vel| rms over 0.5 s: {stats:.3?}");
+        assert!(stats.iter().all(|&x| (0.25..=0.31).contains(&x)), "{stats:?}");
+        // The same at the mock's 30 Hz and at 10 Hz (the errors advance with time, not samples).
+        let slow = TelemetryConfig { velocity_rate_hz: 10.0, ..cfg };
+        let x = estimate_disagreement_rms(&slow, 1, 600.0);
+        assert!((x - stats[0]).abs() < 0.03, "10 Hz: {x}");
+        // Without the errors the estimates agree (the statistic sees only the white noise).
+        let exact = TelemetryConfig { position_error_sigma_m: 0.0, position_error_vertical_sigma_m: 0.0, velocity_bias_sigma_mps: 0.0, ..cfg };
+        assert!(estimate_disagreement_rms(&exact, 1, 100.0) < 0.02);
+        // The wander is slow: over 0.1 s the position error moves little, over 10 s it decorrelates.
+        let mut t = Telemetry::new(&cfg, ChaCha8Rng::seed_from_u64(5), ChaCha8Rng::seed_from_u64(6), ChaCha8Rng::seed_from_u64(7));
+        let s = DroneState {
+            position_ned_m: Vector3::zeros(),
+            velocity_ned_mps: Vector3::zeros(),
+            acceleration_ned_mps2: Vector3::zeros(),
+            rotation_ned_body: Matrix3::identity(),
+            attitude: Attitude::default(),
+            thrust_mps2: 9.81,
+            landed: false,
+        };
+        let (mut d_short, mut e2, n) = (0.0, 0.0, 20_000);
+        for k in 0..n {
+            let a = t.position(&s, k as f64 * 10.0);
+            let b = t.position(&s, k as f64 * 10.0 + 0.1);
+            d_short += (b - a).x.powi(2);
+            e2 += a.x * a.x;
+        }
+        let sigma = (e2 / n as f64).sqrt();
+        assert!((sigma - 0.11).abs() < 0.01, "sigma {sigma}");
+        assert!((d_short / n as f64).sqrt() < 0.05, "{}", (d_short / n as f64).sqrt());
     }
 }
