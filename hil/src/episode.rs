@@ -207,7 +207,7 @@ pub fn run_episode_with(
     let mut rendered = match camera_mode {
         CameraMode::Geometric => None,
         CameraMode::Render { render, detector } => Some((
-            Renderer::new(render, &world.config().camera.model, &layout, seed ^ 0x5245_4E44).map_err(|e| format!("renderer: {e}"))?,
+            Renderer::new(render, &world.true_camera().model, &layout, seed ^ 0x5245_4E44).map_err(|e| format!("renderer: {e}"))?,
             Detector::new(detector).map_err(|e| format!("detector: {e}"))?,
             GrayImage::new(1, 1),
         )),

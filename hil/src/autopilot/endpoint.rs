@@ -56,6 +56,9 @@ fn add(c: &AtomicU64) {
 /// Frames that arrived, with when they may be handled (arrival + injected latency).
 pub struct Incoming {
     pub frames: Vec<Frame>,
+    /// Commands with an id the dialect does not know (they do not decode), to be answered
+    /// UNSUPPORTED as PX4 does.
+    pub unknown_commands: Vec<super::raw::UnknownCommand>,
     pub due: Instant,
 }
 
@@ -176,7 +179,8 @@ async fn udp_reader(
         }
         let mut frames = Vec::new();
         decoder.push_datagram(&buf[..n], &mut frames);
-        if frames.is_empty() {
+        let unknown_commands = super::raw::unknown_commands(&buf[..n]);
+        if frames.is_empty() && unknown_commands.is_empty() {
             continue;
         }
         if learn_peer {
@@ -185,7 +189,7 @@ async fn udp_reader(
             *peer.lock().expect("peer lock") = Some(from);
         }
         let due = Instant::now() + Duration::from_secs_f64(faults.latency_s);
-        if out.try_send(Incoming { frames, due }).is_err() {
+        if out.try_send(Incoming { frames, unknown_commands, due }).is_err() {
             if out.is_closed() {
                 return;
             }
@@ -241,11 +245,12 @@ async fn stream_reader<R: tokio::io::AsyncRead + Unpin>(
         }
         let mut frames = Vec::new();
         decoder.push_stream(&buf[..n], &mut frames);
-        if frames.is_empty() {
+        let unknown_commands = super::raw::unknown_commands(&buf[..n]);
+        if frames.is_empty() && unknown_commands.is_empty() {
             continue;
         }
         let due = Instant::now() + Duration::from_secs_f64(faults.latency_s);
-        if out.try_send(Incoming { frames, due }).is_err() {
+        if out.try_send(Incoming { frames, unknown_commands, due }).is_err() {
             if out.is_closed() {
                 return;
             }

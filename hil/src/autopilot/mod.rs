@@ -14,21 +14,35 @@
 //! task every step, and the task steps the world as many times as real time demands
 //! (`steps = floor(elapsed / dt)`), so simulated time never drifts from the wall clock however
 //! late a wake-up is (a lag over 1 s — the process was stopped — resets the schedule and is
-//! counted). Each step: the PX4 rules, the world, the streams that are due. Sensor messages
-//! leave after the world's telemetry latency (≥ 10 ms on the default world), LANDING_TARGET after
-//! the camera's capture-to-detection latency (≥ 40 ms), stamped with the capture time.
-//! Commands are handled as they arrive and acked at once (REQUEST_MESSAGE: the message at once,
-//! its ack 10 ms later, as PX4).
+//! counted). Each step: the PX4 rules, the world, the streams that are due. The world's
+//! telemetry latency (≥ 10 ms on the default world) is the link's latency each way: every frame
+//! in and out waits that long (plus any injected [`Faults`] latency). LANDING_TARGET arrives the
+//! camera's capture-to-detection latency (≥ 40 ms) after its capture, stamped with the capture
+//! time. Commands are handled as they arrive and acked at once (REQUEST_MESSAGE: the message at
+//! once, its ack 10 ms later, as PX4; DO_SET_MODE: two acks, see below).
+//!
+//! # The boot clock
+//! `time_boot_ms` and every other autopilot timestamp (`time_usec`, LANDING_TARGET's capture
+//! time, the frame stream's capture times, TIMESYNC) run at `1 + telemetry.boot_clock_rate_error`
+//! times the world's time (−0.6 % by default: PX4 SIH's ran 0.4–0.8 % slow, AUTOPILOTS.md).
+//! Only the stamps: the world, its schedule and the delivery times stay on real time.
 //!
 //! # What a companion sees (PX4 behaviours imitated)
 //! Boots disarmed in Hold (AUTO.LOITER) on the deck (or, for a scenario that starts in the air,
 //! armed and flying in Hold). HEARTBEAT 1 Hz (QUADROTOR, PX4, custom mode main << 16 | sub << 24),
 //! plus one right after an accepted command that changes arming or mode (the companion sees the
 //! new mode within milliseconds; a failsafe change waits for the next 1 Hz beat, as observed on
-//! PX4). Streams at PX4's onboard-link defaults (~400 messages/s). Exactly one COMMAND_ACK per
-//! COMMAND_LONG / COMMAND_INT addressed to us (system 1 or 0, component 1 or 0); commands for
-//! other components (the companion's `MAV_CMD_BOATLAND_LANDING` to 191) are not ours and are
-//! not acked, as PX4 does not ack what it routes.
+//! PX4). Streams at PX4's onboard-link defaults (~400 messages/s), with the ones a companion
+//! ignores (ODOMETRY, VFR_HUD, GPS_RAW_INT, ...) and ids our dialect does not know (8, 380, 411,
+//! 436: [`raw`]), as PX4's link carries them; HIL_STATE_QUATERNION (ground truth) on request.
+//! One COMMAND_ACK per COMMAND_LONG / COMMAND_INT addressed to us (system 1 or 0, component 1 or
+//! 0), except DO_SET_MODE, which gets two 3 ms apart as on PX4 main since 2025-04: an
+//! unconditional ACCEPTED from the receiver, then commander's real result (AUTOPILOTS.md). A
+//! command id the dialect does not know is answered UNSUPPORTED (PX4 does; it does not decode,
+//! so [`raw`] finds it in the bytes). Commands for other components (the companion's
+//! `MAV_CMD_BOATLAND_LANDING` to 191) are not ours and are not acked, as PX4 does not ack what
+//! it routes. STATUSTEXT as PX4 words it: "Already higher than takeoff altitude", "Disarming
+//! denied: not landed", the failsafe and auto-disarm.
 //!
 //! # Faults
 //! [`endpoint::Faults`]: packet loss per direction and added latency. Corrupt input is always
@@ -37,6 +51,7 @@
 pub mod endpoint;
 pub mod frames;
 pub mod px4;
+pub mod raw;
 pub mod streams;
 pub mod telemetry;
 
@@ -174,6 +189,8 @@ pub struct Summary {
     pub commands: u64,
     pub acks: u64,
     pub commands_not_for_us: u64,
+    /// Commands with an id the dialect does not know, answered UNSUPPORTED.
+    pub unsupported_commands: u64,
     pub setpoints: u64,
     pub setpoints_rejected: u64,
     /// Intervals between consecutive setpoints as the mock received them, ms.
@@ -208,6 +225,10 @@ pub enum AutopilotError {
     Frames(String),
 }
 
+/// How long after DO_SET_MODE's first (unconditional) ack its real result follows, s (PX4:
+/// 2–4 ms).
+pub const SET_MODE_SECOND_ACK_S: f64 = 0.003;
+
 /// A message waiting for its delivery time (constant latency per line, so FIFO).
 struct Line {
     queue: std::collections::VecDeque<(f64, MavMessage)>,
@@ -231,8 +252,7 @@ struct Mock {
     pose_options: PoseOptions,
     prior: Option<(f64, BoardPose)>,
     corners: Vec<TagCorners>,
-    /// Sensor samples (telemetry latency), camera detections (camera latency), delayed acks.
-    telemetry_line: Line,
+    /// Camera detections (camera latency less the link's), delayed acks.
     camera_line: Line,
     ack_line: Line,
     due: Vec<u32>,
@@ -303,9 +323,12 @@ pub async fn run(
     let cfg = world_config(&opts.scenario, opts.seed);
     let layout = opts.scenario.marker.layout();
     let world = World::new(&cfg, &layout, opts.seed).map_err(|e| AutopilotError::World(opts.scenario.name.clone(), e))?;
-    let endpoint = Endpoint::open(&opts.address, opts.faults, opts.seed).await?;
+    // The link's latency each way: the world's telemetry latency plus any injected.
+    let mut faults = opts.faults;
+    faults.latency_s += cfg.telemetry.latency_s;
+    let endpoint = Endpoint::open(&opts.address, faults, opts.seed).await?;
     let frame_server = match &opts.frames {
-        Some(f) => Some(frames::FrameServer::start(f, &cfg.camera.model, &layout, opts.seed ^ 0x4652_414d_4553).map_err(AutopilotError::Frames)?),
+        Some(f) => Some(frames::FrameServer::start(f, &world.true_camera().model, &layout, opts.seed ^ 0x4652_414d_4553).map_err(AutopilotError::Frames)?),
         None => None,
     };
     let frame_latency_s = opts.frames.as_ref().and_then(|f| f.latency_s).unwrap_or(cfg.camera.latency_s);
@@ -327,7 +350,6 @@ pub async fn run(
         pose_options: PoseOptions::default(),
         prior: None,
         corners: Vec::with_capacity(8),
-        telemetry_line: Line::new(),
         camera_line: Line::new(),
         ack_line: Line::new(),
         due: Vec::with_capacity(16),
@@ -380,17 +402,14 @@ impl Mock {
                     if incoming.due > Instant::now() {
                         pending.push_back(incoming);
                     } else {
-                        for f in incoming.frames {
-                            self.on_frame(f);
-                        }
+                        self.on_incoming(incoming);
                     }
                 }
                 _ = tick.tick() => {
                     let now = Instant::now();
                     while pending.front().is_some_and(|p| p.due <= now) {
-                        for f in pending.pop_front().unwrap().frames {
-                            self.on_frame(f);
-                        }
+                        let incoming = pending.pop_front().unwrap();
+                        self.on_incoming(incoming);
                     }
                     let elapsed = now.saturating_duration_since(epoch).as_secs_f64();
                     let target = (elapsed / dt).floor() as u64;
@@ -422,6 +441,48 @@ impl Mock {
 
     fn now_s(&self) -> f64 {
         self.world.time_s()
+    }
+
+    /// World time `t_s` on the autopilot's boot clock (its rate error applied), s.
+    fn boot_s(&self, t_s: f64) -> f64 {
+        t_s * (1.0 + self.world.config().telemetry.boot_clock_rate_error)
+    }
+
+    fn on_incoming(&mut self, incoming: endpoint::Incoming) {
+        for f in incoming.frames {
+            self.on_frame(f);
+        }
+        for u in incoming.unknown_commands {
+            if !self.ours(u.target_system, u.target_component) {
+                self.summary.commands_not_for_us += 1;
+                continue;
+            }
+            self.summary.commands += 1;
+            self.summary.acks += 1;
+            self.summary.unsupported_commands += 1;
+            let seq = self.reserve_sequence();
+            let bytes = raw::command_ack(seq, self.opts.system_id, self.opts.component_id, u.command, 3, (u.source_system, u.source_component));
+            self.endpoint.send(bytes);
+        }
+    }
+
+    /// A sequence number for a hand-built frame, taken from the encoder's running count (by
+    /// encoding and discarding a message), so the companion sees no gap.
+    fn reserve_sequence(&mut self) -> u8 {
+        let bytes = self.encoder.encode(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
+        bytes[4]
+    }
+
+    /// A message our dialect does not know (PX4 streams them), with a placeholder payload.
+    fn send_unknown(&mut self, id: u32) {
+        let Some(&(_, extra, len)) = telemetry::UNKNOWN_TO_OUR_DIALECT.iter().find(|u| u.0 == id) else { return };
+        let mut payload = [0u8; 64];
+        for (k, b) in payload[..len].iter_mut().enumerate() {
+            *b = (k as u8).wrapping_mul(37).wrapping_add(id as u8) | 1;
+        }
+        let seq = self.reserve_sequence();
+        let bytes = raw::frame(seq, self.opts.system_id, self.opts.component_id, id, &payload[..len], extra);
+        self.endpoint.send(bytes);
     }
 
     fn send(&mut self, msg: &MavMessage) {
@@ -464,6 +525,8 @@ impl Mock {
                     self.flight_start_s.get_or_insert(t);
                     None
                 }
+                Event::TakeoffAlreadyHigher => Some((MavSeverity::MAV_SEVERITY_WARNING, "Already higher than takeoff altitude".to_string())),
+                Event::DisarmDenied => Some((MavSeverity::MAV_SEVERITY_CRITICAL, "Disarming denied: not landed".to_string())),
                 _ => None,
             };
             if let Some((sev, text)) = text {
@@ -480,21 +543,20 @@ impl Mock {
         for &id in &due {
             if id == id::LANDING_TARGET {
                 self.camera_frame(t);
+            } else if matches!(id, id::UNKNOWN_8 | id::UNKNOWN_380 | id::UNKNOWN_411 | id::UNKNOWN_436) {
+                self.send_unknown(id);
             } else if let Some(m) = self.message(id, t) {
-                if id == id::HEARTBEAT || id == id::SYS_STATUS || id == id::EXTENDED_SYS_STATE || id == id::BOATLAND_SIM_TRUTH {
-                    self.send(&m); // state, not a sensor sample
-                } else {
-                    let lat = self.world.config().telemetry.latency_s;
-                    self.telemetry_line.queue.push_back((t + lat, m));
-                }
+                self.send(&m); // the endpoint delays it by the link latency
             }
         }
         self.due = due;
     }
 
-    /// The message `id` now (streams and REQUEST_MESSAGE).
+    /// The message `id` now (streams and REQUEST_MESSAGE), stamped on the boot clock.
     fn message(&mut self, id: u32, t: f64) -> Option<MavMessage> {
         let home = self.px4.home_ned();
+        let alt0 = self.px4.origin_amsl_m();
+        let tb = self.boot_s(t);
         Some(match id {
             id::HEARTBEAT => telemetry::heartbeat(self.px4.armed(), self.px4.mode()),
             id::SYS_STATUS => {
@@ -509,23 +571,55 @@ impl Mock {
             id::EXTENDED_SYS_STATE => telemetry::extended_sys_state(self.px4.landed_state(&view(&self.world))),
             id::ATTITUDE => {
                 let a = self.world.sample_attitude();
-                telemetry::attitude(t, &a)
+                telemetry::attitude(tb, &a)
             }
-            id::ATTITUDE_QUATERNION => telemetry::attitude_quaternion(t, self.world.drone()),
+            id::ATTITUDE_QUATERNION => telemetry::attitude_quaternion(tb, self.world.drone()),
             id::LOCAL_POSITION_NED => {
+                let p = self.world.sample_position();
                 let v = self.world.sample_velocity();
-                telemetry::local_position(t, self.world.drone(), &v)
+                telemetry::local_position(tb, &p, &v)
             }
-            id::GLOBAL_POSITION_INT => telemetry::global_position(t, self.world.drone(), &home),
-            id::HIGHRES_IMU => telemetry::highres_imu(t, self.world.drone()),
+            id::GLOBAL_POSITION_INT => {
+                let p = self.world.sample_position();
+                let v = self.world.sample_velocity_smooth();
+                telemetry::global_position(tb, &p, &v, self.world.drone().attitude.yaw_rad, &home, alt0)
+            }
+            id::HIGHRES_IMU => telemetry::highres_imu(tb, self.world.drone(), alt0),
             id::DISTANCE_SENSOR => {
-                let r = self.world.sample_range();
+                let on_surface = !matches!(self.world.phase(), Phase::Airborne);
+                let raw = self.world.sample_range_unclipped();
                 let c = &self.world.config().range;
-                telemetry::distance_sensor(t, r, c.min_m, c.max_m)
+                let reading = match raw {
+                    _ if on_surface => telemetry::RangeReading::TooClose,
+                    Some(r) if r < c.min_m => telemetry::RangeReading::TooClose,
+                    Some(r) if r <= c.max_m => telemetry::RangeReading::Distance(r),
+                    _ => telemetry::RangeReading::NoReturn,
+                };
+                telemetry::distance_sensor(tb, reading, c.min_m, c.max_m)
             }
-            id::HOME_POSITION => telemetry::home_position(t, &home),
+            id::HOME_POSITION => telemetry::home_position(tb, &home, alt0),
             id::AUTOPILOT_VERSION => telemetry::autopilot_version(),
-            id::BOATLAND_SIM_TRUTH => telemetry::sim_truth(&self.world),
+            id::BOATLAND_SIM_TRUTH => telemetry::sim_truth(tb, &self.world),
+            id::HIL_STATE_QUATERNION => telemetry::hil_state_quaternion(tb, self.world.drone(), alt0),
+            id::ODOMETRY => {
+                let p = self.world.sample_position();
+                let v = self.world.sample_velocity_smooth();
+                telemetry::odometry(tb, &p, &v, self.world.drone())
+            }
+            id::VFR_HUD => {
+                let d = *self.world.drone();
+                let t_max = self.world.drone_params().max_thrust_to_weight * crate::world::G_MPS2;
+                let throttle = if self.px4.armed() { d.thrust_mps2 / t_max } else { 0.0 };
+                telemetry::vfr_hud(&d.velocity_ned_mps, d.attitude.yaw_rad, alt0 - d.position_ned_m.z, throttle)
+            }
+            id::GPS_RAW_INT => {
+                let p = self.world.sample_position();
+                let v = self.world.sample_velocity_smooth();
+                telemetry::gps_raw_int(tb, &p, &v, alt0)
+            }
+            id::SYSTEM_TIME => telemetry::system_time(tb),
+            id::BATTERY_STATUS => telemetry::battery_status(self.battery.round() as i8),
+            id::TIMESYNC => telemetry::timesync_request(tb),
             id::BOATLAND_TOUCHDOWN => {
                 let td = *self.world.touchdown()?;
                 self.touchdown_message(&td)
@@ -555,7 +649,8 @@ impl Mock {
         let r = server_render_config(self.opts.frames.as_ref());
         let views = crate::render::exposure_views(&self.world, r.exposure_time_s, r.blur_samples);
         let deliver_at = self.epoch.0 + Duration::from_secs_f64((t - self.epoch.1 + self.frame_latency_s).max(0.0));
-        server.capture(frames::Capture { sequence, capture_time_us: (t * 1e6).round() as u64, deliver_at: deliver_at.into_std(), views });
+        let capture_time_us = (self.boot_s(t) * 1e6).round() as u64;
+        server.capture(frames::Capture { sequence, capture_time_us, deliver_at: deliver_at.into_std(), views });
     }
 
     /// A camera frame: capture, pose fit with the controller's camera model (as `episode.rs`),
@@ -574,7 +669,7 @@ impl Mock {
         let mount = &self.opts.scenario.controller.mount;
         let d = self.world.drone();
         let m = telemetry::landing_target(
-            t,
+            self.boot_s(t),
             &pose.position_cam_m,
             &pose.rotation_cam_board,
             &mount.rotation_body_cam(),
@@ -582,7 +677,10 @@ impl Mock {
             &d.position_ned_m,
             &d.rotation_ned_body,
         );
-        let lat = self.world.config().camera.latency_s;
+        // Capture to arrival is the camera's latency: the link's own latency comes on top in the
+        // endpoint.
+        let c = self.world.config();
+        let lat = (c.camera.latency_s - c.telemetry.latency_s).max(0.0);
         self.camera_line.queue.push_back((t + lat, m));
         self.summary.landing_targets += 1;
     }
@@ -591,7 +689,7 @@ impl Mock {
         let in_time = self.flight_start_s.is_some_and(|s| td.time_s - s <= self.opts.scenario.time_limit_s);
         let success = telemetry::touchdown_success(td, in_time);
         let descent = self.land_mode_since_s.map(|s| td.time_s - s);
-        telemetry::touchdown(td, success, descent)
+        telemetry::touchdown(self.boot_s(td.time_s), td, success, descent)
     }
 
     fn check_touchdown(&mut self) {
@@ -611,11 +709,10 @@ impl Mock {
 
     fn flush_lines(&mut self) {
         let t = self.now_s();
-        for which in 0..3 {
+        for which in 0..2 {
             loop {
                 let line = match which {
-                    0 => &mut self.telemetry_line,
-                    1 => &mut self.camera_line,
+                    0 => &mut self.camera_line,
                     _ => &mut self.ack_line,
                 };
                 match line.queue.front() {
@@ -663,7 +760,11 @@ impl Mock {
                 }
             }
             MavMessage::TIMESYNC(ts) if ts.tc1 == 0 => {
-                let now_ns = (self.boot.elapsed().as_nanos() as i64).max(1);
+                // PX4 answers with its own clock (the boot clock, in ns).
+                // World time now, between steps: the epoch's world time plus the wall time since.
+                let t_now = self.epoch.1 + Instant::now().saturating_duration_since(self.epoch.0).as_secs_f64();
+                let boot_s = self.boot_s(t_now);
+                let now_ns = ((boot_s * 1e9) as i64).max(1);
                 let m = MavMessage::TIMESYNC(TIMESYNC_DATA { tc1: now_ns, ts1: ts.ts1 });
                 self.send(&m);
             }
@@ -700,7 +801,17 @@ impl Mock {
                 let force = (p[1] - px4::FORCE_MAGIC).abs() < 0.5;
                 self.px4.command_arm(t, p[0] > 0.5, force, &v)
             }
-            MavCmd::MAV_CMD_DO_SET_MODE => self.px4.command_set_mode(t, p[0], p[1], p[2], &v),
+            MavCmd::MAV_CMD_DO_SET_MODE => {
+                // PX4 (main since 2025-04): the receiver's unconditional ACCEPTED at once, then
+                // commander's real result 2-4 ms later (AUTOPILOTS.md). The last is the truth.
+                let first = self.ack(f, command, MavResult::MAV_RESULT_ACCEPTED);
+                self.send(&first);
+                let result = self.px4.command_set_mode(t, p[0], p[1], p[2], &v);
+                let ack = self.ack(f, command, result);
+                self.ack_line.queue.push_back((t + SET_MODE_SECOND_ACK_S, ack));
+                self.after_command(t, was_armed, was_mode);
+                return;
+            }
             MavCmd::MAV_CMD_NAV_TAKEOFF => self.px4.command_takeoff(t, p[6], &v),
             MavCmd::MAV_CMD_NAV_LAND => self.px4.command_land(t, &v),
             MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => self.px4.command_rtl(t, &v),
@@ -734,6 +845,11 @@ impl Mock {
         };
         let ack = self.ack(f, command, result);
         self.send(&ack);
+        self.after_command(t, was_armed, was_mode);
+    }
+
+    /// After a command: its events, and a heartbeat at once when arming or the mode changed.
+    fn after_command(&mut self, t: f64, was_armed: bool, was_mode: Px4Mode) {
         self.handle_events(t);
         if self.px4.armed() != was_armed || self.px4.mode() != was_mode {
             let hb = telemetry::heartbeat(self.px4.armed(), self.px4.mode());

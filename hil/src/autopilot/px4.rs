@@ -10,14 +10,24 @@
 //! | OFFBOARD needs setpoints at > 2 Hz for more than ~1 s | (commander) | gap < 0.5 s, stream ≥ 1 s |
 //! | offboard loss after this long without setpoints | `COM_OF_LOSS_T` | 1 s |
 //! | action on offboard loss (no RC) | `COM_OBL_RC_ACT` | RTL (hold / land selectable) |
-//! | disarm this long after landing | `COM_DISARM_LAND` | 2 s |
+//! | disarm this long after landing (+ the detector's hysteresis) | `COM_DISARM_LAND` | 2 s + 0.4 s |
 //! | disarm this long after arming without take-off | `COM_DISARM_PRFLT` | 10 s |
 //! | motors spool up before any climb | `COM_SPOOLUP_TIME` | 1 s |
 //! | take-off ramp of the climb-rate limit | `MPC_TKO_RAMP_T` | 3 s |
 //! | take-off climb rate, default height | `MPC_TKO_SPEED`, `MIS_TAKEOFF_ALT` | 1.5 m/s, 2.5 m |
+//! | take-off's approach to its altitude (ground → 4 m hover 8–11 s on SIH) | (flight task) | P 0.6 /s |
+//! | `NAV_TAKEOFF` param7 is AMSL; home AMSL | (navigator), SIH home | 489 m |
 //! | land descent rate | `MPC_LAND_SPEED` | 0.7 m/s |
 //! | horizontal position gain (hold, land, RTL) | `MPC_XY_P` | 0.95 /s |
 //! | RTL cruise speed | `MPC_XY_CRUISE` | 5 m/s |
+//!
+//! Observed on PX4 SIH (AUTOPILOTS.md) and imitated: `NAV_TAKEOFF` param7 is an altitude above
+//! mean sea level (NaN: `MIS_TAKEOFF_ALT` above the vehicle); one at or below the vehicle's own
+//! altitude is ACCEPTED, "Already higher than takeoff altitude", the vehicle stays on the ground
+//! in AUTO.TAKEOFF and `COM_DISARM_PRFLT` disarms it. A disarm while the land detector says
+//! flying is refused (TEMPORARILY_REJECTED, "Disarming denied: not landed"); the detector says
+//! landed 0.25 s after ground contact, and the auto-disarm follows 2.4 s later (2.65 s after
+//! touchdown: SIH 2.4–2.9 s).
 //!
 //! Not modelled (documented simplifications): RC and manual modes (there is no RC, so armed
 //! manual modes are refused), missions (AUTO.MISSION behaves as Hold and cannot be armed into),
@@ -71,6 +81,17 @@ pub struct Px4Params {
     pub prearm_delay_s: f64,
     /// The maximum climb rate the ramp grows to (`MPC_Z_VEL_MAX_UP`).
     pub max_up_speed_mps: f64,
+    /// The auto-disarm after landing waits this much more than `disarm_land_s`: PX4's land
+    /// detector reports ON_GROUND before the "landed" its `COM_DISARM_LAND` hysteresis counts
+    /// from (SIH: disarmed 2.4–2.9 s after touchdown).
+    pub disarm_land_extra_s: f64,
+    /// Take-off: the climb rate is this gain times the height still to climb (below
+    /// `takeoff_speed_mps`), 1/s. PX4's take-off flight task slows down smoothly towards the
+    /// altitude; 0.6 makes ground → 4 m hover take 8–11 s as on SIH.
+    pub takeoff_approach_p_per_s: f64,
+    /// The altitude above mean sea level of where the vehicle boots (its home), m. SIH: about
+    /// 489. `NAV_TAKEOFF` param7, GLOBAL_POSITION_INT.alt and HOME_POSITION.altitude are on it.
+    pub home_amsl_m: f64,
 }
 
 impl Default for Px4Params {
@@ -90,10 +111,13 @@ impl Default for Px4Params {
             xy_p_per_s: crate::episode::AUTOLAND_XY_P,
             z_p_per_s: 1.0,
             cruise_speed_mps: 5.0,
-            land_detect_s: 0.5,
+            land_detect_s: 0.25,
             air_detect_s: 0.3,
             prearm_delay_s: 0.0,
             max_up_speed_mps: 3.0,
+            disarm_land_extra_s: 0.4,
+            takeoff_approach_p_per_s: 0.6,
+            home_amsl_m: 489.0,
         }
     }
 }
@@ -124,6 +148,10 @@ pub enum Event {
     Disarmed { reason: &'static str },
     Landed,
     InAir,
+    /// `NAV_TAKEOFF` to an altitude the vehicle is already above (PX4's warning text).
+    TakeoffAlreadyHigher,
+    /// A disarm refused in flight (PX4's text: "Disarming denied: not landed").
+    DisarmDenied,
 }
 
 /// What a setpoint message was taken for.
@@ -172,6 +200,8 @@ pub struct Px4 {
     target: Option<Target>,
     /// Total setpoints accepted.
     pub setpoints: u64,
+    /// Altitude above mean sea level of NED z = 0, m (the boot position is at `home_amsl_m`).
+    origin_amsl_m: f64,
     events: Vec<Event>,
 }
 
@@ -179,7 +209,6 @@ impl Px4 {
     /// PX4 at boot: disarmed, Hold; `on_surface` says whether it boots on the ground.
     pub fn new(params: Px4Params, view: &VehicleView) -> Self {
         Self {
-            params,
             armed: false,
             armed_at_s: 0.0,
             mode: Px4Mode::HOLD,
@@ -197,7 +226,9 @@ impl Px4 {
             last_setpoint_s: None,
             target: None,
             setpoints: 0,
+            origin_amsl_m: params.home_amsl_m + view.position_ned_m.z,
             events: Vec::new(),
+            params,
         }
     }
 
@@ -222,6 +253,10 @@ impl Px4 {
     }
     pub fn home_ned(&self) -> Vector3<f64> {
         self.home_ned
+    }
+    /// Altitude above mean sea level of NED z = 0, m: AMSL = this − z.
+    pub fn origin_amsl_m(&self) -> f64 {
+        self.origin_amsl_m
     }
     /// Seconds since the current mode began.
     pub fn mode_since_s(&self) -> f64 {
@@ -316,6 +351,7 @@ impl Px4 {
                 return MavResult::MAV_RESULT_ACCEPTED;
             }
             if !force && !self.landed {
+                self.events.push(Event::DisarmDenied);
                 return MavResult::MAV_RESULT_TEMPORARILY_REJECTED; // "Disarming denied: not landed"
             }
             self.disarm_now("commanded");
@@ -345,16 +381,22 @@ impl Px4 {
         MavResult::MAV_RESULT_ACCEPTED
     }
 
-    /// `MAV_CMD_NAV_TAKEOFF`: AUTO.TAKEOFF to `height_m` above the current position (NaN or ≤ 0:
-    /// `MIS_TAKEOFF_ALT`). The mock has no global frame, so param7 is read as metres above the
-    /// take-off point rather than AMSL.
-    pub fn command_takeoff(&mut self, now_s: f64, height_m: f32, view: &VehicleView) -> MavResult {
+    /// `MAV_CMD_NAV_TAKEOFF`: AUTO.TAKEOFF to param7 `altitude_amsl_m`, metres above mean sea
+    /// level as PX4 reads it (NaN: `MIS_TAKEOFF_ALT` above the current position). At or below
+    /// the vehicle's altitude it is still ACCEPTED, with [`Event::TakeoffAlreadyHigher`]; the
+    /// vehicle then stays on the ground in AUTO.TAKEOFF until `COM_DISARM_PRFLT` disarms it.
+    pub fn command_takeoff(&mut self, now_s: f64, altitude_amsl_m: f32, view: &VehicleView) -> MavResult {
         if !self.armed || !self.landed {
             return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
         }
         self.set_mode(now_s, takeoff_mode(), view, "commanded");
-        if height_m.is_finite() && height_m > 0.0 {
-            self.takeoff_z = view.position_ned_m.z - height_m as f64;
+        if altitude_amsl_m.is_finite() {
+            self.takeoff_z = self.origin_amsl_m - altitude_amsl_m as f64;
+        } else {
+            self.takeoff_z = view.position_ned_m.z - self.params.takeoff_height_m;
+        }
+        if self.takeoff_z >= view.position_ned_m.z {
+            self.events.push(Event::TakeoffAlreadyHigher);
         }
         MavResult::MAV_RESULT_ACCEPTED
     }
@@ -440,7 +482,7 @@ impl Px4 {
         }
         // Auto-disarm.
         if self.armed && self.landed {
-            if self.took_off_since_arming && now_s - self.landed_since_s >= self.params.disarm_land_s {
+            if self.took_off_since_arming && now_s - self.landed_since_s >= self.params.disarm_land_s + self.params.disarm_land_extra_s {
                 self.disarm_now("landed (COM_DISARM_LAND)");
             } else if !self.took_off_since_arming && now_s - self.armed_at_s >= self.params.disarm_preflight_s {
                 self.disarm_now("no take-off (COM_DISARM_PRFLT)");
@@ -448,6 +490,7 @@ impl Px4 {
         }
         if self.mode == takeoff_mode() && !self.landed && view.position_ned_m.z <= self.takeoff_z + 0.15 {
             self.set_mode(now_s, Px4Mode::HOLD, view, "take-off done");
+            self.hold_ned.z = self.takeoff_z; // hover at the take-off altitude, not 0.15 m short
         }
         if !self.armed {
             // Motors off: on the ground nothing moves; in the air (a forced disarm) it drops.
@@ -469,7 +512,7 @@ impl Px4 {
                 None => zero(),
             },
             m if m == takeoff_mode() => {
-                let vz = (p.z_p_per_s * 2.0 * (self.takeoff_z - view.position_ned_m.z)).clamp(-p.takeoff_speed_mps, p.takeoff_speed_mps);
+                let vz = (p.takeoff_approach_p_per_s * (self.takeoff_z - view.position_ned_m.z)).clamp(-p.takeoff_speed_mps, p.takeoff_speed_mps);
                 let mut v = if self.landed { Vector3::zeros() } else { hold_xy(&self.hold_ned) };
                 v.z = vz;
                 Control { velocity_ned_mps: v, yaw_rate_radps: 0.0 }
@@ -666,9 +709,63 @@ mod tests {
         p.update(5.0, &g); // touchdown at 5 s
         p.update(5.5, &g);
         assert!(p.landed());
-        p.update(7.5 - 1e-6, &g);
+        // Landed at 5.5 s (the first update 0.25 s after contact): COM_DISARM_LAND 2 s + 0.4 s.
+        p.update(7.9 - 1e-6, &g);
         assert!(p.armed());
-        p.update(7.5, &g);
+        p.update(7.9, &g);
+        assert!(!p.armed());
+    }
+
+    #[test]
+    fn takeoff_altitude_is_amsl_and_one_below_the_vehicle_stays_on_the_ground() {
+        let g = ground();
+        let mut p = Px4::new(Px4Params::default(), &g);
+        // Home (the boot position) is at 489 m AMSL.
+        assert!((p.origin_amsl_m() - g.position_ned_m.z - 489.0).abs() < 1e-9);
+        p.command_arm(0.0, true, false, &g);
+        // param7 = 4.0 read as AMSL: below the vehicle. Accepted, warned, no climb.
+        assert_eq!(p.command_takeoff(0.1, 4.0, &g), MavResult::MAV_RESULT_ACCEPTED);
+        assert!(p.take_events().contains(&Event::TakeoffAlreadyHigher));
+        assert_eq!(p.mode(), takeoff_mode());
+        for k in 0..100 {
+            let c = p.update(0.1 + k as f64 * 0.05, &g);
+            assert_eq!(c.velocity_ned_mps, Vector3::zeros());
+        }
+        assert!(p.armed());
+        // COM_DISARM_PRFLT after arming.
+        p.update(10.0, &g);
+        assert!(!p.armed());
+        // home + 4 m AMSL: a climb to 4 m above home.
+        let mut q = Px4::new(Px4Params::default(), &g);
+        q.command_arm(0.0, true, false, &g);
+        assert_eq!(q.command_takeoff(0.0, 489.0 + 4.0, &g), MavResult::MAV_RESULT_ACCEPTED);
+        assert!(!q.take_events().contains(&Event::TakeoffAlreadyHigher));
+        assert!((q.takeoff_z - (g.position_ned_m.z - 4.0)).abs() < 1e-4);
+        // NaN: MIS_TAKEOFF_ALT above the vehicle.
+        let mut r = Px4::new(Px4Params::default(), &g);
+        r.command_arm(0.0, true, false, &g);
+        r.command_takeoff(0.0, f32::NAN, &g);
+        assert!((r.takeoff_z - (g.position_ned_m.z - 2.5)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn disarm_in_the_air_is_denied() {
+        let g = ground();
+        let mut air = g;
+        air.on_surface = false;
+        let mut p = Px4::new(Px4Params::default(), &g);
+        p.command_arm(0.0, true, false, &g);
+        p.update(1.0, &air);
+        p.update(1.5, &air);
+        p.take_events();
+        assert_eq!(p.command_arm(2.0, false, false, &air), MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+        assert_eq!(p.take_events(), vec![Event::DisarmDenied]);
+        // Touchdown at 3 s: refused just before the detector's 0.25 s, accepted at it.
+        p.update(3.0, &g);
+        p.update(3.25 - 1e-6, &g);
+        assert_eq!(p.command_arm(3.25 - 1e-6, false, false, &g), MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+        p.update(3.25, &g);
+        assert_eq!(p.command_arm(3.25, false, false, &g), MavResult::MAV_RESULT_ACCEPTED);
         assert!(!p.armed());
     }
 }

@@ -11,6 +11,19 @@ use boatland::link::dialect::MavResult;
 pub mod id {
     pub const HEARTBEAT: u32 = 0;
     pub const SYS_STATUS: u32 = 1;
+    pub const SYSTEM_TIME: u32 = 2;
+    /// Not in our dialect (pymavlink 2.4.50's common.xml); PX4 streams it.
+    pub const UNKNOWN_8: u32 = 8;
+    pub const GPS_RAW_INT: u32 = 24;
+    pub const VFR_HUD: u32 = 74;
+    pub const TIMESYNC: u32 = 111;
+    pub const HIL_STATE_QUATERNION: u32 = 115;
+    pub const BATTERY_STATUS: u32 = 147;
+    pub const ODOMETRY: u32 = 331;
+    /// Not in our dialect; PX4 streams them.
+    pub const UNKNOWN_380: u32 = 380;
+    pub const UNKNOWN_411: u32 = 411;
+    pub const UNKNOWN_436: u32 = 436;
     pub const ATTITUDE: u32 = 30;
     pub const ATTITUDE_QUATERNION: u32 = 31;
     pub const LOCAL_POSITION_NED: u32 = 32;
@@ -27,8 +40,24 @@ pub mod id {
 
 /// PX4's defaults on an onboard link (AUTOPILOTS.md), plus the mock's own: LANDING_TARGET at the
 /// camera's frame rate (one per camera frame with a pose) and BOATLAND_SIM_TRUTH at 10 Hz.
+/// Besides what the daemon reads, PX4's streams that it ignores: ODOMETRY 30 Hz, VFR_HUD 10 Hz,
+/// GPS_RAW_INT 8 Hz, SYSTEM_TIME 1 Hz, BATTERY_STATUS 0.5 Hz, TIMESYNC requests (rate not
+/// measured: 1 Hz here), and ids 8, 380, 411, 436 that our dialect does not know (rates not
+/// measured: 1, 1, 1, 0.5 Hz here). HIL_STATE_QUATERNION (SIH's ground truth) is off until
+/// `SET_MESSAGE_INTERVAL` asks for it, as on SIH.
 pub fn px4_onboard_defaults(camera_rate_hz: f64) -> Vec<(u32, f64)> {
     vec![
+        (id::ODOMETRY, 30.0),
+        (id::VFR_HUD, 10.0),
+        (id::GPS_RAW_INT, 8.0),
+        (id::SYSTEM_TIME, 1.0),
+        (id::BATTERY_STATUS, 0.5),
+        (id::TIMESYNC, 1.0),
+        (id::UNKNOWN_8, 1.0),
+        (id::UNKNOWN_380, 1.0),
+        (id::UNKNOWN_411, 1.0),
+        (id::UNKNOWN_436, 0.5),
+        (id::HIL_STATE_QUATERNION, 0.0),
         (id::HEARTBEAT, 1.0),
         (id::ATTITUDE, 100.0),
         (id::HIGHRES_IMU, 50.0),
@@ -155,5 +184,18 @@ mod tests {
         // Faster than the physics rate is capped at it.
         s.set_interval(id::ATTITUDE, 100.0, 30.0);
         assert_eq!(s.interval_us(id::ATTITUDE), 4000);
+    }
+
+    #[test]
+    fn hil_state_quaternion_is_off_until_requested() {
+        let mut s = Streams::new(&px4_onboard_defaults(30.0), 0.0, 250.0);
+        assert!(s.knows(id::HIL_STATE_QUATERNION));
+        assert_eq!(s.interval_us(id::HIL_STATE_QUATERNION), -1);
+        assert_eq!(count(&mut s, id::HIL_STATE_QUATERNION, 0.0, 2.0, 0.004), 0);
+        assert_eq!(s.set_interval(id::HIL_STATE_QUATERNION, 20_000.0, 2.0), MavResult::MAV_RESULT_ACCEPTED);
+        assert!((99..=101).contains(&count(&mut s, id::HIL_STATE_QUATERNION, 2.0, 4.0, 0.004)));
+        // 0 restores the default: off.
+        s.set_interval(id::HIL_STATE_QUATERNION, 0.0, 4.0);
+        assert_eq!(count(&mut s, id::HIL_STATE_QUATERNION, 4.0, 5.0, 0.004), 0);
     }
 }

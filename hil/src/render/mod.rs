@@ -316,8 +316,8 @@ pub fn exposure_views(world: &crate::world::World, exposure_s: f64, n: u32) -> V
         return vec![now];
     }
     let d = world.drone();
-    let mount = world.config().camera.mount;
-    let (r_body_cam, offset) = (mount.rotation_body_cam(), mount.offset());
+    let cam = world.true_camera();
+    let (r_body_cam, offset) = (cam.rotation_body_cam, cam.offset_body);
     let w = Vector3::new(d.attitude.roll_rate_radps, d.attitude.pitch_rate_radps, d.attitude.yaw_rate_radps);
     (0..n)
         .map(|k| {

@@ -150,7 +150,7 @@ pub fn render_scenario(
         deck_height_m: world.config().boat.deck_height_m,
         ..ShotSpec::default()
     };
-    render_views(&vs, &spec, Some(scenario.name.clone()), cfg, &world.config().camera.model, &layout).map_err(|e| e.to_string())
+    render_views(&vs, &spec, Some(scenario.name.clone()), cfg, &world.true_camera().model, &layout).map_err(|e| e.to_string())
 }
 
 fn render_views(
