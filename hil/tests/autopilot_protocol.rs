@@ -1,6 +1,9 @@
 //! The mock autopilot's command protocol and streams, against the link layer as the client,
-//! over real UDP on loopback: every command acked once as PX4 would (refusals included), the
-//! OFFBOARD rules and the offboard-loss failsafe, REQUEST_MESSAGE ordering, message intervals.
+//! over real UDP on loopback: every command acked once as PX4 would (refusals included) except
+//! DO_SET_MODE (two acks: ACCEPTED, then the real result), the OFFBOARD rules and the
+//! offboard-loss failsafe, REQUEST_MESSAGE ordering, message intervals; an unknown command id
+//! answered UNSUPPORTED, messages outside our dialect on the wire, HIL_STATE_QUATERNION on
+//! request, the boot clock's rate error, AMSL take-off.
 
 mod autopilot_common;
 
@@ -31,9 +34,12 @@ async fn commands_acked_once_as_px4_offboard_rules_and_failsafe() {
             match &f.message {
                 MavMessage::COMMAND_ACK(a) => {
                     *acks.entry(a.command as u32).or_default() += 1;
-                    order.push(("ack", a.command as u32, Instant::now()));
+                    if a.command == MavCmd::MAV_CMD_DO_SET_MODE {
+                        SET_MODE_ACK_COUNT.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                    }
+                    order.push(("ack", a.command as u32, a.result as u32, Instant::now()));
                 }
-                MavMessage::AUTOPILOT_VERSION(_) => order.push(("autopilot_version", 148, Instant::now())),
+                MavMessage::AUTOPILOT_VERSION(_) => order.push(("autopilot_version", 148, 0, Instant::now())),
                 _ => {}
             }
             if order.len() > 10_000 {
@@ -50,9 +56,15 @@ async fn commands_acked_once_as_px4_offboard_rules_and_failsafe() {
     let s = wait_state(&link, "landed state", Duration::from_secs(2), |s| s.landed_state.is_some()).await;
     assert_eq!(s.landed_state.unwrap().value, MavLandedState::MAV_LANDED_STATE_ON_GROUND);
 
+    // DO_SET_MODE gets two acks (the first ACCEPTED); the link returns on the first, so its
+    // outcome says nothing: the real results are checked from the frames at the end.
     let sent = std::cell::Cell::new(0u32);
-    let run = |c| {
+    let set_modes = std::cell::Cell::new(0u32);
+    let run = |c: Command| {
         sent.set(sent.get() + 1);
+        if c.command == MavCmd::MAV_CMD_DO_SET_MODE {
+            set_modes.set(set_modes.get() + 1);
+        }
         let link = link.clone();
         async move {
             let t0 = Instant::now();
@@ -62,8 +74,7 @@ async fn commands_acked_once_as_px4_offboard_rules_and_failsafe() {
     };
 
     // Disarmed: any mode is accepted, OFFBOARD included; the heartbeat shows it within 0.2 s.
-    let (r, rtt) = run(px4::set_mode(Px4Mode::OFFBOARD)).await;
-    assert_eq!(r, CommandOutcome::Accepted);
+    let (_, rtt) = run(px4::set_mode(Px4Mode::OFFBOARD)).await;
     println!("command round trip (DO_SET_MODE): {:.3} ms", rtt.as_secs_f64() * 1e3);
     wait_state(&link, "OFFBOARD in the heartbeat", Duration::from_millis(200), |s| s.px4_mode == Some(Px4Mode::OFFBOARD)).await;
     // ... but arming there is refused while no setpoints stream; 21196 forces it.
@@ -71,19 +82,27 @@ async fn commands_acked_once_as_px4_offboard_rules_and_failsafe() {
     assert_eq!(run(px4::arm(true, true)).await.0, CommandOutcome::Accepted);
     wait_state(&link, "armed", Duration::from_millis(200), |s| s.armed == Some(true)).await;
     assert_eq!(run(px4::arm(false, false)).await.0, CommandOutcome::Accepted);
-    assert_eq!(run(px4::set_mode(Px4Mode::HOLD)).await.0, CommandOutcome::Accepted);
+    run(px4::set_mode(Px4Mode::HOLD)).await;
+    wait_state(&link, "Hold in the heartbeat", Duration::from_millis(200), |s| s.px4_mode == Some(Px4Mode::HOLD)).await;
     // NAV_TAKEOFF / NAV_LAND need an armed vehicle.
     assert_eq!(run(Command::new(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN])).await.0, refused(MavResult::MAV_RESULT_TEMPORARILY_REJECTED));
     assert_eq!(run(Command::new(MavCmd::MAV_CMD_NAV_LAND, [0.0; 7])).await.0, refused(MavResult::MAV_RESULT_TEMPORARILY_REJECTED));
     // Arming in Hold is accepted at once.
     assert_eq!(run(px4::arm(true, false)).await.0, CommandOutcome::Accepted);
-    // Armed, OFFBOARD without a stream: TEMPORARILY_REJECTED.
-    assert_eq!(run(px4::set_mode(Px4Mode::OFFBOARD)).await.0, refused(MavResult::MAV_RESULT_TEMPORARILY_REJECTED));
+    // Armed, OFFBOARD without a stream: ACCEPTED, then TEMPORARILY_REJECTED (checked below).
+    run(px4::set_mode(Px4Mode::OFFBOARD)).await;
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    assert_eq!(link.state().borrow().px4_mode, Some(Px4Mode::HOLD), "still in Hold");
     // With a 20 Hz stream for 1.2 s: accepted, and the heartbeat shows it.
     let stream = link.stream_setpoints(Setpoint::default(), 20.0).unwrap();
-    sent.set(sent.get() + 1);
+    let before = set_mode_acks();
     let out = px4::enter_offboard(&link, &stream, &OffboardConfig::default()).await.unwrap();
     assert_eq!(out, OffboardOutcome::Engaged);
+    // However many DO_SET_MODE enter_offboard sent (it may retry), count them from the acks.
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    let n = (set_mode_acks() - before) / 2;
+    sent.set(sent.get() + n);
+    set_modes.set(set_modes.get() + n);
     // The other commands.
     assert_eq!(run(Command::set_message_interval(0, 10.0)).await.0, refused(MavResult::MAV_RESULT_FAILED), "HEARTBEAT's interval is fixed");
     assert_eq!(run(Command::set_message_interval(30, 10.0)).await.0, CommandOutcome::Accepted);
@@ -108,14 +127,28 @@ async fn commands_acked_once_as_px4_offboard_rules_and_failsafe() {
     let summary = mock.terminate();
     let (acks, order) = { drop(link); log.await.unwrap() };
     let total: u32 = acks.values().sum();
-    assert_eq!(total, sent.get(), "one ack per command addressed to the autopilot: {acks:?}");
-    assert_eq!(summary["commands"], summary["acks"], "{summary}");
+    assert_eq!(total, sent.get() + set_modes.get(), "one ack per command addressed to the autopilot, two per DO_SET_MODE: {acks:?}");
+    assert_eq!(summary["commands"].as_u64().unwrap() + set_modes.get() as u64, summary["acks"].as_u64().unwrap(), "{summary}");
+    // DO_SET_MODE: pairs, an unconditional ACCEPTED then the real result, a few ms apart (PX4: 2-4).
+    let sm: Vec<_> = order.iter().filter(|o| o.0 == "ack" && o.1 == MavCmd::MAV_CMD_DO_SET_MODE as u32).collect();
+    assert_eq!(sm.len() as u32, 2 * set_modes.get(), "{sm:?}");
+    let accepted = MavResult::MAV_RESULT_ACCEPTED as u32;
+    let results: Vec<(u32, u32)> = sm.chunks(2).map(|p| (p[0].2, p[1].2)).collect();
+    assert!(results.iter().all(|r| r.0 == accepted), "{results:?}");
+    let gaps: Vec<f64> = sm.chunks(2).map(|p| p[1].3.duration_since(p[0].3).as_secs_f64() * 1e3).collect();
+    assert!(gaps.iter().all(|g| (1.0..=25.0).contains(g)), "second acks {gaps:?} ms after the first");
+    println!("DO_SET_MODE second ack after {gaps:.1?} ms; results {results:?}");
+    // disarmed OFFBOARD, HOLD: accepted; armed OFFBOARD without a stream: TEMPORARILY_REJECTED.
+    assert_eq!(results[0].1, accepted);
+    assert_eq!(results[1].1, accepted);
+    assert_eq!(results[2].1, MavResult::MAV_RESULT_TEMPORARILY_REJECTED as u32);
+    assert_eq!(results.last().unwrap().1, accepted, "OFFBOARD with a stream");
     assert_eq!(summary["commands_not_for_us"].as_u64(), Some(2), "both attempts to 191 were not ours");
     // REQUEST_MESSAGE: the message first, its ack ~10 ms later.
     let i = order.iter().position(|o| o.0 == "autopilot_version").expect("AUTOPILOT_VERSION arrived");
-    let (_, _, t_msg) = order[i];
+    let (_, _, _, t_msg) = order[i];
     let ack = order[i..].iter().find(|o| o.0 == "ack" && o.1 == MavCmd::MAV_CMD_REQUEST_MESSAGE as u32).expect("its ack after it");
-    let gap = ack.2.duration_since(t_msg).as_secs_f64() * 1e3;
+    let gap = ack.3.duration_since(t_msg).as_secs_f64() * 1e3;
     assert!((5.0..=30.0).contains(&gap), "ack {gap:.1} ms after the message");
 }
 
@@ -168,4 +201,147 @@ async fn message_intervals_honoured_within_20_percent() {
     assert!(m.get(&32).map_or(0.0, |r| r * 3.0) <= 1.0, "LOCAL_POSITION_NED disabled: {m:?}");
     let summary = mock.terminate();
     println!("mock CPU at real time: {:?} % of one core", summary["cpu_percent"]);
+}
+
+/// DO_SET_MODE acks the log task has seen so far.
+static SET_MODE_ACK_COUNT: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+
+fn set_mode_acks() -> u32 {
+    SET_MODE_ACK_COUNT.load(std::sync::atomic::Ordering::SeqCst)
+}
+
+/// What a raw client (plain UDP, our codec) saw from the mock.
+#[derive(Default)]
+struct Seen {
+    counts: HashMap<u32, u32>,
+    /// `(arrival, time_boot_ms)` of every ATTITUDE.
+    attitude_times: Vec<(std::time::Instant, u32)>,
+    distance: Option<boatland::link::dialect::DISTANCE_SENSOR_DATA>,
+    global_alt_mm: Option<i32>,
+    capabilities: Option<u64>,
+    /// `(command, result)` of acks that only a raw reading finds (ids our dialect lacks).
+    raw_acks: Vec<(u16, u8)>,
+}
+
+fn read_for(sock: &std::net::UdpSocket, decoder: &mut boatland::link::frame::Decoder, secs: f64, seen: &mut Seen) {
+    let end = std::time::Instant::now() + Duration::from_secs_f64(secs);
+    let mut buf = vec![0u8; 65_536];
+    let mut frames = Vec::new();
+    while std::time::Instant::now() < end {
+        let Ok(n) = sock.recv(&mut buf) else { continue };
+        let now = std::time::Instant::now();
+        let bytes = &buf[..n];
+        // Raw scan: every frame's id (also those our dialect does not know), and raw acks.
+        let mut i = 0;
+        while i + 12 <= n {
+            if bytes[i] != 0xFD {
+                i += 1;
+                continue;
+            }
+            let len = bytes[i + 1] as usize;
+            let id = u32::from_le_bytes([bytes[i + 7], bytes[i + 8], bytes[i + 9], 0]);
+            if i + 12 + len > n {
+                break;
+            }
+            *seen.counts.entry(id).or_default() += 1;
+            if id == 77 {
+                let mut p = [0u8; 10];
+                p[..len.min(10)].copy_from_slice(&bytes[i + 10..i + 10 + len.min(10)]);
+                seen.raw_acks.push((u16::from_le_bytes([p[0], p[1]]), p[2]));
+            }
+            i += 12 + len;
+        }
+        frames.clear();
+        decoder.push_datagram(bytes, &mut frames);
+        for f in &frames {
+            match &f.message {
+                MavMessage::ATTITUDE(a) => seen.attitude_times.push((now, a.time_boot_ms)),
+                MavMessage::DISTANCE_SENSOR(d) => seen.distance = Some(d.clone()),
+                MavMessage::GLOBAL_POSITION_INT(g) => seen.global_alt_mm = Some(g.alt),
+                MavMessage::AUTOPILOT_VERSION(v) => seen.capabilities = Some(v.capabilities.bits()),
+                _ => {}
+            }
+        }
+    }
+}
+
+#[test]
+fn px4_quirks_on_the_wire() {
+    use boatland::link::dialect::*;
+    use boatland::link::frame::{Decoder, Encoder, LinkStats};
+    use boatland_hil::autopilot::raw;
+    let mock = MockProcess::spawn(&[]);
+    let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.connect(mock.addr).unwrap();
+    sock.set_read_timeout(Some(Duration::from_millis(50))).unwrap();
+    let mut enc = Encoder::new(255, 190, None);
+    let stats = std::sync::Arc::new(LinkStats::default());
+    let mut dec = Decoder::new(std::sync::Arc::clone(&stats), None);
+    let command = |enc: &mut Encoder, cmd: MavCmd, p: [f32; 7]| {
+        enc.encode(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: p[0],
+            param2: p[1],
+            param3: p[2],
+            param4: p[3],
+            param5: p[4],
+            param6: p[5],
+            param7: p[6],
+            command: cmd,
+            target_system: 1,
+            target_component: 1,
+            confirmation: 0,
+        }))
+    };
+    sock.send(&enc.encode(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()))).unwrap();
+    let mut seen = Seen::default();
+    read_for(&sock, &mut dec, 4.0, &mut seen);
+    // Messages outside our dialect, as PX4 streams them; our decoder counts and skips them.
+    for id in [8, 380, 411, 436] {
+        assert!(seen.counts.get(&id).copied().unwrap_or(0) >= 1, "id {id}: {:?}", seen.counts.get(&id));
+    }
+    assert!(stats.snapshot().unknown_messages >= 4);
+    // And the common ones the daemon ignores.
+    for id in [331, 74, 24, 2] {
+        assert!(seen.counts.get(&id).copied().unwrap_or(0) >= 1, "id {id} missing: {:?}", seen.counts);
+    }
+    assert_eq!(seen.counts.get(&115), None, "HIL_STATE_QUATERNION is off by default");
+    // On the ground DISTANCE_SENSOR reads 0 cm (below its 5 cm minimum), laser, 5..4000 cm.
+    let d = seen.distance.clone().expect("DISTANCE_SENSOR");
+    assert_eq!((d.current_distance, d.min_distance, d.max_distance), (0, 5, 4000));
+    assert_eq!(d.mavtype, MavDistanceSensor::MAV_DISTANCE_SENSOR_LASER);
+    // Home at 489 m AMSL (the estimate's error is centimetres).
+    let alt = seen.global_alt_mm.expect("GLOBAL_POSITION_INT") as f64 / 1000.0;
+    assert!((alt - 489.0).abs() < 0.5, "alt {alt}");
+    // The boot clock runs 0.6 % slow: over the 4 s, ~24 ms short of the wall clock.
+    let (a0, b0) = seen.attitude_times[10];
+    let (a1, b1) = *seen.attitude_times.last().unwrap();
+    let rate = (b1 - b0) as f64 / 1000.0 / a1.duration_since(a0).as_secs_f64() - 1.0;
+    println!("boot clock rate error {:.2} % over {:.1} s", rate * 100.0, a1.duration_since(a0).as_secs_f64());
+    assert!((-0.0100..=-0.0025).contains(&rate), "{rate}");
+
+    // An unknown command id: UNSUPPORTED (3), one ack.
+    let mut p = [0u8; 33];
+    p[28..30].copy_from_slice(&31999u16.to_le_bytes());
+    p[30] = 1;
+    p[31] = 1;
+    sock.send(&raw::frame(200, 255, 190, raw::COMMAND_LONG.0, &p, raw::COMMAND_LONG.1)).unwrap();
+    // HIL_STATE_QUATERNION on request, and AUTOPILOT_VERSION's capabilities.
+    sock.send(&command(&mut enc, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [115.0, 20_000.0, 0.0, 0.0, 0.0, 0.0, 0.0])).unwrap();
+    sock.send(&command(&mut enc, MavCmd::MAV_CMD_REQUEST_MESSAGE, [148.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])).unwrap();
+    let mut seen = Seen::default();
+    read_for(&sock, &mut dec, 1.5, &mut seen);
+    let unknown: Vec<_> = seen.raw_acks.iter().filter(|a| a.0 == 31999).collect();
+    assert_eq!(unknown, vec![&(31999, 3)]);
+    let hil = seen.counts.get(&115).copied().unwrap_or(0);
+    assert!((50..=90).contains(&hil), "HIL_STATE_QUATERNION at 50 Hz for ~1.5 s: {hil}");
+    assert_eq!(seen.capabilities, Some(0xe8ff));
+
+    // NAV_TAKEOFF param7 is AMSL: 4.0 is below the vehicle: ACCEPTED, no climb.
+    sock.send(&command(&mut enc, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])).unwrap();
+    sock.send(&command(&mut enc, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, 4.0])).unwrap();
+    let mut seen = Seen::default();
+    read_for(&sock, &mut dec, 2.0, &mut seen);
+    assert!(seen.raw_acks.contains(&(22, 0)), "take-off ACCEPTED: {:?}", seen.raw_acks);
+    assert_eq!(seen.distance.expect("DISTANCE_SENSOR").current_distance, 0, "still on the ground");
+    drop(mock);
 }

@@ -143,11 +143,17 @@ impl Endpoint {
     /// Queues one frame's bytes (dropped when the fault injection says so or the writer is
     /// hopelessly behind; both counted).
     pub fn send(&mut self, bytes: Vec<u8>) {
+        self.send_after(bytes, Duration::ZERO);
+    }
+
+    /// [`Self::send`], `extra` later than the link latency (wall clock: a frame sent now
+    /// leaves after everything queued before it, so this holds later frames by up to `extra`).
+    pub fn send_after(&mut self, bytes: Vec<u8>, extra: Duration) {
         if self.faults.drop_tx > 0.0 && self.rng.gen::<f64>() < self.faults.drop_tx {
             add(&self.stats.tx_dropped_fault);
             return;
         }
-        let due = Instant::now() + Duration::from_secs_f64(self.faults.latency_s);
+        let due = Instant::now() + Duration::from_secs_f64(self.faults.latency_s) + extra;
         if self.tx.try_send((due, bytes)).is_err() {
             add(&self.stats.tx_dropped_full);
         }
@@ -261,14 +267,25 @@ async fn stream_reader<R: tokio::io::AsyncRead + Unpin>(
 
 async fn stream_writer<W: tokio::io::AsyncWrite + Unpin>(mut w: W, mut rx: mpsc::Receiver<(Instant, Vec<u8>)>, stats: Arc<EndpointStats>) {
     // Coalesce what is queued into one write: a serial line is a byte stream.
+    // Only frames already due join a batch: with a latency, a busy stream always has a next
+    // frame queued, and waiting for each would never write.
     let mut batch: VecDeque<u8> = VecDeque::new();
-    while let Some((due, bytes)) = rx.recv().await {
+    let mut held: Option<(Instant, Vec<u8>)> = None;
+    loop {
+        let (due, bytes) = match held.take() {
+            Some(x) => x,
+            None => match rx.recv().await {
+                Some(x) => x,
+                None => break,
+            },
+        };
         tokio::time::sleep_until(due).await;
         batch.extend(bytes);
         add(&stats.tx_frames);
         while let Ok((due, bytes)) = rx.try_recv() {
             if due > Instant::now() {
-                tokio::time::sleep_until(due).await;
+                held = Some((due, bytes));
+                break;
             }
             batch.extend(bytes);
             add(&stats.tx_frames);

@@ -808,7 +808,8 @@ impl Mock {
                 self.send(&first);
                 let result = self.px4.command_set_mode(t, p[0], p[1], p[2], &v);
                 let ack = self.ack(f, command, result);
-                self.ack_line.queue.push_back((t + SET_MODE_SECOND_ACK_S, ack));
+                let bytes = self.encoder.encode(&ack);
+                self.endpoint.send_after(bytes, Duration::from_secs_f64(SET_MODE_SECOND_ACK_S));
                 self.after_command(t, was_armed, was_mode);
                 return;
             }
