@@ -15,7 +15,7 @@
 //! | motors spool up before any climb | `COM_SPOOLUP_TIME` | 1 s |
 //! | take-off ramp of the climb-rate limit | `MPC_TKO_RAMP_T` | 3 s |
 //! | take-off climb rate, default height | `MPC_TKO_SPEED`, `MIS_TAKEOFF_ALT` | 1.5 m/s, 2.5 m |
-//! | take-off's approach to its altitude (ground → 4 m hover 8–11 s on SIH) | (flight task) | P 0.6 /s |
+//! | take-off's approach to its altitude (ground → 4 m hover 8–11 s on SIH) | (flight task) | P 0.45 /s |
 //! | `NAV_TAKEOFF` param7 is AMSL; home AMSL | (navigator), SIH home | 489 m |
 //! | land descent rate | `MPC_LAND_SPEED` | 0.7 m/s |
 //! | horizontal position gain (hold, land, RTL) | `MPC_XY_P` | 0.95 /s |
@@ -87,7 +87,7 @@ pub struct Px4Params {
     pub disarm_land_extra_s: f64,
     /// Take-off: the climb rate is this gain times the height still to climb (below
     /// `takeoff_speed_mps`), 1/s. PX4's take-off flight task slows down smoothly towards the
-    /// altitude; 0.6 makes ground → 4 m hover take 8–11 s as on SIH.
+    /// altitude; 0.45 makes ground → 4 m hover take 8–11 s as on SIH.
     pub takeoff_approach_p_per_s: f64,
     /// The altitude above mean sea level of where the vehicle boots (its home), m. SIH: about
     /// 489. `NAV_TAKEOFF` param7, GLOBAL_POSITION_INT.alt and HOME_POSITION.altitude are on it.
@@ -116,7 +116,7 @@ impl Default for Px4Params {
             prearm_delay_s: 0.0,
             max_up_speed_mps: 3.0,
             disarm_land_extra_s: 0.4,
-            takeoff_approach_p_per_s: 0.6,
+            takeoff_approach_p_per_s: 0.45,
             home_amsl_m: 489.0,
         }
     }
@@ -767,5 +767,50 @@ mod tests {
         p.update(3.25, &g);
         assert_eq!(p.command_arm(3.25, false, false, &g), MavResult::MAV_RESULT_ACCEPTED);
         assert!(!p.armed());
+    }
+
+    /// Ground → a hover 4 m up through AUTO.TAKEOFF, in the world at 250 Hz: `(seconds from the
+    /// take-off command to within 0.1 m and 0.1 m/s of the altitude, highest point above it)`.
+    fn takeoff_to_4m() -> (f64, f64) {
+        use crate::world::{BoatMotion, World, WorldConfig};
+        let mut cfg = WorldConfig::default();
+        cfg.boat.motion = BoatMotion::Static { heading_deg: 0.0 };
+        cfg.start.on_deck = true;
+        let mut w = World::new(&cfg, &boatland::vision::board::BoardLayout::dual(), 3).unwrap();
+        let dt = 0.004;
+        let view = |w: &World| VehicleView {
+            position_ned_m: w.drone().position_ned_m,
+            velocity_ned_mps: w.drone().velocity_ned_mps,
+            yaw_rad: w.drone().attitude.yaw_rad,
+            on_surface: !matches!(w.phase(), crate::world::Phase::Airborne),
+        };
+        let v0 = view(&w);
+        let mut p = Px4::new(Px4Params::default(), &v0);
+        assert_eq!(p.command_arm(0.0, true, false, &v0), MavResult::MAV_RESULT_ACCEPTED);
+        let target = v0.position_ned_m.z - 4.0;
+        assert_eq!(p.command_takeoff(0.0, (p.origin_amsl_m() - target) as f32, &v0), MavResult::MAV_RESULT_ACCEPTED);
+        let (mut done, mut over) = (None, 0.0f64);
+        for k in 0..(20.0 / dt) as usize {
+            let t = k as f64 * dt;
+            let v = view(&w);
+            let c = p.update(t, &v);
+            w.set_setpoint(c.velocity_ned_mps, c.yaw_rate_radps);
+            w.step(dt);
+            let d = w.drone();
+            over = over.max(target - d.position_ned_m.z);
+            if done.is_none() && (d.position_ned_m.z - target).abs() < 0.1 && d.velocity_ned_mps.z.abs() < 0.1 {
+                done = Some(t + dt);
+            }
+        }
+        (done.expect("reached 4 m"), over)
+    }
+
+    #[test]
+    fn takeoff_to_4m_takes_as_long_as_on_px4_sih() {
+        // PX4 SIH: from the ground to a 4 m hover takes 8-11 s (AUTOPILOTS.md).
+        let (t, over) = takeoff_to_4m();
+        eprintln!("ground -> 4 m hover: {t:.2} s, overshoot {over:.3} m");
+        assert!((8.0..=11.0).contains(&t), "{t}");
+        assert!(over < 0.15, "{over}");
     }
 }
