@@ -602,12 +602,13 @@ fn fly(
         let r = conn.request(r#"{"cmd":"status"}"#)?;
         Ok(r["status"].clone())
     };
-    // The link up and the vehicle on the deck, ready.
+    // The link up and the vehicle on the deck, ready. No height yet: on the ground PX4's range
+    // reads 0 cm, below its minimum (AUTOPILOTS.md), and so does the mock's.
     let ready_by = Instant::now() + Duration::from_secs(15);
     loop {
         alive(guard)?;
         let s = status(&mut conn)?;
-        if s["link"]["status"] == "up" && s["armed"].is_boolean() && s["landed_state"].is_string() && s["height_m"].is_number() {
+        if s["link"]["status"] == "up" && s["armed"].is_boolean() && s["landed_state"].is_string() {
             break;
         }
         if Instant::now() > ready_by.min(deadline) {

@@ -9,7 +9,12 @@
 //! treats `MAV_FRAME_BODY_NED` velocities that way).
 //!
 //! The camera's tag corners go through [`boatland::vision::pose::estimate_board_pose`], the
-//! pose code the daemon uses, with the controller's (calibrated) camera model.
+//! pose code the daemon uses, with the controller's (calibrated) camera model, while the world
+//! projects (and the renderer draws) through the true camera, which differs from it by the
+//! seeded calibration error of the realism floor ([`crate::world::camera::TrueCamera`]). The
+//! velocity samples are the autopilot's EKF-like estimate (wandering bias + white noise,
+//! `world::sensors`), and the drone flies each setpoint after PX4's transport delay
+//! (`world::drone`).
 
 use std::collections::VecDeque;
 

@@ -280,6 +280,14 @@ struct AutopilotArgs {
     /// Arming refused (not ready) for this long after boot.
     #[arg(long, default_value_t = 0.0)]
     prearm_delay: f64,
+    /// Altitude above mean sea level of the boot position (home), m: NAV_TAKEOFF's param7 and
+    /// GLOBAL_POSITION_INT.alt are on it (PX4 SIH: about 489).
+    #[arg(long, default_value_t = 489.0)]
+    home_amsl_m: f64,
+    /// The boot clock's rate error, e.g. -0.006 (0.6 % slow, the default world's); default: the
+    /// scenario's `telemetry.boot_clock_rate_error`.
+    #[arg(long)]
+    clock_rate_error: Option<f64>,
     /// Fault injection: probability of dropping each incoming datagram / read.
     #[arg(long, default_value_t = 0.0)]
     drop_rx: f64,
@@ -355,6 +363,16 @@ fn autopilot(a: AutopilotArgs) -> anyhow::Result<()> {
     opts.px4.disarm_land_s = positive("--disarm-land", a.disarm_land)?;
     opts.px4.disarm_preflight_s = positive("--disarm-preflight", a.disarm_preflight)?;
     opts.px4.prearm_delay_s = positive("--prearm-delay", a.prearm_delay)?;
+    if !(a.home_amsl_m.is_finite() && (-500.0..=9000.0).contains(&a.home_amsl_m)) {
+        bail!("--home-amsl-m {}: within -500..=9000", a.home_amsl_m);
+    }
+    opts.px4.home_amsl_m = a.home_amsl_m;
+    if let Some(e) = a.clock_rate_error {
+        if !(e.is_finite() && (-0.05..=0.05).contains(&e)) {
+            bail!("--clock-rate-error {e}: within -0.05..=0.05");
+        }
+        opts.scenario.world.telemetry.boot_clock_rate_error = e;
+    }
     opts.faults = Faults { drop_rx: a.drop_rx, drop_tx: a.drop_tx, latency_s: a.latency_ms / 1000.0 };
     opts.duration = a.duration.map(|d| positive("--duration", d)).transpose()?.map(std::time::Duration::from_secs_f64);
     opts.stats_every = a.stats_every.map(|d| positive("--stats-every", d)).transpose()?.map(std::time::Duration::from_secs_f64);

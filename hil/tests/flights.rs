@@ -394,7 +394,8 @@ fn mock_killed_mid_flight_daemon_notices_and_recovers() {
     let s = daemon.wait_status("link lost, mission stopped", Duration::from_secs(8), |s| s["link"]["status"] == "lost" && s["phase"] == "abort" && s["offboard"] == "off");
     let noticed = killed.elapsed().as_secs_f64();
     eprintln!("mock killed: the daemon reported the link lost {noticed:.2} s later");
-    assert!(noticed >= 2.5, "link lost after {noticed} s, before the 3 s link-loss timeout");
+    // The timeout runs from the last heartbeat (1 Hz), up to 1 s before the kill.
+    assert!(noticed >= 2.0, "link lost after {noticed} s, before the 3 s link-loss timeout from the last heartbeat");
     assert!(s["last_error"].as_str().is_some_and(|e| e.contains("link to the autopilot lost")), "{s}");
     assert!(daemon.running(), "the daemon exited after the link loss: {}", daemon.log());
     let (code, _, err) = daemon.cli(&["arm"]);
@@ -408,7 +409,8 @@ fn mock_killed_mid_flight_daemon_notices_and_recovers() {
     let mut mock2 = Mock::spawn(port, "deck-static", 5, Target::LandingTarget);
     assert_eq!(mock2.port, port);
     let s = daemon.wait_status("link up again", BOUND, |s| {
-        s["link"]["status"] == "up" && s["landed_state"] == "on_ground" && s["armed"] == false && s["height_m"].is_number()
+        // No height on the ground: the range reads 0 cm there, below its minimum, as on PX4.
+        s["link"]["status"] == "up" && s["landed_state"] == "on_ground" && s["armed"] == false
     });
     assert!(s["link"]["heartbeat_age_s"].as_f64().is_some_and(|a| a < 2.0), "{s}");
     assert_eq!(s["mode"], "AUTO.LOITER", "{s}");

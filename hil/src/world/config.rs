@@ -846,6 +846,29 @@ mod tests {
     }
 
     #[test]
+    fn the_px4_floor_is_enforced() {
+        let flags = |f: &dyn Fn(&mut WorldConfig)| {
+            let mut c = WorldConfig::default();
+            f(&mut c);
+            c.validate().unwrap();
+            c.easier_than_floor()
+        };
+        assert_eq!(flags(&|c| c.telemetry.boot_clock_rate_error = -0.002), vec!["telemetry.boot_clock_rate_error"]);
+        assert!(flags(&|c| c.telemetry.boot_clock_rate_error = 0.005).is_empty(), "fast by 0.5 % is as hard");
+        assert_eq!(flags(&|c| c.telemetry.position_error_sigma_m = 0.02), vec!["telemetry.estimate_disagreement"]);
+        assert!(flags(&|c| c.telemetry.position_error_sigma_m = 0.3).is_empty());
+        assert_eq!(flags(&|c| c.camera.calibration_focal_error = 0.0), vec!["camera.calibration_focal_error"]);
+        assert_eq!(flags(&|c| c.camera.calibration_principal_point_error_px = 1.0), vec!["camera.calibration_principal_point_error_px"]);
+        assert_eq!(flags(&|c| c.camera.calibration_mount_error_deg = 0.5), vec!["camera.calibration_mount_error_deg"]);
+        // No delay: faster than SIH at 0.29 s.
+        assert_eq!(flags(&|c| c.drone.setpoint_delay_s = Some(0.0)), vec!["drone.setpoint_delay_s", "drone.velocity_step_response"]);
+        // Stiffer gains with the delay kept: caught by the step response alone.
+        assert_eq!(flags(&|c| c.drone.vel_xy_p_per_s = Some(3.0)), vec!["drone.velocity_step_response"]);
+        // A slower drone is harder, not easier.
+        assert!(flags(&|c| c.drone.vel_xy_p_per_s = Some(1.2)).is_empty());
+    }
+
+    #[test]
     fn unknown_keys_are_rejected() {
         assert!(toml::from_str::<WorldConfig>("[wind]\nspeed = 3.0\n").is_err());
         assert!(toml::from_str::<WorldConfig>("[boat.motion]\nkind = \"linear\"\nspeed_mps = 1.0\nfoo = 1\n").is_err());

@@ -118,7 +118,7 @@ impl EstimateErrors {
     /// Advances both processes to `t_s` (no-op unless later than the last call).
     fn advance(&mut self, t_s: f64) {
         let dt = t_s - self.time_s;
-        if !(dt > 0.0) {
+        if dt.is_nan() || dt <= 0.0 {
             return;
         }
         self.time_s = t_s;
@@ -227,8 +227,8 @@ pub fn disagreement_rms(samples: &[(Vector3<f64>, Vector3<f64>)], dt_s: f64, win
     for k in 0..samples.len().saturating_sub(w) {
         let dp = (samples[k + w].0 - samples[k].0) / span;
         let mut v = (samples[k].1 + samples[k + w].1) * 0.5;
-        for j in k + 1..k + w {
-            v += samples[j].1;
+        for s in &samples[k + 1..k + w] {
+            v += s.1;
         }
         let v = v / w as f64;
         sum2 += (dp - v).norm_squared();
