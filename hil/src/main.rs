@@ -1,8 +1,9 @@
 //! `boatland-sim`: the simulator's command line. Subcommands: `eval` (run a scenario suite in
 //! simulated time and report the paper's figures), `episode` (fly one episode and trace it),
 //! `suites` (list the built-in suites and their scenarios), `autopilot` (the mock PX4 autopilot:
-//! the world in real time behind MAVLink), `demo` (the mock and the daemon as real processes:
-//! one landing on the moving boat, through the daemon's control socket).
+//! the world in real time behind MAVLink), `bridge` (a virtual boat under a real SITL, between
+//! it and the daemon), `demo` (the mock and the daemon as real processes: one landing on the
+//! moving boat, through the daemon's control socket).
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -163,6 +164,15 @@ enum Command {
     /// Prints `listening ADDRESS` once the endpoint is open, then (with --stats-every) one JSON
     /// summary line per period, and a last one at exit (SIGINT, SIGTERM or --duration).
     Autopilot(AutopilotArgs),
+    /// A virtual boat under a real SITL: forwards every datagram between the SITL and the
+    /// daemon untouched, moves a virtual deck with the scenario's boat and waves over the
+    /// SITL's ground, and gives the daemon that deck's camera from the SITL's own pose
+    /// (rendered frames over the frame stream, or LANDING_TARGET).
+    ///
+    /// Prints `frames ADDRESS` (with the frame stream), `daemon ADDRESS`, `sitl ADDRESS` once
+    /// bound; `pose-source SOURCE: WHY` once decided; the touchdown report (with --json, also as
+    /// one JSON line); with --stats-every a JSON summary per period, and a last one at exit.
+    Bridge(BridgeArgs),
     /// The whole system: the mock autopilot and the daemon as real processes on loopback UDP;
     /// arms, takes off from the moving deck, triggers the landing over the control socket and
     /// prints the touchdown report.
@@ -241,6 +251,162 @@ struct RenderArgs {
     /// The scenario (with --suite).
     #[arg(long, requires = "suite")]
     scenario: Option<String>,
+}
+
+#[derive(Args)]
+struct BridgeArgs {
+    /// The SITL's side: udpin:HOST:PORT (listen as a companion: PX4 SITL's onboard link sends
+    /// from 14580 to 14540) or udpout:HOST:PORT (e.g. the mock's udpin port).
+    #[arg(long, default_value = "udpin:0.0.0.0:14540")]
+    sitl: String,
+    /// The daemon's side: udpin:HOST:PORT (the daemon's [link] address = "udpout:127.0.0.1:14541")
+    /// or udpout:HOST:PORT (a daemon that listens).
+    #[arg(long, default_value = "udpin:127.0.0.1:14541")]
+    daemon: String,
+    /// A built-in suite to take the scenario from.
+    #[arg(long, conflicts_with = "suite_file")]
+    suite: Option<String>,
+    /// A suite from a TOML file instead.
+    #[arg(long)]
+    suite_file: Option<PathBuf>,
+    /// The boat: a built-in scenario (deck-linear-1.0, the default: a boat going north at
+    /// 1 m/s; deck-static), SUITE/NAME (e.g. paper-table/linear-0.2/dual), or NAME with --suite.
+    #[arg(long, default_value = "deck-linear-1.0")]
+    scenario: String,
+    /// Seed of the world (waves, start jitter, camera noise and drops; as `autopilot --seed`).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// The daemon's camera: `frames` (rendered frames over the frame stream, as the mock's
+    /// --frames) or `landing-target` (LANDING_TARGET messages injected towards the daemon).
+    #[arg(long, default_value = "frames", value_parser = ["frames", "landing-target"])]
+    camera: String,
+    /// Where to serve the frame stream (config/sitl-camera.toml's stream_address).
+    #[arg(long, default_value = "tcp:127.0.0.1:5600")]
+    frames: String,
+    /// The renderer's settings (a TOML file of `RenderConfig` keys).
+    #[arg(long)]
+    render_config: Option<PathBuf>,
+    /// Camera latency, ms (default: the scenario's camera, >= 40).
+    #[arg(long)]
+    frame_latency_ms: Option<f64>,
+    /// Camera drop probability (default: the scenario's camera, >= 0.02).
+    #[arg(long)]
+    frame_drop: Option<f64>,
+    /// The pose source: `auto` (ground truth if the SITL offers HIL_STATE_QUATERNION, else the
+    /// estimate) or `estimate` (LOCAL_POSITION_NED + ATTITUDE; no request sent).
+    #[arg(long, default_value = "auto", value_parser = ["auto", "estimate"])]
+    pose: String,
+    /// How long to wait for ground truth after the SITL's first datagram, s.
+    #[arg(long, default_value_t = 3.0)]
+    truth_wait: f64,
+    /// The bridge's own system and component ids (its SET_MESSAGE_INTERVAL request; the acks to
+    /// them are swallowed).
+    #[arg(long, default_value_t = 1)]
+    system_id: u8,
+    #[arg(long, default_value_t = 100)]
+    component_id: u8,
+    /// Component id of the injected LANDING_TARGET and BOATLAND_TOUCHDOWN (100:
+    /// MAV_COMP_ID_CAMERA); their system id is the autopilot's.
+    #[arg(long, default_value_t = 100)]
+    target_component: u8,
+    /// Print the touchdown report also as one JSON line.
+    #[arg(long)]
+    json: bool,
+    /// Print a JSON summary line every this many seconds.
+    #[arg(long)]
+    stats_every: Option<f64>,
+    /// Exit after this many seconds.
+    #[arg(long)]
+    duration: Option<f64>,
+}
+
+/// The bridge's scenario: --suite/--suite-file NAME, SUITE/NAME, or a built-in scenario.
+fn bridge_scenario(a: &BridgeArgs) -> anyhow::Result<boatland_hil::scenario::Scenario> {
+    use boatland_hil::demo::scenario_for;
+    if a.suite.is_some() || a.suite_file.is_some() {
+        return scenario_for(a.suite.as_deref(), a.suite_file.as_deref(), Some(&a.scenario));
+    }
+    if boatland_hil::autopilot::builtin_scenario(&a.scenario).is_some() {
+        return scenario_for(None, None, Some(&a.scenario));
+    }
+    match a.scenario.split_once('/') {
+        Some((suite, name)) if BUILTIN_SUITES.iter().any(|(n, _)| *n == suite) => scenario_for(Some(suite), None, Some(name)),
+        _ => bail!(
+            "--scenario {}: a built-in scenario ({}), SUITE/NAME with a built-in suite, or NAME with --suite/--suite-file",
+            a.scenario,
+            boatland_hil::autopilot::BUILTIN_SCENARIOS.join(", ")
+        ),
+    }
+}
+
+fn bridge(a: BridgeArgs) -> anyhow::Result<()> {
+    use boatland_hil::bridge::{self as br, BridgeOptions, CameraOutput, Event, PoseChoice};
+    let sitl: boatland::link::Address = a.sitl.parse().context("--sitl")?;
+    let daemon: boatland::link::Address = a.daemon.parse().context("--daemon")?;
+    let scenario = bridge_scenario(&a)?;
+    let camera = if a.camera == "frames" {
+        let render = load_render_config(a.render_config.as_deref())?;
+        CameraOutput::Frames(boatland_hil::autopilot::frames::FrameStreamOptions::bind(&a.frames, render).with_context(|| format!("--frames {}", a.frames))?)
+    } else {
+        CameraOutput::LandingTarget
+    };
+    let mut opts = BridgeOptions::new(sitl, daemon, scenario, camera);
+    opts.seed = run_seed(a.seed, &opts.scenario.base_name, 0);
+    opts.pose = if a.pose == "estimate" { PoseChoice::Estimate } else { PoseChoice::Auto };
+    (opts.system_id, opts.component_id, opts.target_component) = (a.system_id, a.component_id, a.target_component);
+    let positive = |name: &str, v: f64| -> anyhow::Result<f64> {
+        if v.is_finite() && v >= 0.0 { Ok(v) } else { bail!("{name} {v}: a finite number of seconds >= 0") }
+    };
+    opts.truth_wait_s = positive("--truth-wait", a.truth_wait)?;
+    if let Some(ms) = a.frame_latency_ms {
+        if !(ms.is_finite() && (0.0..=10_000.0).contains(&ms)) {
+            bail!("--frame-latency-ms {ms}: within 0..=10000");
+        }
+        opts.latency_s = Some(ms / 1000.0);
+    }
+    if let Some(p) = a.frame_drop {
+        if !(0.0..=1.0).contains(&p) {
+            bail!("--frame-drop {p}: a probability within 0..=1");
+        }
+        opts.drop_probability = Some(p);
+    }
+    opts.stats_every = a.stats_every.map(|d| positive("--stats-every", d)).transpose()?.map(std::time::Duration::from_secs_f64);
+    opts.duration = a.duration.map(|d| positive("--duration", d)).transpose()?.map(std::time::Duration::from_secs_f64);
+    let json = a.json;
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the runtime")?;
+    let summary = rt.block_on(async move {
+        let shutdown = async {
+            let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending::<()>().await } } => {}
+            }
+        };
+        br::run(opts, shutdown, |e| {
+            match e {
+                Event::Ready { sitl, daemon, frames } => {
+                    if let Some(f) = frames {
+                        println!("frames {f}");
+                    }
+                    println!("daemon {daemon}");
+                    println!("sitl {sitl}");
+                }
+                Event::PoseSource { source, reason } => println!("pose-source {}: {reason}", source.describe()),
+                Event::Touchdown(r) => {
+                    println!("{}", r.text());
+                    if json {
+                        println!("{}", serde_json::to_string(&r).unwrap_or_default());
+                    }
+                }
+                Event::Stats(s) => println!("{}", serde_json::to_string(&s).unwrap_or_default()),
+                Event::Warning(w) => eprintln!("boatland-sim bridge: {w}"),
+            }
+            let _ = std::io::stdout().flush();
+        })
+        .await
+    })?;
+    println!("{}", serde_json::to_string(&summary)?);
+    Ok(())
 }
 
 #[derive(Args)]
@@ -581,6 +747,7 @@ fn main() -> anyhow::Result<()> {
             println!("{}", serde_json::to_string_pretty(&result)?);
         }
         Command::Autopilot(a) => autopilot(a)?,
+        Command::Bridge(a) => bridge(a)?,
         Command::Demo { json, suite, scenario, seed, timeout, boatland, keep, target } => {
             if !(timeout.is_finite() && timeout > 0.0 && timeout <= 3600.0) {
                 bail!("--timeout {timeout}: seconds within (0, 3600]");

@@ -265,7 +265,7 @@ fn server_render_config(f: Option<&frames::FrameStreamOptions>) -> &crate::rende
 }
 
 /// Resolves a scenario's world the way `run_episode` does (start jitter from the seed).
-fn world_config(s: &Scenario, seed: u64) -> WorldConfig {
+pub fn world_config(s: &Scenario, seed: u64) -> WorldConfig {
     let mut cfg = s.world.clone();
     if s.start_jitter_m > 0.0 {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5747_4152_5400_0000);
