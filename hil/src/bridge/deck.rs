@@ -271,14 +271,15 @@ mod tests {
 
     #[test]
     fn a_landing_where_the_boat_is_is_on_the_deck() {
-        // Boat at 1 m/s from the lift-off (1.1 s); the contact sample (height 0.04 m) is at
-        // 6.94 s: the board is 5.84 m north then.
+        // Boat at 1 m/s from the lift-off (the first sample above 0.10 m, at ~1.1 s); the
+        // contact sample (height 0.04 m) is at 6.94 s: the board is 5.84 m north then, within a
+        // sample's run (2 cm at 1 m/s and 50 Hz).
         let mut d = deck(1.0);
         fly(&mut d, 5.84, true);
         let (td, how) = d.touchdown().copied().unwrap();
         assert_eq!(how, Confirmation::LandedState);
         assert!(td.on_deck && td.kind == ContactKind::Deck, "{td:?}");
-        assert!(td.error_m < 1e-6, "{td:?}");
+        assert!(td.error_m <= 0.0201, "{td:?}");
         assert!((td.vz_rel_mps - 0.5).abs() < 1e-9, "{td:?}");
         assert!(td.tilt_deg.abs() < 1e-6);
     }
