@@ -37,7 +37,12 @@ struct Proc {
 
 impl Proc {
     fn spawn(cmd: &mut Command) -> Proc {
-        let mut child = cmd.stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::inherit()).spawn().expect("spawning");
+        Proc::spawn_with(cmd.stderr(Stdio::inherit()))
+    }
+
+    /// With the stderr `cmd` already has.
+    fn spawn_with(cmd: &mut Command) -> Proc {
+        let mut child = cmd.stdin(Stdio::null()).stdout(Stdio::piped()).spawn().expect("spawning");
         let stdout = child.stdout.take().unwrap();
         let (tx, lines) = mpsc::channel();
         std::thread::spawn(move || {
@@ -428,11 +433,12 @@ fn boatland() -> PathBuf {
     p
 }
 
-/// The mock's ground under the bridge: a static boat with a deck far larger than any flight,
-/// calm water (a flat ground, as a SITL's), the floor's gusts and sensors.
+/// The mock's ground under the bridge: a static boat with the largest deck a suite allows
+/// (20 x 20 m: the bridge's boat at 0.2 m/s stays on it for 50 s), calm water (a flat ground,
+/// as a SITL's), the floor's gusts and sensors.
 const GROUND_SUITE: &str = r#"
 name = "sitl-ground"
-description = "a SITL's flat ground for the bridge: a static 400 m deck on calm water"
+description = "a SITL's flat ground for the bridge: a static 20 m deck on calm water"
 runs = 1
 time_limit_s = 120
 markers = ["dual"]
@@ -441,7 +447,7 @@ markers = ["dual"]
 on_deck = true
 
 [world.boat]
-deck_size_m = [400.0, 400.0]
+deck_size_m = [20.0, 20.0]
 
 [world.waves]
 calm = true
@@ -459,12 +465,12 @@ fn the_daemon_lands_through_the_bridge_on_the_mock() {
     std::fs::create_dir_all(&dir).unwrap();
     let suite = dir.join("ground.toml");
     std::fs::write(&suite, GROUND_SUITE).unwrap();
-    let (mut m, port) = mock(&["--suite-file", suite.to_str().unwrap(), "--scenario", "ground-calm/dual"]);
+    let (mut m, port) = mock(&["--suite-file", suite.to_str().unwrap(), "--scenario", "ground-calm"]);
     let mut br = Proc::spawn(sim().args(["bridge", "--sitl", &format!("udpout:127.0.0.1:{port}"), "--daemon", "udpin:127.0.0.1:0"]).args([
         "--frames",
         "tcp:127.0.0.1:0",
         "--scenario",
-        "deck-linear-1.0",
+        "paper-table/linear-0.2/dual",
         "--json",
     ]));
     let frames = br.addr("frames ");
@@ -472,7 +478,9 @@ fn the_daemon_lands_through_the_bridge_on_the_mock() {
     let config = dir.join("boatland.toml");
     std::fs::write(&config, boatland_hil::demo::daemon_config(daemon_port, Some(frames), &dir).unwrap()).unwrap();
     let socket = dir.join("boatland.sock");
-    let mut daemon = Proc::spawn(Command::new(boatland()).args(["run", "--config"]).arg(&config));
+    let log = std::fs::File::create(dir.join("daemon.log")).unwrap();
+    let mut daemon = Proc::spawn_with(Command::new(boatland()).args(["run", "--config"]).arg(&config).stderr(log));
+    let daemon_log = || std::fs::read_to_string(dir.join("daemon.log")).unwrap_or_default();
     let cli = |args: &[&str]| -> (i32, String) {
         let o = Command::new(boatland()).args(args).arg("--socket").arg(&socket).arg("--timeout").arg("15").output().unwrap();
         (o.status.code().unwrap_or(-1), String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr))
@@ -491,7 +499,7 @@ fn the_daemon_lands_through_the_bridge_on_the_mock() {
             if f(&s) {
                 return s;
             }
-            assert!(t0.elapsed() < BOUND, "timed out waiting for {what}: {s}");
+            assert!(t0.elapsed() < BOUND, "timed out waiting for {what}: {s}\ndaemon log:\n{}", daemon_log());
             std::thread::sleep(Duration::from_millis(100));
         }
     };
@@ -514,11 +522,12 @@ fn the_daemon_lands_through_the_bridge_on_the_mock() {
         (airborne && s["target_valid"] == true) || t_takeoff.elapsed() >= Duration::from_secs(4)
     });
     let (code, out) = cli(&["land"]);
-    assert_eq!((code, out.trim()), (0, "landing mission started (OFFBOARD engaged)"), "{out}");
+    assert_eq!((code, out.trim()), (0, "landing mission started (OFFBOARD engaged)"), "{}", daemon_log());
     let line = br.wait_line("the bridge's touchdown report", Duration::from_secs(60), |l| l.starts_with('{') && l.contains("\"verdict\""));
     let text = br.seen.iter().find(|l| l.starts_with("touchdown: ")).cloned().unwrap_or_default();
     eprintln!("flight through the bridge: {text}");
     let r: Value = serde_json::from_str(&line).unwrap();
+    eprintln!("daemon phases: {}", daemon_log().lines().filter(|l| l.contains("phase ")).map(|l| l.split("phase ").nth(1).unwrap_or("")).collect::<Vec<_>>().join("; "));
     let td = &r["touchdown"];
     assert_eq!(td["on_deck"], true, "{r}");
     assert_eq!(r["touchdown_success"], true, "{r}");
