@@ -29,8 +29,10 @@
 //! each taken as soon as the pose samples cover it, the pose interpolated there. Its capture
 //! time (`FrameHeader::capture_time_us`, `LANDING_TARGET.time_usec`) is that boot time; it is
 //! delivered the camera latency (≥ 40 ms on the floor) after the wall instant that boot time
-//! happened, estimated as the minimum of (arrival − stamp) over the last 2 s of pose samples (the
-//! SITL's clock rate is off wall time by ~0.5 %: a window, not one offset). Frames are dropped
+//! happened, from the lower envelope of (arrival, stamp) of the stamped pose messages with the
+//! clock's rate fitted ([`pose::BootClock`]: PX4 SIH's runs ~1 % slow here). PX4
+//! SIH's `HIL_STATE_QUATERNION` carries `time_usec` 0 (measured): such a sample is stamped at its
+//! arrival through the same window, i.e. as if it had come with the minimum delay. Frames are dropped
 //! at the scenario's rate (≥ 2 %) from their own seeded stream, keeping their sequence numbers.
 //!
 //! # LANDING_TARGET
@@ -261,6 +263,9 @@ pub struct Summary {
     /// The SITL's answer to the ground-truth request, as MAV_RESULT's name.
     pub truth_ack: Option<String>,
     pub truth_samples: u64,
+    /// Ground-truth samples without a time (`time_usec` 0, as PX4 SIH sends them), stamped at
+    /// their arrival on the boot clock.
+    pub truth_stamped_at_arrival: u64,
     pub estimate_samples: u64,
     /// Our COMMAND_ACKs cut out of the SITL's stream.
     pub swallowed_acks: u64,
@@ -391,8 +396,9 @@ struct Bridge {
     deck: VirtualDeck,
     /// The last pose time fed to the deck.
     fed_s: f64,
-    /// (seconds since `started` of the arrival, boot time of the sample) of the last 2 s.
-    arrivals: std::collections::VecDeque<(f64, f64)>,
+    /// The boot clock against `started`, from every stamped pose message (ATTITUDE,
+    /// LOCAL_POSITION_NED, a stamped HIL_STATE_QUATERNION).
+    clock: pose::BootClock,
     next_capture_s: Option<f64>,
     sequence: u32,
     period_s: f64,
@@ -464,7 +470,7 @@ pub async fn run(opts: BridgeOptions, shutdown: impl Future<Output = ()>, mut on
         source: None,
         deck,
         fed_s: f64::NEG_INFINITY,
-        arrivals: Default::default(),
+        clock: Default::default(),
         next_capture_s: None,
         sequence: 0,
         camera,
@@ -588,7 +594,17 @@ impl Bridge {
         let now_s = self.started.elapsed().as_secs_f64();
         let stamp = match &f.message {
             MavMessage::HIL_STATE_QUATERNION(m) => {
-                let t = m.time_usec as f64 / 1e6;
+                // PX4 SIH sends time_usec 0 (measured, main of 2026-03): stamp the sample at its
+                // arrival on the boot clock, from the other messages' stamps (minimum delay).
+                let t = if m.time_usec > 0 {
+                    m.time_usec as f64 / 1e6
+                } else if let Some(t) = self.clock.boot_of(now_s) {
+                    self.summary.truth_stamped_at_arrival += 1;
+                    t
+                } else {
+                    self.truth.rejected += 1;
+                    return;
+                };
                 let (lat, lon, alt) = (m.lat as f64 / 1e7, m.lon as f64 / 1e7, m.alt as f64 / 1000.0);
                 if let Some(q) = pose::quaternion(m.attitude_quaternion) {
                     let o = *self.origin.get_or_insert((lat, lon, alt));
@@ -600,19 +616,19 @@ impl Bridge {
                 } else {
                     self.truth.rejected += 1;
                 }
-                (self.source == Some(PoseSource::GroundTruth)).then_some(t)
+                (m.time_usec > 0).then_some(t)
             }
             MavMessage::LOCAL_POSITION_NED(m) => {
                 let t = m.time_boot_ms as f64 / 1000.0;
                 self.estimate.push_position(t, Vector3::new(m.x as f64, m.y as f64, m.z as f64), Vector3::new(m.vx as f64, m.vy as f64, m.vz as f64));
                 self.summary.estimate_samples += 1;
-                (self.source == Some(PoseSource::Estimate)).then_some(t)
+                Some(t)
             }
             MavMessage::ATTITUDE(m) => {
                 let t = m.time_boot_ms as f64 / 1000.0;
                 let q = UnitQuaternion::from_euler_angles(m.roll as f64, m.pitch as f64, m.yaw as f64);
                 self.estimate.push_attitude(t, q, Vector3::new(m.rollspeed as f64, m.pitchspeed as f64, m.yawspeed as f64));
-                (self.source == Some(PoseSource::Estimate)).then_some(t)
+                Some(t)
             }
             MavMessage::EXTENDED_SYS_STATE(m) => {
                 self.deck.set_on_ground(m.landed_state == MavLandedState::MAV_LANDED_STATE_ON_GROUND);
@@ -620,14 +636,8 @@ impl Bridge {
             }
             _ => None,
         };
-        if let Some(t) = stamp.filter(|t| t.is_finite()) {
-            if self.arrivals.back().is_some_and(|(_, last)| t + 1.0 < *last) {
-                self.arrivals.clear(); // rebooted
-            }
-            self.arrivals.push_back((now_s, t));
-            while self.arrivals.front().is_some_and(|(a, _)| *a < now_s - 2.0) {
-                self.arrivals.pop_front();
-            }
+        if let Some(t) = stamp {
+            self.clock.push(now_s, t);
         }
     }
 
@@ -639,10 +649,9 @@ impl Bridge {
         }
     }
 
-    /// Seconds since `started` at which boot time `t` happened (minimum observed delay).
+    /// Seconds since `started` at which boot time `t` happened.
     fn wall_of(&self, t: f64) -> Option<f64> {
-        let offset = self.arrivals.iter().map(|(a, s)| a - s).fold(f64::INFINITY, f64::min);
-        offset.is_finite().then_some(t + offset)
+        self.clock.wall_of(t)
     }
 
     fn instant(&self, secs: f64) -> Instant {
@@ -680,9 +689,10 @@ impl Bridge {
         self.sequence = self.sequence.wrapping_add(1);
         let Some(pose) = self.track().and_then(|t| t.at(tc)) else { return };
         let Some(p_world) = self.deck.to_world(&pose.position_ned_m) else { return };
-        let Some(wall) = self.wall_of(tc + self.latency_s) else { return };
-        let deliver_at = self.instant(wall);
-        let captured_at = self.instant(wall - self.latency_s);
+        // The latency is wall time (the camera's), after the wall instant of the capture.
+        let Some(wall) = self.wall_of(tc) else { return };
+        let deliver_at = self.instant(wall + self.latency_s);
+        let captured_at = self.instant(wall);
         let mount = self.cfg.camera.mount;
         let drop = self.drop_probability;
         match &mut self.camera {

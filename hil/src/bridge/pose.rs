@@ -4,8 +4,9 @@
 //! - **ground truth**: `HIL_STATE_QUATERNION` (id 115; PX4 SIH streams it on the onboard link
 //!   once asked with `MAV_CMD_SET_MESSAGE_INTERVAL`): true attitude and body rates, lat/lon/alt
 //!   (turned into metres north/east/down of the first sample by a flat-earth projection, which
-//!   is exact to millimetres over the few hundred metres of a flight), NED velocity. `time_usec`
-//!   is PX4's `hrt_absolute_time`, the clock of `time_boot_ms`.
+//!   is exact to millimetres over the few hundred metres of a flight), NED velocity. `time_usec`,
+//!   when not 0, is on the clock of `time_boot_ms`; PX4 SIH sends 0 (the bridge then stamps the
+//!   sample at its arrival, see `bridge`).
 //! - **estimate**: `LOCAL_POSITION_NED` (position, velocity) and `ATTITUDE` (Euler angles,
 //!   rates), each with its `time_boot_ms`: what the autopilot believes, EKF errors included.
 //!
@@ -212,5 +213,82 @@ mod tests {
         let o = (47.397742, 8.545594, 488.0);
         let p = geodetic_to_ned(o, 47.397742 + (100.0f64 / 6_378_137.0).to_degrees(), 8.545594, 478.0);
         assert!((p.x - 100.0).abs() < 1e-6 && p.y.abs() < 1e-9 && (p.z - 10.0).abs() < 1e-12, "{p:?}");
+    }
+}
+
+/// The SITL's boot clock against the bridge's (seconds since the bridge started): the lower
+/// envelope of (arrival, stamp) pairs over the last [`BootClock::WINDOW_S`], with the rate fitted
+/// (PX4 SIH's boot clock runs ~1 % slow on a loaded machine: −9,200 ppm measured; a minimum of
+/// arrival − stamp alone would map the newest stamps 1 % of the window early).
+///
+/// Model: `arrival = c + k · stamp + delay`, delay ≥ 0. `k` comes from the lowest point of
+/// each half of the window (1 until the halves are [`BootClock::MIN_SPAN_S`] apart), `c` from
+/// the minimum of `arrival − k · stamp` over the window.
+#[derive(Debug, Clone, Default)]
+pub struct BootClock {
+    samples: VecDeque<(f64, f64)>,
+}
+
+impl BootClock {
+    pub const WINDOW_S: f64 = 10.0;
+    pub const MIN_SPAN_S: f64 = 2.0;
+
+    /// A stamped message: `arrival_s` on the bridge's clock, `stamp_s` on the boot clock.
+    pub fn push(&mut self, arrival_s: f64, stamp_s: f64) {
+        if !(arrival_s.is_finite() && stamp_s.is_finite()) {
+            return;
+        }
+        if self.samples.back().is_some_and(|(_, last)| stamp_s + 1.0 < *last) {
+            self.samples.clear(); // rebooted
+        }
+        self.samples.push_back((arrival_s, stamp_s));
+        while self.samples.front().is_some_and(|(a, _)| *a < arrival_s - Self::WINDOW_S) {
+            self.samples.pop_front();
+        }
+    }
+
+    /// (k, c): wall seconds per boot second, and the offset.
+    fn fit(&self) -> Option<(f64, f64)> {
+        let n = self.samples.len();
+        if n == 0 {
+            return None;
+        }
+        let low = |it: &mut dyn Iterator<Item = &(f64, f64)>| it.copied().min_by(|x, y| (x.0 - x.1).total_cmp(&(y.0 - y.1)));
+        let k = match (low(&mut self.samples.iter().take(n / 2)), low(&mut self.samples.iter().skip(n / 2))) {
+            (Some(p), Some(q)) if q.1 - p.1 >= Self::MIN_SPAN_S => ((q.0 - p.0) / (q.1 - p.1)).clamp(0.5, 2.0),
+            _ => 1.0,
+        };
+        let c = self.samples.iter().map(|(a, s)| a - k * s).fold(f64::INFINITY, f64::min);
+        Some((k, c))
+    }
+
+    /// When boot time `stamp_s` happened on the bridge's clock, s.
+    pub fn wall_of(&self, stamp_s: f64) -> Option<f64> {
+        self.fit().map(|(k, c)| c + k * stamp_s)
+    }
+
+    /// The boot time at the bridge's `arrival_s`.
+    pub fn boot_of(&self, arrival_s: f64) -> Option<f64> {
+        self.fit().map(|(k, c)| (arrival_s - c) / k)
+    }
+}
+
+#[cfg(test)]
+mod clock_tests {
+    use super::*;
+
+    #[test]
+    fn a_slow_boot_clock_is_mapped_with_its_rate() {
+        // Boot runs 1 % slow, booted 100 s before the bridge; delays 2..12 ms, the lowest 2 ms.
+        let mut c = BootClock::default();
+        for k in 0..1000 {
+            let a = k as f64 * 0.01;
+            let delay = 0.002 + 0.010 * ((k * 7919) % 13) as f64 / 12.0;
+            c.push(a + delay, 100.0 + 0.99 * a);
+        }
+        let s = 100.0 + 0.99 * 9.99;
+        let w = c.wall_of(s).unwrap();
+        assert!((w - (9.99 + 0.002)).abs() < 0.001, "{w}");
+        assert!((c.boot_of(9.992).unwrap() - s).abs() < 0.001);
     }
 }
