@@ -3,7 +3,8 @@
 //!   byte both ways (garbage, several frames, empty, large), only the COMMAND_ACK addressed to
 //!   the bridge cut out; the pose source (estimate after a refused request, ground truth when
 //!   HIL_STATE_QUATERNION arrives); the touchdown report from a scripted ground-truth flight
-//!   (stamps on the fake SITL's clock, so the flight needs no real time);
+//!   (stamps on the fake SITL's clock, so the flight needs no real time); ground truth without
+//!   stamps (as PX4 SIH sends it) on a 1 % slow boot clock, frames stamped on that clock;
 //! - the mock autopilot as the SITL and a raw daemon peer: forwarding with effect both ways,
 //!   the pose source it reports, the frame stream's frames on the mock's boot clock;
 //! - the mock, the bridge and the real daemon (`boatland run`): one landing through the bridge,
@@ -540,4 +541,73 @@ fn the_daemon_lands_through_the_bridge_on_the_mock() {
     eprintln!("bridge frames {}; mock touchdown {}", bs["frames"], ms["touchdown"]);
     assert!(!ms["touchdown"].is_null(), "the mock saw no contact: {ms}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The message with `time_usec` 0, as PX4 SIH sends its HIL_STATE_QUATERNION.
+fn unstamped(mut m: MavMessage) -> MavMessage {
+    if let MavMessage::HIL_STATE_QUATERNION(h) = &mut m {
+        h.time_usec = 0;
+    }
+    m
+}
+
+#[test]
+fn unstamped_ground_truth_as_px4_sih_sends_it_is_stamped_on_the_boot_clock() {
+    // PX4 SIH's HIL_STATE_QUATERNION carries time_usec 0 (measured); its boot clock runs ~1 %
+    // slow. A fake SITL streams it at 50 Hz with ATTITUDE and LOCAL_POSITION_NED stamped on a
+    // boot clock 1 % slower than real time, in real time; the frames' capture times must be on
+    // that clock, in its past at their arrival, by about the camera latency.
+    let (mut br, sitl_addr, daemon_addr) = bridge(&["--frames", "tcp:127.0.0.1:0", "--scenario", "deck-static", "--stats-every", "0.5"]);
+    // `frames ADDR` came before the lines `bridge()` waited for.
+    let frames: SocketAddr = br.seen.iter().find_map(|l| l.strip_prefix("frames ")).unwrap().trim().parse().unwrap();
+    let (sitl, daemon) = (socket(), socket());
+    daemon.send_to(&Encoder::new(1, 191, None).encode(&heartbeat()), daemon_addr).unwrap();
+    let mut ap = Encoder::new(1, 1, None);
+    sitl.send_to(&ap.encode(&heartbeat()), sitl_addr).unwrap();
+    wait_request(&sitl);
+    sitl.send_to(&ap.encode(&ack(100, MavResult::MAV_RESULT_ACCEPTED)), sitl_addr).unwrap();
+    let t0 = Instant::now();
+    let boot = move || 500.0 + 0.99 * t0.elapsed().as_secs_f64();
+    let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let sender = {
+        let stop = Arc::clone(&stop);
+        std::thread::spawn(move || {
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) && t0.elapsed() < BOUND {
+                let b = boot();
+                let ms = (b * 1000.0) as u32;
+                for m in [
+                    MavMessage::ATTITUDE(ATTITUDE_DATA { time_boot_ms: ms, ..Default::default() }),
+                    MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA { time_boot_ms: ms, z: -1.0, ..Default::default() }),
+                    unstamped(truth(0.0, 0.0, 1.0, 0.0)),
+                ] {
+                    sitl.send_to(&ap.encode(&m), sitl_addr).unwrap();
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        })
+    };
+    let l = br.wait_line("the pose source", BOUND, |l| l.starts_with("pose-source "));
+    assert!(l.starts_with("pose-source ground-truth"), "{l}");
+    let mut tcp = std::net::TcpStream::connect(frames).unwrap();
+    tcp.set_read_timeout(Some(BOUND)).unwrap();
+    let mut ages = Vec::new();
+    for _ in 0..20 {
+        let mut h = [0u8; boatland::vision::frame::FRAME_HEADER_LEN];
+        tcp.read_exact(&mut h).expect("a frame header");
+        let now = boot();
+        let hdr = boatland::vision::frame::FrameHeader::decode(&h).unwrap();
+        let mut px = vec![0u8; hdr.payload_len as usize];
+        tcp.read_exact(&mut px).expect("the frame's pixels");
+        ages.push(now - hdr.capture_time_us as f64 / 1e6);
+    }
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    sender.join().unwrap();
+    ages.sort_by(f64::total_cmp);
+    eprintln!("unstamped truth: frame age at arrival on the boot clock, min {:.3} median {:.3} max {:.3} s", ages[0], ages[10], ages[19]);
+    // Never from the future; the fastest frames arrive after the 45 ms latency (less its 1 % and
+    // the 20 ms between samples); none more than a loaded machine's scheduling later.
+    assert!(ages[0] >= 0.020, "a frame arrived {} s after its capture", ages[0]);
+    assert!(ages[10] <= 0.5, "median age {} s", ages[10]);
+    let s = br.stop();
+    assert!(s["truth_stamped_at_arrival"].as_u64().unwrap() > 20, "{s}");
 }

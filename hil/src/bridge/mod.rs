@@ -83,6 +83,7 @@ pub const HIL_STATE_QUATERNION_ID: u32 = 115;
 
 /// What the daemon's camera is.
 #[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)] // one per process
 pub enum CameraOutput {
     /// Rendered frames over TCP (the bound listener and the render settings).
     Frames(FrameStreamOptions),
@@ -369,6 +370,7 @@ enum Request {
 const REQUEST_TRIES: u32 = 5;
 
 /// The camera's end of the bridge.
+#[allow(clippy::large_enum_variant)] // one per process
 enum Camera {
     Frames { server: FrameServer, rng: ChaCha8Rng, render: crate::render::RenderConfig },
     Target { camera: Box<GeometricCamera>, corners: Vec<TagCorners>, prior: Option<(f64, BoardPose)>, queue: std::collections::VecDeque<(Instant, Vec<u8>)> },
@@ -505,11 +507,11 @@ impl Bridge {
             tokio::select! {
                 _ = &mut stop => break,
                 r = sitl_socket.recv_from(&mut a) => match r {
-                    Ok((n, from)) => self.from_sitl(&a[..n], from, on_event),
+                    Ok((n, from)) => self.on_sitl_datagram(&a[..n], from, on_event),
                     Err(e) => self.rx_error(true, e, on_event),
                 },
                 r = daemon_socket.recv_from(&mut d) => match r {
-                    Ok((n, from)) => self.from_daemon(&d[..n], from, on_event),
+                    Ok((n, from)) => self.on_daemon_datagram(&d[..n], from, on_event),
                     Err(e) => self.rx_error(false, e, on_event),
                 },
                 _ = tick.tick() => self.on_tick(on_event),
@@ -526,7 +528,7 @@ impl Bridge {
         }
     }
 
-    fn from_daemon(&mut self, bytes: &[u8], from: SocketAddr, on_event: &mut impl FnMut(Event)) {
+    fn on_daemon_datagram(&mut self, bytes: &[u8], from: SocketAddr, on_event: &mut impl FnMut(Event)) {
         let mut frames = std::mem::take(&mut self.frames_buf);
         self.daemon.receive(bytes, from, &mut frames);
         self.frames_buf = frames;
@@ -535,7 +537,7 @@ impl Bridge {
         }
     }
 
-    fn from_sitl(&mut self, bytes: &[u8], from: SocketAddr, on_event: &mut impl FnMut(Event)) {
+    fn on_sitl_datagram(&mut self, bytes: &[u8], from: SocketAddr, on_event: &mut impl FnMut(Event)) {
         let mut frames = std::mem::take(&mut self.frames_buf);
         self.sitl.receive(bytes, from, &mut frames);
         if !frames.is_empty() {
@@ -580,11 +582,13 @@ impl Bridge {
             }
         }
         if let MavMessage::COMMAND_ACK(a) = &f.message {
-            if a.target_system == self.opts.system_id && a.target_component == self.opts.component_id && a.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL {
-                if matches!(self.request, Request::Sent { .. }) {
-                    self.request = Request::Answered(a.result);
-                    self.summary.truth_ack = Some(format!("{:?}", a.result));
-                }
+            if a.target_system == self.opts.system_id
+                && a.target_component == self.opts.component_id
+                && a.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL
+                && matches!(self.request, Request::Sent { .. })
+            {
+                self.request = Request::Answered(a.result);
+                self.summary.truth_ack = Some(format!("{:?}", a.result));
             }
             return;
         }
@@ -654,12 +658,11 @@ impl Bridge {
         self.clock.wall_of(t)
     }
 
+    /// The instant `secs` after `started` (clamped: a stamp from the SITL may be absurd).
     fn instant(&self, secs: f64) -> Instant {
-        if secs >= 0.0 {
-            self.started + Duration::from_secs_f64(secs)
-        } else {
-            self.started.checked_sub(Duration::from_secs_f64(-secs)).unwrap_or(self.started)
-        }
+        let d = Duration::from_secs_f64(secs.abs().min(1e9));
+        let t = if secs >= 0.0 { self.started.checked_add(d) } else { self.started.checked_sub(d) };
+        t.unwrap_or(self.started)
     }
 
     /// Feeds the deck with the new poses and takes the captures they cover.
@@ -864,8 +867,8 @@ fn find(hay: &[u8], needle: &[u8]) -> Option<usize> {
 fn unix_us(at: Instant) -> u64 {
     let now = Instant::now();
     let sys = SystemTime::now();
-    let t = if at <= now { sys - now.duration_since(at) } else { sys + at.duration_since(now) };
-    t.duration_since(SystemTime::UNIX_EPOCH).map_or(0, |d| d.as_micros() as u64)
+    let t = if at <= now { sys.checked_sub(now.duration_since(at)) } else { sys.checked_add(at.duration_since(now)) };
+    t.and_then(|t| t.duration_since(SystemTime::UNIX_EPOCH).ok()).map_or(0, |d| d.as_micros() as u64)
 }
 
 /// `n` views over an exposure of `exposure_s` centred on the capture (as
@@ -876,7 +879,7 @@ fn exposure_views(pose: &Pose, p_world: &Vector3<f64>, mount: &boatland::vision:
         let r = pose.rotation_ned_body * boatland::geometry::exp_so3(&(pose.rates_body_radps * dt));
         View { camera_position_ned_m: p_world + pose.velocity_ned_mps * dt + r * offset, rotation_ned_cam: r * r_body_cam, deck: deck.deck(tc + dt) }
     };
-    if !(exposure_s > 0.0) || n < 2 {
+    if exposure_s.is_nan() || exposure_s <= 0.0 || n < 2 {
         return vec![view(0.0)];
     }
     (0..n).map(|k| view(exposure_s * (k as f64 / (n - 1) as f64 - 0.5))).collect()
