@@ -266,6 +266,24 @@ fn scripted_landing(scenario: &str, north_m: f64) -> Value {
     let (sitl, daemon) = (socket(), socket());
     let mut ap = Encoder::new(1, 1, None);
     daemon.send_to(&Encoder::new(1, 191, None).encode(&heartbeat()), daemon_addr).unwrap();
+    // The fake daemon reads all along (a socket left unread overflows in the burst), keeping what
+    // the bridge injected: from the autopilot's system, component 100.
+    let (injected_tx, injected) = mpsc::channel::<MavMessage>();
+    {
+        let daemon = daemon.try_clone().unwrap();
+        std::thread::spawn(move || {
+            let mut buf = vec![0u8; 70_000];
+            let t0 = Instant::now();
+            while t0.elapsed() < 2 * BOUND {
+                let Ok(n) = daemon.recv(&mut buf) else { continue };
+                for f in frames_of(&buf[..n]).into_iter().filter(|f| (f.header.system_id, f.header.component_id) == (1, 100)) {
+                    if injected_tx.send(f.message).is_err() {
+                        return;
+                    }
+                }
+            }
+        });
+    }
     sitl.send_to(&ap.encode(&heartbeat()), sitl_addr).unwrap();
     wait_request(&sitl);
     sitl.send_to(&ap.encode(&ack(100, MavResult::MAV_RESULT_ACCEPTED)), sitl_addr).unwrap();
@@ -305,7 +323,31 @@ fn scripted_landing(scenario: &str, north_m: f64) -> Value {
     let line = br.wait_line("the touchdown JSON", BOUND, |l| l.starts_with('{') && l.contains("\"verdict\""));
     let text = br.seen.iter().find(|l| l.starts_with("touchdown: ")).cloned().unwrap_or_default();
     eprintln!("{scenario}: {text}");
-    serde_json::from_str(&line).unwrap()
+    // What the bridge injected towards the daemon, from the autopilot's system and component
+    // 100: LANDING_TARGETs while the board was in view, then the BOATLAND_TOUCHDOWN.
+    let (mut targets, mut touchdown) = (Vec::new(), None);
+    while touchdown.is_none() {
+        match injected.recv_timeout(BOUND) {
+            Ok(MavMessage::LANDING_TARGET(lt)) => targets.push(lt),
+            Ok(MavMessage::BOATLAND_TOUCHDOWN(td)) => touchdown = Some(td),
+            Ok(m) => panic!("the bridge injected {m:?}"),
+            Err(_) => break,
+        }
+    }
+    let td = touchdown.expect("no BOATLAND_TOUCHDOWN towards the daemon");
+    let mut r: Value = serde_json::from_str(&line).unwrap();
+    assert_eq!(td.on_deck == 1, r["touchdown"]["on_deck"] == true);
+    r["landing_targets"] = serde_json::json!(targets.len());
+    if let Some(lt) = targets.iter().max_by(|a, b| a.z.total_cmp(&b.z)) {
+        // Hovering 2 m over the deck (deck-static: straight above the board): the board ~2 m
+        // below in the body frame, captured a UNIX time ago of less than the bound.
+        assert_eq!((lt.frame, lt.position_valid), (MavFrame::MAV_FRAME_BODY_FRD, MavBool::MAV_BOOL_TRUE));
+        r["landing_target_z_m"] = serde_json::json!(lt.z);
+        r["landing_target_xy_m"] = serde_json::json!(lt.x.hypot(lt.y));
+        let now_us = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_micros() as u64;
+        assert!(lt.time_usec <= now_us && now_us - lt.time_usec < BOUND.as_micros() as u64, "{} vs {now_us}", lt.time_usec);
+    }
+    r
 }
 
 #[test]
@@ -322,6 +364,10 @@ fn ground_truth_touchdowns_on_and_off_the_virtual_deck() {
     // still), and the start point was set at another wave phase than the contact's: up to ~9 cm.
     assert!(td["error_m"].as_f64().unwrap() < 0.10, "{td}");
     assert!((td["vz_rel_mps"].as_f64().unwrap() - 0.4).abs() < 0.011, "{td}");
+    // The geometric camera saw the board below the hover and the bridge injected it.
+    assert!(r["landing_targets"].as_u64().unwrap() > 10, "{r}");
+    let z = r["landing_target_z_m"].as_f64().expect("no LANDING_TARGET from the hover");
+    assert!((1.8..2.4).contains(&z) && r["landing_target_xy_m"].as_f64().unwrap() < 0.3, "{r}");
     // A boat at 1 m/s for ~9 s after the lift-off: 1 m north is metres behind it, off its deck.
     let r = scripted_landing("deck-linear-1.0", 1.0);
     assert_eq!(r["verdict"], "water", "{r}");
