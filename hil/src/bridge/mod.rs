@@ -378,7 +378,8 @@ enum Camera {
 
 struct Bridge {
     opts: BridgeOptions,
-    cfg: WorldConfig,
+    /// The camera as it really is (`world::camera::TrueCamera`).
+    true_camera: crate::world::camera::TrueCamera,
     layout: boatland::vision::board::BoardLayout,
     sitl: Side,
     daemon: Side,
@@ -432,15 +433,18 @@ pub async fn run(opts: BridgeOptions, shutdown: impl Future<Output = ()>, mut on
     let deck = VirtualDeck::new(boat, cfg.start.offset_m, gear);
     let sitl = Side::open("SITL", &opts.sitl).await?;
     let daemon = Side::open("daemon", &opts.daemon).await?;
+    // The camera as it really is: the calibration the daemon knows, off by the floor's seeded
+    // error (as the mock's and the episode's, `world::camera::TrueCamera`).
+    let true_camera = crate::world::camera::TrueCamera::draw(&cfg.camera, &mut stream(8));
     let (camera, frames_addr) = match &opts.camera {
         CameraOutput::Frames(f) => {
-            let server = FrameServer::start(f, &cfg.camera.model, &layout, opts.seed ^ 0x4652_414d_4553).map_err(BridgeError::Frames)?;
+            let server = FrameServer::start(f, &true_camera.model, &layout, opts.seed ^ 0x4652_414d_4553).map_err(BridgeError::Frames)?;
             let a = server.local_addr();
             (Camera::Frames { server, rng: ChaCha8Rng::seed_from_u64(opts.seed ^ 0xF7A3_E000), render: f.render.clone() }, Some(a))
         }
         CameraOutput::LandingTarget => (
             Camera::Target {
-                camera: Box::new(GeometricCamera::new(&cfg.camera, &layout, stream(6), stream(7))),
+                camera: Box::new(GeometricCamera::new(&true_camera, &cfg.camera, &layout, stream(6), stream(7))),
                 corners: Vec::with_capacity(8),
                 prior: None,
                 queue: Default::default(),
@@ -457,7 +461,7 @@ pub async fn run(opts: BridgeOptions, shutdown: impl Future<Output = ()>, mut on
         request_encoder: Encoder::new(opts.system_id, opts.component_id, None),
         summary: Summary { scenario: opts.scenario.name.clone(), ..Default::default() },
         request: if opts.pose == PoseChoice::Estimate { Request::Answered(MavResult::MAV_RESULT_DENIED) } else { Request::NotSent },
-        cfg,
+        true_camera,
         layout,
         sitl,
         daemon,
@@ -696,7 +700,7 @@ impl Bridge {
         let Some(wall) = self.wall_of(tc) else { return };
         let deliver_at = self.instant(wall + self.latency_s);
         let captured_at = self.instant(wall);
-        let mount = self.cfg.camera.mount;
+        let (r_body_cam, offset) = (self.true_camera.rotation_body_cam, self.true_camera.offset_body);
         let drop = self.drop_probability;
         match &mut self.camera {
             Camera::Frames { server, rng, render } => {
@@ -704,7 +708,7 @@ impl Bridge {
                     server.dropped();
                     return;
                 }
-                let views = exposure_views(&pose, &p_world, &mount, &self.deck, tc, render.exposure_time_s, render.blur_samples);
+                let views = exposure_views(&pose, &p_world, (&r_body_cam, &offset), &self.deck, tc, render.exposure_time_s, render.blur_samples);
                 server.capture(Capture { sequence, capture_time_us: (tc * 1e6).round().max(0.0) as u64, deliver_at, views });
             }
             Camera::Target { camera, corners, prior, queue } => {
@@ -818,7 +822,7 @@ impl Bridge {
         self.summary.touchdown = Some(td);
         self.summary.touchdown_success = Some(success);
         // The mock's report towards the daemon too (its .tlog keeps it).
-        let msg = crate::autopilot::telemetry::touchdown(&td, success, None);
+        let msg = crate::autopilot::telemetry::touchdown(td.time_s, &td, success, None);
         let enc = self.inject_encoder.get_or_insert_with(|| Encoder::new(self.autopilot.0, self.opts.target_component, None));
         let bytes = enc.encode(&msg);
         if let Some(w) = self.daemon.send(&bytes, true) {
@@ -873,8 +877,8 @@ fn unix_us(at: Instant) -> u64 {
 
 /// `n` views over an exposure of `exposure_s` centred on the capture (as
 /// [`crate::render::exposure_views`], from a pose sample instead of the world).
-fn exposure_views(pose: &Pose, p_world: &Vector3<f64>, mount: &boatland::vision::camera::CameraMount, deck: &VirtualDeck, tc: f64, exposure_s: f64, n: u32) -> Vec<View> {
-    let (r_body_cam, offset) = (mount.rotation_body_cam(), mount.offset());
+fn exposure_views(pose: &Pose, p_world: &Vector3<f64>, mount: (&nalgebra::Matrix3<f64>, &Vector3<f64>), deck: &VirtualDeck, tc: f64, exposure_s: f64, n: u32) -> Vec<View> {
+    let (r_body_cam, offset) = (*mount.0, *mount.1);
     let view = |dt: f64| {
         let r = pose.rotation_ned_body * boatland::geometry::exp_so3(&(pose.rates_body_radps * dt));
         View { camera_position_ned_m: p_world + pose.velocity_ned_mps * dt + r * offset, rotation_ned_cam: r * r_body_cam, deck: deck.deck(tc + dt) }
