@@ -301,6 +301,12 @@ struct BridgeArgs {
     /// estimate) or `estimate` (LOCAL_POSITION_NED + ATTITUDE; no request sent).
     #[arg(long, default_value = "auto", value_parser = ["auto", "estimate"])]
     pose: String,
+    /// When the boat starts to move: `offboard` (default: once the autopilot's heartbeat shows
+    /// OFFBOARD, i.e. when the landing mission starts over the still deck, as the paper's
+    /// Table II flights begin hovering over the boat) or `liftoff` (at the take-off: the boat
+    /// drives away while the drone climbs, and must be searched for).
+    #[arg(long, default_value = "offboard", value_parser = ["offboard", "liftoff"])]
+    boat_starts: String,
     /// How long to wait for ground truth after the SITL's first datagram, s.
     #[arg(long, default_value_t = 3.0)]
     truth_wait: f64,
@@ -345,7 +351,7 @@ fn bridge_scenario(a: &BridgeArgs) -> anyhow::Result<boatland_hil::scenario::Sce
 }
 
 fn bridge(a: BridgeArgs) -> anyhow::Result<()> {
-    use boatland_hil::bridge::{self as br, BridgeOptions, CameraOutput, Event, PoseChoice};
+    use boatland_hil::bridge::{self as br, BoatStart, BridgeOptions, CameraOutput, Event, PoseChoice};
     let sitl: boatland::link::Address = a.sitl.parse().context("--sitl")?;
     let daemon: boatland::link::Address = a.daemon.parse().context("--daemon")?;
     let scenario = bridge_scenario(&a)?;
@@ -358,6 +364,7 @@ fn bridge(a: BridgeArgs) -> anyhow::Result<()> {
     let mut opts = BridgeOptions::new(sitl, daemon, scenario, camera);
     opts.seed = run_seed(a.seed, &opts.scenario.base_name, 0);
     opts.pose = if a.pose == "estimate" { PoseChoice::Estimate } else { PoseChoice::Auto };
+    opts.boat_starts = if a.boat_starts == "liftoff" { BoatStart::Liftoff } else { BoatStart::Offboard };
     (opts.system_id, opts.component_id, opts.target_component) = (a.system_id, a.component_id, a.target_component);
     let positive = |name: &str, v: f64| -> anyhow::Result<f64> {
         if v.is_finite() && v >= 0.0 { Ok(v) } else { bail!("{name} {v}: a finite number of seconds >= 0") }

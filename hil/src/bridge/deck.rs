@@ -65,6 +65,10 @@ pub struct VirtualDeck {
     /// The SITL's resting position, once known (source frame).
     rest: Option<Vector3<f64>>,
     liftoff_s: Option<f64>,
+    /// Boot time the boat's clock started (at the lift-off, or by [`VirtualDeck::start_motion`]).
+    motion_s: Option<f64>,
+    /// The lift-off starts the boat's clock.
+    start_at_liftoff: bool,
     airborne: bool,
     /// The last two poses (for the pre-contact speed and acceleration).
     prev: [Option<Pose>; 2],
@@ -78,7 +82,7 @@ pub struct VirtualDeck {
 impl VirtualDeck {
     /// A deck moved by `boat`; the drone starts at `start_offset_m` (NED, from the board
     /// origin at time 0) on the deck, its centre `gear_height_m` above it.
-    pub fn new(boat: Boat, start_offset_m: [f64; 2], gear_height_m: f64) -> VirtualDeck {
+    pub fn new(boat: Boat, start_offset_m: [f64; 2], gear_height_m: f64, start_at_liftoff: bool) -> VirtualDeck {
         let d0 = boat.deck(0.0);
         let b = d0.rotation_ned_board.tr_mul(&Vector3::new(start_offset_m[0], start_offset_m[1], 0.0));
         VirtualDeck {
@@ -86,6 +90,8 @@ impl VirtualDeck {
             start_board: Vector3::new(b.x, b.y, gear_height_m),
             rest: None,
             liftoff_s: None,
+            motion_s: None,
+            start_at_liftoff,
             airborne: false,
             prev: [None, None],
             candidate: None,
@@ -95,9 +101,16 @@ impl VirtualDeck {
         }
     }
 
-    /// The boat's clock at boot time `t_s`: 0 until the lift-off.
+    /// The boat's clock at boot time `t_s`: 0 until its motion started.
     pub fn boat_time(&self, t_s: f64) -> f64 {
-        self.liftoff_s.map_or(0.0, |l| (t_s - l).max(0.0))
+        self.motion_s.map_or(0.0, |l| (t_s - l).max(0.0))
+    }
+
+    /// Starts the boat's clock at boot time `t_s` (once; later calls change nothing).
+    pub fn start_motion(&mut self, t_s: f64) {
+        if self.motion_s.is_none() {
+            self.motion_s = Some(t_s);
+        }
     }
 
     /// The deck at boot time `t_s`.
@@ -150,6 +163,9 @@ impl VirtualDeck {
         let h = self.height(&p).unwrap_or(0.0);
         if self.liftoff_s.is_none() && h > LIFTOFF_HEIGHT_M {
             self.liftoff_s = Some(pose.time_s);
+            if self.start_at_liftoff {
+                self.start_motion(pose.time_s);
+            }
         }
         if h > AIRBORNE_HEIGHT_M {
             self.airborne = true;
@@ -217,7 +233,7 @@ mod tests {
     fn deck(speed: f64) -> VirtualDeck {
         let cfg = BoatConfig { motion: BoatMotion::Linear { speed_mps: speed, heading_deg: 0.0 }, ..Default::default() };
         let boat = Boat::new(&cfg, &WavesConfig { calm: true, ..Default::default() }, &mut rand_chacha::ChaCha8Rng::seed_from_u64(1));
-        VirtualDeck::new(boat, [0.0, 0.0], 0.12)
+        VirtualDeck::new(boat, [0.0, 0.0], 0.12, true)
     }
 
     fn pose(t: f64, p: [f64; 3], v: [f64; 3]) -> Pose {

@@ -74,7 +74,7 @@ use crate::autopilot::frames::{Capture, FrameServer, FrameStreamOptions, FrameSu
 use crate::render::View;
 use crate::scenario::Scenario;
 use crate::world::camera::GeometricCamera;
-use crate::world::{Boat, Touchdown, WorldConfig};
+use crate::world::{Boat, Touchdown};
 use deck::{Confirmation, VirtualDeck};
 use pose::{Pose, PoseSource, Track};
 
@@ -129,6 +129,18 @@ pub struct BridgeOptions {
     pub stats_every: Option<Duration>,
     /// Exit after this long.
     pub duration: Option<Duration>,
+    /// When the boat's clock starts.
+    pub boat_starts: BoatStart,
+}
+
+/// When the boat starts to move (its clock, hull and waves, stands at 0 until then).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BoatStart {
+    /// At the lift-off: the boat drives away while the drone climbs.
+    Liftoff,
+    /// When the autopilot's heartbeat first shows OFFBOARD (PX4 main mode 6): the landing
+    /// mission starts over the still deck, then the boat moves off under the drone.
+    Offboard,
 }
 
 impl BridgeOptions {
@@ -151,6 +163,7 @@ impl BridgeOptions {
             drop_probability: None,
             stats_every: None,
             duration: None,
+            boat_starts: BoatStart::Offboard,
         }
     }
 }
@@ -430,7 +443,7 @@ pub async fn run(opts: BridgeOptions, shutdown: impl Future<Output = ()>, mut on
     };
     let boat = Boat::new(&cfg.boat, &cfg.waves, &mut stream(1));
     let gear = cfg.drone.params().gear_height_m;
-    let deck = VirtualDeck::new(boat, cfg.start.offset_m, gear);
+    let deck = VirtualDeck::new(boat, cfg.start.offset_m, gear, opts.boat_starts == BoatStart::Liftoff);
     let sitl = Side::open("SITL", &opts.sitl).await?;
     let daemon = Side::open("daemon", &opts.daemon).await?;
     // The camera as it really is: the calibration the daemon knows, off by the floor's seeded
@@ -583,6 +596,12 @@ impl Bridge {
             if !self.heard_autopilot && h.autopilot != MavAutopilot::MAV_AUTOPILOT_INVALID {
                 self.heard_autopilot = true;
                 self.autopilot = (f.header.system_id as u8, f.header.component_id);
+            }
+            let offboard = boatland::link::Px4Mode::from_custom_mode(h.custom_mode).is_offboard();
+            if self.opts.boat_starts == BoatStart::Offboard && offboard && self.is_autopilot(f) {
+                if let Some(t) = self.clock.boot_of(self.started.elapsed().as_secs_f64()) {
+                    self.deck.start_motion(t);
+                }
             }
         }
         if let MavMessage::COMMAND_ACK(a) = &f.message {
