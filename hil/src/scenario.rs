@@ -38,6 +38,7 @@ pub const BUILTIN_SUITES: &[(&str, &str)] = &[
     ("fast-boat", include_str!("../../config/suites/fast-boat.toml")),
     ("adaptive-vs-constant", include_str!("../../config/suites/adaptive-vs-constant.toml")),
     ("ramp", include_str!("../../config/suites/ramp.toml")),
+    ("px4-flights", include_str!("../../config/suites/px4-flights.toml")),
 ];
 
 /// The gains files under `config/gains/` that built-in suites may name, embedded with them:

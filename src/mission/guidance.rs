@@ -293,12 +293,16 @@ mod tests {
 
     #[test]
     fn height_tracking_starts_on_the_profile_and_never_climbs() {
-        let cfg = DescentConfig::default();
+        let cfg = DescentConfig { height_gain_per_s: 2.0, ..DescentConfig::default() };
         let descent = TanhDescent::from(&cfg);
         let mut ht = HeightTracking::new(&cfg);
         assert_eq!(ht.next(&descent, 3.0, 0.05), descent.next(3.0));
         // Far below the reference (a wave lifted the deck): no climb.
         assert_eq!(ht.next(&descent, 0.5, 0.05), 0.0);
+        let mut ht = HeightTracking::new(&DescentConfig::default());
+        ht.next(&descent, 3.0, 0.05);
+        let v = ht.next(&descent, 0.5, 0.05);
+        assert!(v >= 0.0 && v < descent.next(3.0), "{v}");
         ht.reset();
         assert_eq!(ht.next(&descent, 1.0, 0.05), descent.next(1.0));
         assert_eq!(ht.next(&descent, f64::NAN, 0.05), 0.0);
