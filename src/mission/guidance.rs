@@ -1,9 +1,8 @@
 //! The setpoint law of each phase: which controllers run and how their outputs combine.
 //!
 //! - Idle, Abort: zero.
-//! - Touchdown: the drone's own velocity horizontally (no horizontal acceleration on the deck;
-//!   the feed-forward without a fresh velocity), v_z = v_min (press down until the autopilot
-//!   disarms).
+//! - Touchdown: the feed-forward horizontally (ride with the deck, no PID), v_z from Land's
+//!   height tracking, at least v_min (press down until the autopilot disarms).
 //! - Explore: climb at `search_climb_mps` until `search_height_m` (no climb without a height),
 //!   and hold horizontally; but while the last observation is younger than `predict_max_s` and
 //!   the boat velocity is valid, fly towards the predicted target: feed-forward + PID.
@@ -176,21 +175,15 @@ impl Guidance {
         let (horizontal, down) = match inp.phase {
             Phase::Idle | Phase::Abort => ([0.0; 2], 0.0),
             Phase::Touchdown => {
-                // Until the autopilot disarms: press down at the minimum descent rate, and ask
-                // for no horizontal acceleration: the drone's own velocity (the deck's, once the
-                // feet are on it), so nothing tilts the airframe against the deck's friction.
-                // A zero setpoint would drag the feet across a moving deck; tracking the board
-                // (PID) would wind up against it (on PX4 SIH under the bridge: 5.6 m/s asked, 44°
-                // of tilt on the ground, and no ON_GROUND); the feed-forward alone is the
-                // fallback without a fresh velocity.
-                let v = match est.drone_velocity_ned_mps {
-                    Some(v) => {
-                        let (s, c) = est.yaw_rad.sin_cos();
-                        [c * v.x + s * v.y, -s * v.x + c * v.y]
-                    }
-                    None => ff,
-                };
-                (v, self.descent.v_min_mps)
+                // Until the autopilot disarms: ride with the deck at the estimated boat velocity
+                // (the feed-forward; no PID, which would wind up against a deck the feet already
+                // stand on), and keep descending on Land's height tracking, at least at v_min:
+                // PX4's EKF was seen 0.2-0.3 m/s off near the deck, so v_min alone rose off it.
+                // Not the drone's own velocity: fed back to an autopilot that flies its biased
+                // estimate, that drifts without bound (PX4 SIH under the bridge: 11 m).
+                let dt = if inp.dt_s > 0.0 { inp.dt_s.clamp(self.dt_min_s, self.dt_max_s) } else { 0.0 };
+                let down = est.height_m.map_or(self.descent.v_min_mps, |h| self.height_tracking.next(&self.descent, h, dt));
+                (ff, down.max(self.descent.v_min_mps))
             }
             Phase::Explore => {
                 let predicting = est.velocity_valid && est.target_age_s.is_some_and(|a| a < m.predict_max_s);

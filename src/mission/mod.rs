@@ -64,8 +64,8 @@ pub enum Phase {
     Align,
     /// Descending on the tanh profile while tracking.
     Land,
-    /// On the deck: pressing down at the minimum descent rate with no horizontal acceleration
-    /// (the guidance doc); a disarm is requested (the daemon sends it once the autopilot agrees).
+    /// On the deck: riding with it at the estimated boat velocity and pressing down (the guidance
+    /// doc); a disarm is requested (the daemon sends it once the autopilot agrees).
     Touchdown,
     /// Stopped by a command or a failure: zero setpoint, `active = false` (the daemon hands the
     /// vehicle back to the autopilot's own hold).
