@@ -71,9 +71,11 @@ impl Default for CostWeights {
     }
 }
 
-/// Cost of a failed landing, before its landing error: above any successful landing's cost in
-/// the simulator (d < 1, T < 60, |nu| < 1, |a_z| < 20, rate sums < 20).
-pub const FAILURE_COST: f64 = 100.0;
+/// Cost of a failed landing or tracking flight, before its error: above any flight that did
+/// not fail, with the weights too (the tracking cost counts d in mm: a drone 10 m behind the
+/// boat costs 10,000; the world that follows PX4 SIH tracks at 5-10 cm, 50-100, which the
+/// former 100 could not tell from a failure).
+pub const FAILURE_COST: f64 = 100_000.0;
 
 /// The paper's eq. 3 for one episode (see the module doc), unweighted.
 pub fn landing_cost(e: &EpisodeResult) -> f64 {
@@ -144,16 +146,16 @@ mod tests {
         // 100 * 0.02 + 4.5 + 0.2 + 1.5 + (0.3 + 0.4) / 7 s
         assert!((weighted_landing_cost(&episode(true), &w) - (2.0 + 4.5 + 1.7 + 0.1)).abs() < 1e-12);
         assert_eq!(weighted_landing_cost(&episode(true), &CostWeights::paper()), landing_cost(&episode(true)));
-        assert!((weighted_landing_cost(&episode(false), &w) - 100.02).abs() < 1e-12);
+        assert!((weighted_landing_cost(&episode(false), &w) - (FAILURE_COST + 0.02)).abs() < 1e-9);
     }
 
     #[test]
     fn failures_cost_more_than_any_success() {
-        assert!((landing_cost(&episode(false)) - 100.02).abs() < 1e-12);
+        assert!((landing_cost(&episode(false)) - (FAILURE_COST + 0.02)).abs() < 1e-9);
         let mut miss = episode(false);
         miss.landing_error_m = None;
         assert_eq!(landing_cost(&miss), FAILURE_COST);
-        assert!((mean_cost(&[episode(true), episode(false)]) - (6.92 + 100.02) / 2.0).abs() < 1e-12);
+        assert!((mean_cost(&[episode(true), episode(false)]) - (6.92 + FAILURE_COST + 0.02) / 2.0).abs() < 1e-9);
         assert_eq!(mean_cost(&[]), FAILURE_COST);
     }
 }
