@@ -177,25 +177,26 @@ pub struct DescentConfig {
     /// h = 3/alpha = 0.94 m). Raising it moves the knee lower: faster descent, later braking.
     /// Trained by PSO together with the descent gains.
     pub alpha: f64,
-    /// Height-tracking gain of the descent, 1/s. Range 0..=10, default 0.5 (0 with a 0 integral: the paper's open
-    /// profile, v_z from the measured height alone). Our addition: Land integrates a reference
-    /// height down the tanh profile and adds this gain times (measured height − reference) to
-    /// v_z, because the autopilot flies *its estimate* of v_z: PX4 SIH's EKF was seen 0.2–0.3 m/s
-    /// off near the deck, so a commanded 0.16 m/s hovered 0.1–0.4 m above it for 7 s (under the
-    /// bridge). The range sensor measures the true height; this closes the loop on it.
+    /// Height-tracking gain of the descent, 1/s. Range 0..=10, default 0 (with a 0 integral:
+    /// the paper's open profile, v_z from the measured height alone). Our addition: Land also
+    /// integrates a reference height down the tanh profile from where it began, and adds this
+    /// gain times (measured height − reference) to v_z. 0.5–1 shortened the descent by ~0.5 s but
+    /// touched down at 0.31–0.41 m/s instead of 0.17–0.19 (`px4-flights` suite), so it is off.
     pub height_gain_per_s: f64,
-    /// Integral gain on the same height error, 1/s². Range 0..=10, default 0.3: removes a steady
-    /// estimate bias that the proportional term only shrinks. Integrates only towards descent.
+    /// Integral gain on the height above the reference once the reference has reached the deck,
+    /// 1/s². Range 0..=10, default 0.5. The autopilot flies *its estimate* of v_z: PX4 SIH's
+    /// EKF was seen 0.2–0.3 m/s off near the deck, so a commanded 0.16 m/s hovered 0.1–0.4 m above
+    /// it for 7 s (under the bridge). The range measures the true height; when the profile would
+    /// have landed and the drone has not, this adds descent until it does. Only towards descent.
     pub height_integral_per_s2: f64,
-    /// Largest extra descent speed the integral may add, m/s. Range 0..=1, default 0.2 (so the
-    /// touchdown stays far below the 1 m/s of a hard landing). The defaults were chosen on the
-    /// `px4-flights` suite: 1.0 / 0.5 / 0.3 touched down at 0.31–0.36 m/s, these at 0.26–0.28.
+    /// Largest extra descent speed the integral may add, m/s. Range 0..=1, default 0.25 (so the
+    /// touchdown stays far below the 1 m/s of a hard landing).
     pub height_integral_max_mps: f64,
 }
 
 impl Default for DescentConfig {
     fn default() -> Self {
-        Self { v_max_mps: 1.5, v_min_mps: 0.15, alpha: 3.2, height_gain_per_s: 0.5, height_integral_per_s2: 0.3, height_integral_max_mps: 0.2 }
+        Self { v_max_mps: 1.5, v_min_mps: 0.15, alpha: 3.2, height_gain_per_s: 0.0, height_integral_per_s2: 0.5, height_integral_max_mps: 0.25 }
     }
 }
 

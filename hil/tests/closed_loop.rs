@@ -60,10 +60,11 @@ fn paper_table_dual_marker_lands_every_run_and_the_single_marker_is_worse() {
                 assert_eq!(r.success_rate, 1.0, "{}: {:?}", r.scenario, r.failures);
                 let err = err.unwrap();
                 let paper = r.paper_error_m.flatten().unwrap();
-                // At or below the paper's figure; the two 1.2 cm rows (static, linear 0.2 m/s)
-                // are held to 2 cm: gusts of the realism floor (sigma 0.8 m/s) dominate there,
-                // and still air lands them below 1 cm (see the issue note).
-                let bound = if paper < 0.02 { 0.02 } else { paper };
+                // Within 10 cm (the real-PX4 flights' bound), or the paper's figure where that is
+                // wider. On the world that follows PX4 SIH (its slower velocity step with 0.13 s
+                // of delay, EKF-like estimates, a seeded calibration error) the dual rows land at
+                // 5-8 cm: above the paper's 1.2 cm rows, measured in its Gazebo with perfect state.
+                let bound = paper.max(0.10);
                 assert!(err <= bound, "{}: mean error {err:.4} m > {bound} m", r.scenario);
                 dual_sum += err;
             }

@@ -86,22 +86,23 @@ impl HeightTracking {
         self.integral_mps = 0.0;
     }
 
-    /// v_z (down) at measured height `h`: the profile's speed at the reference, plus the PI
-    /// correction on `h` minus the reference; never a climb. The reference starts at `h` (so the
-    /// first tick is the bare profile) and then moves down by `dt` of the profile per tick,
-    /// never below 0.
+    /// v_z (down) at measured height `h`: the tanh profile at `h` (the paper's), plus
+    /// `kp · (h − reference)`, plus the integral, which grows only once the reference has reached
+    /// the deck (the profile would have landed by now, the drone has not: an estimate bias holds
+    /// it up); never a climb. The reference starts at `h` and moves down by `dt` of the profile
+    /// per tick, never below 0.
     fn next(&mut self, descent: &TanhDescent, h: f64, dt: f64) -> f64 {
+        let bare = descent.next(h);
         if self.kp_per_s == 0.0 && self.ki_per_s2 == 0.0 {
-            return descent.next(h); // the paper's open profile
+            return bare; // the paper's open profile
         }
         let r = *self.reference_m.get_or_insert(h);
-        let v_ref = descent.next(r);
-        self.reference_m = Some((r - v_ref * dt).max(0.0));
+        self.reference_m = Some((r - descent.next(r) * dt).max(0.0));
         let e = h - r;
-        if e.is_finite() && dt > 0.0 {
+        if e.is_finite() && dt > 0.0 && r <= 0.0 {
             self.integral_mps = (self.integral_mps + self.ki_per_s2 * e * dt).clamp(0.0, self.i_max_mps);
         }
-        let v = v_ref + self.kp_per_s * e + self.integral_mps;
+        let v = bare + self.kp_per_s * e + self.integral_mps;
         if v.is_finite() {
             v.max(0.0)
         } else {
@@ -292,10 +293,10 @@ mod tests {
         assert_eq!(ht.next(&descent, 3.0, 0.05), descent.next(3.0));
         // Far below the reference (a wave lifted the deck): no climb.
         assert_eq!(ht.next(&descent, 0.5, 0.05), 0.0);
+        // The default (integral only): the bare profile until the reference has landed.
         let mut ht = HeightTracking::new(&DescentConfig::default());
         ht.next(&descent, 3.0, 0.05);
-        let v = ht.next(&descent, 0.5, 0.05);
-        assert!(v >= 0.0 && v < descent.next(3.0), "{v}");
+        assert_eq!(ht.next(&descent, 0.5, 0.05), descent.next(0.5));
         ht.reset();
         assert_eq!(ht.next(&descent, 1.0, 0.05), descent.next(1.0));
         assert_eq!(ht.next(&descent, f64::NAN, 0.05), 0.0);
