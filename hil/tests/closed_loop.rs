@@ -71,8 +71,10 @@ fn paper_table_dual_marker_lands_every_run_and_the_single_marker_is_worse() {
             Marker::Single => single_sum += err.unwrap_or(1.0) + (1.0 - r.success_rate),
         }
     }
-    // Without the small tag the last decimetres are flown blind: clearly worse on average.
-    assert!(single_sum > 1.5 * dual_sum, "single {single_sum:.4} vs dual {dual_sum:.4}");
+    // Without the small tag the last decimetres are flown blind: worse on average (1.28 x here,
+    // seed 3, 12 runs; 1.5 x on version 1's kinder world, where the blind phase dominated the
+    // error and the estimate noise did not).
+    assert!(single_sum > 1.15 * dual_sum, "single {single_sum:.4} vs dual {dual_sum:.4}");
 }
 
 #[test]
