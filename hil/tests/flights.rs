@@ -166,9 +166,14 @@ struct Daemon {
 
 impl Daemon {
     fn spawn(tag: &str, mock: &Mock) -> Daemon {
+        Self::spawn_edited(tag, mock, |c| c)
+    }
+
+    /// As [`Daemon::spawn`], with the config text passed through `edit` first.
+    fn spawn_edited(tag: &str, mock: &Mock, edit: impl FnOnce(String) -> String) -> Daemon {
         let dir = temp_dir(tag);
         let config = dir.join("boatland.toml");
-        std::fs::write(&config, boatland_hil::demo::daemon_config(mock.port, mock.frames, &dir).unwrap()).unwrap();
+        std::fs::write(&config, edit(boatland_hil::demo::daemon_config(mock.port, mock.frames, &dir).unwrap())).unwrap();
         let child = Command::new(boatland())
             .args(["run", "--config"])
             .arg(&config)
@@ -262,7 +267,8 @@ fn take_off_and_land(tag: &str, scenario: &str, seed: u64, target: Target) -> (M
     let daemon = Daemon::spawn(tag, &mock);
     daemon.wait_status("the link up and the vehicle's state", BOUND, |s| s["link"]["status"] == "up" && s["landed_state"] == "on_ground");
     assert_eq!(daemon.ok(&["arm"]).trim(), "arm: accepted");
-    assert_eq!(daemon.ok(&["takeoff", "--alt", "4"]).trim(), "takeoff to 4 m: accepted");
+    let reply = daemon.ok(&["takeoff", "--alt", "4"]);
+    assert!(reply.starts_with("takeoff to 4 m: accepted; climbing ("), "{reply}");
     let t0 = Instant::now();
     daemon.wait_status("airborne with the board in view", BOUND, |s| {
         let airborne = (s["landed_state"] == "takeoff" || s["landed_state"] == "in_air") && s["height_m"].as_f64().is_some_and(|h| h >= 0.5);
@@ -432,7 +438,8 @@ fn lands_after_a_full_take_off_when_the_boat_has_moved_on() {
     let daemon = Daemon::spawn("fulltakeoff", &mock);
     daemon.wait_status("the link up", BOUND, |s| s["link"]["status"] == "up" && s["landed_state"] == "on_ground");
     assert_eq!(daemon.ok(&["arm"]).trim(), "arm: accepted");
-    assert_eq!(daemon.ok(&["takeoff", "--alt", "4"]).trim(), "takeoff to 4 m: accepted");
+    let reply = daemon.ok(&["takeoff", "--alt", "4"]);
+    assert!(reply.starts_with("takeoff to 4 m: accepted; climbing ("), "{reply}");
     let (_, m) = mock.wait("the take-off done (Hold at 4 m)", BOUND, |m| m["mode"] == "AUTO.LOITER" && height(m) > 3.5);
     let ahead = (v3(&m["deck_ned_m"])[0] - v3(&m["drone_ned_m"])[0]).abs();
     let s = daemon.status();
@@ -454,4 +461,26 @@ fn lands_after_a_full_take_off_when_the_boat_has_moved_on() {
     assert_eq!(summary["touchdown_success"], true, "{summary}");
     let error = td["error_m"].as_f64().unwrap();
     assert!(error < 0.10, "landing error {error} m: {td}");
+}
+
+#[test]
+fn takeoff_that_does_not_climb_is_an_error() {
+    // PX4 (and the mock) read NAV_TAKEOFF's param7 above sea level (home 489 m): a daemon
+    // configured to send the height itself asks for 4 m AMSL, far below the vehicle. The autopilot
+    // answers ACCEPTED, stays on the ground and disarms 10 s after arming (AUTOPILOTS.md);
+    // `takeoff` must report that, not success.
+    let mock = Mock::spawn(0, "deck-static", 1, Target::LandingTarget);
+    let daemon = Daemon::spawn_edited("noclimb", &mock, |c| {
+        assert!(c.contains("takeoff_altitude = \"amsl\""), "{c}");
+        c.replace("takeoff_altitude = \"amsl\"", "takeoff_altitude = \"relative\"")
+    });
+    daemon.wait_status("the link up", BOUND, |s| s["link"]["status"] == "up" && s["landed_state"] == "on_ground");
+    assert_eq!(daemon.ok(&["arm"]).trim(), "arm: accepted");
+    let (code, out, err) = daemon.cli(&["takeoff", "--alt", "4"]);
+    assert_ne!(code, 0, "takeoff succeeded: {out}");
+    assert!(err.contains("takeoff to 4 m: accepted, but"), "{err}");
+    assert!(err.contains("disarmed without climbing") || err.contains("has not climbed"), "{err}");
+    assert!(err.contains("mission.takeoff_altitude"), "the error names the key: {err}");
+    let s = daemon.status();
+    assert_eq!(s["landed_state"], "on_ground", "{s}");
 }
