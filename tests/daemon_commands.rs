@@ -45,7 +45,8 @@ async fn arm_takeoff_land_abort() {
     assert_eq!(out.trim(), "arm: accepted");
     let (code, out, err) = d.cli(&["takeoff", "--alt", "3.5"]);
     assert_eq!(code, 0, "{err}");
-    assert_eq!(out.trim(), "takeoff to 3.5 m: accepted");
+    // The reply waits for the climb (the fake PX4 reports its hover height at once).
+    assert!(out.trim().starts_with("takeoff to 3.5 m: accepted; climbing ("), "{out}");
     let p7 = fake.with(|s| s.commands.iter().rev().find(|c| c.0 == TAKEOFF).unwrap().1[6]);
     assert_eq!(p7, 3.5, "relative take-off altitude in param7");
     d.wait_status("in air", |s| s["landed_state"] == "in_air" && s["armed"] == true);

@@ -667,6 +667,12 @@ impl Mock {
         };
         self.prior = Some((t, pose));
         let mount = &self.opts.scenario.controller.mount;
+        // Placed with the drone's *estimated* position (the LOCAL_POSITION_NED the daemon
+        // subtracts again): the camera measures the board relative to the drone, so the EKF's
+        // position error must cancel. With the true position it did not, and the wander of the
+        // estimate (σ 0.11 m) reached the daemon as target motion: Align oscillated at 0.2-0.6 m
+        // on the mock, where PX4 under the bridge (BODY_FRD) held 3-7 cm.
+        let p_est = self.world.sample_position();
         let d = self.world.drone();
         let m = telemetry::landing_target(
             self.boot_s(t),
@@ -674,7 +680,7 @@ impl Mock {
             &pose.rotation_cam_board,
             &mount.rotation_body_cam(),
             &mount.offset(),
-            &d.position_ned_m,
+            &p_est,
             &d.rotation_ned_body,
         );
         // Capture to arrival is the camera's latency: the link's own latency comes on top in the

@@ -426,7 +426,8 @@ pub fn statustext(severity: MavSeverity, text: &str) -> MavMessage {
 /// LANDING_TARGET in `MAV_FRAME_LOCAL_NED` with `position_valid` (the frame PX4's own
 /// landing-target estimator takes, and that `boatland::link::landing_target::to_level` turns
 /// into the level frame with the latest LOCAL_POSITION_NED and yaw): the board origin in NED from
-/// the pose fit, placed with the drone's pose at `capture_s`. `time_usec` is the capture time
+/// the pose fit, placed with the drone's attitude and its *estimated* position at `capture_s`
+/// (so that the daemon's subtraction of its LOCAL_POSITION_NED cancels the estimate's error). `time_usec` is the capture time
 /// on the mock's boot clock; the angles and distance are the line of sight in the camera frame.
 pub fn landing_target(
     capture_s: f64,
