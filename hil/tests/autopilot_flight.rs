@@ -175,7 +175,7 @@ async fn serial_end_to_end_over_a_pty_pair() {
     // Nothing rejected but the messages PX4 streams that our dialect does not know (ids 8, 380,
     // 411, 436: counted as unknown and skipped).
     assert!(stats.unknown_messages > 0, "{stats:?}");
-    assert_eq!(stats.rejected_total() - stats.unknown_messages, 0, "{stats:?}");
+    assert_eq!(stats.rejected_total(), 0, "{stats:?}");
     let summary = mock.terminate();
     assert!(summary["acks"].as_u64().unwrap() >= 6, "{summary}");
     let _ = std::fs::remove_dir_all(&dir);

@@ -262,7 +262,8 @@ fn truth(t_s: f64, north_m: f64, h: f64, vz: f64) -> MavMessage {
 /// the ground, up to 2 m, over to `north_m`, down at 0.4 m/s, 2 s on the ground with
 /// EXTENDED_SYS_STATE ON_GROUND. Returns the bridge's touchdown JSON.
 fn scripted_landing(scenario: &str, north_m: f64) -> Value {
-    let (mut br, sitl_addr, daemon_addr) = bridge(&["--camera", "landing-target", "--scenario", scenario, "--json"]);
+    // A scripted flight never switches to OFFBOARD: the boat starts at the lift-off.
+    let (mut br, sitl_addr, daemon_addr) = bridge(&["--camera", "landing-target", "--scenario", scenario, "--json", "--boat-starts", "liftoff"]);
     let (sitl, daemon) = (socket(), socket());
     let mut ap = Encoder::new(1, 1, None);
     daemon.send_to(&Encoder::new(1, 191, None).encode(&heartbeat()), daemon_addr).unwrap();
@@ -434,14 +435,11 @@ fn over_the_mock_forwarding_pose_source_and_frames() {
             }
         }
     }
-    // The pose source: the mock may or may not offer ground truth; the bridge must say which.
+    // The pose source: the mock offers HIL_STATE_QUATERNION on request, as PX4 SIH does, so the
+    // bridge flies on ground truth (the daemon side may not have seen a sample yet).
     let l = br.wait_line("the pose source", BOUND, |l| l.starts_with("pose-source "));
-    eprintln!("over the mock: {l}");
-    if truth_seen {
-        assert!(l.starts_with("pose-source ground-truth"), "{l}");
-    } else {
-        assert!(l.starts_with("pose-source estimate (LOCAL_POSITION_NED + ATTITUDE)"), "{l}");
-    }
+    eprintln!("over the mock: {l} (truth seen by the daemon side: {truth_seen})");
+    assert!(l.starts_with("pose-source ground-truth"), "{l}");
     // Frames: the stream's header and size, sequence numbers rising (gaps = drops), capture times
     // 1/30 s apart on the mock's boot clock (near its ATTITUDE's time_boot_ms).
     let mut tcp = std::net::TcpStream::connect(frames).unwrap();
@@ -561,7 +559,7 @@ fn the_daemon_lands_through_the_bridge_on_the_mock() {
     let (code, out) = cli(&["arm"]);
     assert_eq!((code, out.trim()), (0, "arm: accepted"));
     let (code, out) = cli(&["takeoff", "--alt", "4"]);
-    assert_eq!((code, out.trim()), (0, "takeoff to 4 m: accepted"));
+    assert!(code == 0 && out.trim().starts_with("takeoff to 4 m: accepted; climbing ("), "{code} {out}");
     // The demo's rule: `land` once airborne with the board in view, or 4 s after the take-off.
     let t_takeoff = Instant::now();
     wait("airborne with the board in view", &|s| {
