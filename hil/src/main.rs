@@ -332,6 +332,21 @@ struct BridgeArgs {
 }
 
 /// The bridge's scenario: --suite/--suite-file NAME, SUITE/NAME, or a built-in scenario.
+/// `--frame-latency-ms` and `--frame-drop`, checked: (latency s, drop probability).
+fn frame_faults(latency_ms: Option<f64>, drop: Option<f64>) -> anyhow::Result<(Option<f64>, Option<f64>)> {
+    if let Some(ms) = latency_ms {
+        if !(ms.is_finite() && (0.0..=10_000.0).contains(&ms)) {
+            bail!("--frame-latency-ms {ms}: within 0..=10000");
+        }
+    }
+    if let Some(p) = drop {
+        if !(0.0..=1.0).contains(&p) {
+            bail!("--frame-drop {p}: a probability within 0..=1");
+        }
+    }
+    Ok((latency_ms.map(|ms| ms / 1000.0), drop))
+}
+
 fn bridge_scenario(a: &BridgeArgs) -> anyhow::Result<boatland_hil::scenario::Scenario> {
     use boatland_hil::demo::scenario_for;
     if a.suite.is_some() || a.suite_file.is_some() {
@@ -370,18 +385,7 @@ fn bridge(a: BridgeArgs) -> anyhow::Result<()> {
         if v.is_finite() && v >= 0.0 { Ok(v) } else { bail!("{name} {v}: a finite number of seconds >= 0") }
     };
     opts.truth_wait_s = positive("--truth-wait", a.truth_wait)?;
-    if let Some(ms) = a.frame_latency_ms {
-        if !(ms.is_finite() && (0.0..=10_000.0).contains(&ms)) {
-            bail!("--frame-latency-ms {ms}: within 0..=10000");
-        }
-        opts.latency_s = Some(ms / 1000.0);
-    }
-    if let Some(p) = a.frame_drop {
-        if !(0.0..=1.0).contains(&p) {
-            bail!("--frame-drop {p}: a probability within 0..=1");
-        }
-        opts.drop_probability = Some(p);
-    }
+    (opts.latency_s, opts.drop_probability) = frame_faults(a.frame_latency_ms, a.frame_drop)?;
     opts.stats_every = a.stats_every.map(|d| positive("--stats-every", d)).transpose()?.map(std::time::Duration::from_secs_f64);
     opts.duration = a.duration.map(|d| positive("--duration", d)).transpose()?.map(std::time::Duration::from_secs_f64);
     let json = a.json;
@@ -557,18 +561,9 @@ fn autopilot(a: AutopilotArgs) -> anyhow::Result<()> {
     if let Some(f) = &a.frames {
         let render = load_render_config(a.render_config.as_deref())?;
         let mut fo = boatland_hil::autopilot::frames::FrameStreamOptions::bind(f, render).with_context(|| format!("--frames {f}"))?;
-        if let Some(ms) = a.frame_latency_ms {
-            if !(ms.is_finite() && (0.0..=10_000.0).contains(&ms)) {
-                bail!("--frame-latency-ms {ms}: within 0..=10000");
-            }
-            fo.latency_s = Some(ms / 1000.0);
-        }
-        if let Some(p) = a.frame_drop {
-            if !(0.0..=1.0).contains(&p) {
-                bail!("--frame-drop {p}: a probability within 0..=1");
-            }
-            fo.drop_probability = Some(p);
-        }
+        let (latency_s, drop) = frame_faults(a.frame_latency_ms, a.frame_drop)?;
+        fo.latency_s = latency_s.or(fo.latency_s);
+        fo.drop_probability = drop.or(fo.drop_probability);
         println!("frames {}", fo.listener.local_addr()?);
         opts.frames = Some(fo);
     }
