@@ -332,6 +332,15 @@ struct BridgeArgs {
 }
 
 /// The bridge's scenario: --suite/--suite-file NAME, SUITE/NAME, or a built-in scenario.
+/// Resolves on Ctrl-C or SIGTERM (the bridge's and the mock's shutdown).
+async fn interrupted() {
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending::<()>().await } } => {}
+    }
+}
+
 /// `--frame-latency-ms` and `--frame-drop`, checked: (latency s, drop probability).
 fn frame_faults(latency_ms: Option<f64>, drop: Option<f64>) -> anyhow::Result<(Option<f64>, Option<f64>)> {
     if let Some(ms) = latency_ms {
@@ -391,13 +400,7 @@ fn bridge(a: BridgeArgs) -> anyhow::Result<()> {
     let json = a.json;
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the runtime")?;
     let summary = rt.block_on(async move {
-        let shutdown = async {
-            let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending::<()>().await } } => {}
-            }
-        };
+        let shutdown = interrupted();
         br::run(opts, shutdown, |e| {
             match e {
                 Event::Ready { sitl, daemon, frames } => {
@@ -570,13 +573,7 @@ fn autopilot(a: AutopilotArgs) -> anyhow::Result<()> {
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the runtime")?;
     let shown = opts.address.to_string();
     let summary = rt.block_on(async move {
-        let shutdown = async {
-            let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending::<()>().await } } => {}
-            }
-        };
+        let shutdown = interrupted();
         ap::run(opts, shutdown, |local| {
             match local {
                 Some(a) => println!("listening {a}"),
