@@ -169,6 +169,8 @@ impl Guidance {
         let ff = est.boat_velocity_level_mps.map_or([0.0; 2], |v| [v.x * m.feedforward_gain, v.y * m.feedforward_gain]);
         self.last_ff = ff;
         let err = est.relative_level_m.map(|p| [p.x, p.y]);
+        // The tick's dt as the ramp and the descent take it (0 when time did not advance).
+        let dt = if inp.dt_s > 0.0 { inp.dt_s.clamp(self.dt_min_s, self.dt_max_s) } else { 0.0 };
         let yaw_rate = match inp.phase {
             Phase::Align | Phase::Land => est.board_yaw_rel_rad.map_or(0.0, |y| m.yaw_gain_per_s * y),
             _ => 0.0,
@@ -182,7 +184,6 @@ impl Guidance {
                 // PX4's EKF was seen 0.2-0.3 m/s off near the deck, so v_min alone rose off it.
                 // Not the drone's own velocity: fed back to an autopilot that flies its biased
                 // estimate, that drifts without bound (PX4 SIH under the bridge: 11 m).
-                let dt = if inp.dt_s > 0.0 { inp.dt_s.clamp(self.dt_min_s, self.dt_max_s) } else { 0.0 };
                 let down = est.height_m.map_or(self.descent.v_min_mps, |h| self.height_tracking.next(&self.descent, h, dt));
                 (ff, down.max(self.descent.v_min_mps))
             }
@@ -208,7 +209,6 @@ impl Guidance {
                     Some(e) => self.pid.next(e, inp.dt_s, &inp.gains),
                     None => [0.0; 2],
                 };
-                let dt = if inp.dt_s > 0.0 { inp.dt_s.clamp(self.dt_min_s, self.dt_max_s) } else { 0.0 };
                 let p = RampParams {
                     t_s: inp.time_in_phase_s,
                     beta_s: inp.gains.beta_s,
@@ -229,7 +229,6 @@ impl Guidance {
                     Some(e) => add(ff, self.pid.next(e, inp.dt_s, &inp.gains)),
                     None => ff,
                 };
-                let dt = if inp.dt_s > 0.0 { inp.dt_s.clamp(self.dt_min_s, self.dt_max_s) } else { 0.0 };
                 (v, est.height_m.map_or(0.0, |h| self.height_tracking.next(&self.descent, h, dt)))
             }
         };
