@@ -249,6 +249,16 @@ pub struct EstimateConfig {
     /// speed), and the last rejected sample seeds the new window. Range 1..=100, default 5.
     /// Raising it tolerates longer bursts of bad frames and adapts later to a real change.
     pub max_consecutive_rejections: u32,
+    /// Speed-change gate, m/s. Range 0..=20, default 0.8; 0 disables. Our addition to eq. 10:
+    /// when the mean of the newest `change_samples` samples differs from the mean of the older
+    /// ones by more than this, the boat changed speed and the window restarts from those newest
+    /// samples. A boat that starts under a hovering drone (PX4 SIH through the bridge: from rest
+    /// to 2 m/s) is then matched in about 6 frames instead of a whole window, before the drone's
+    /// tilt can take it out of the camera's view. Lowering it restarts on noise.
+    pub change_gate_mps: f64,
+    /// The newest samples the speed-change test compares with the rest of the window. Range
+    /// 1..velocity_window_n, default 6 (0.2 s at 30 fps). Fewer react sooner and noisier.
+    pub change_samples: usize,
     /// No accepted observation for this long resets the whole target estimate, s. Range
     /// 0.1..=60, default 20. Must be at least `mission.predict_max_s` (the prediction needs the
     /// estimate). Raising it keeps flying on old predictions longer.
@@ -286,6 +296,8 @@ impl Default for EstimateConfig {
             max_sample_dt_s: 0.5,
             outlier_gate_mps: 4.0,
             max_consecutive_rejections: 5,
+            change_gate_mps: 0.8,
+            change_samples: 6,
             reset_timeout_s: 20.0,
             telemetry_history_len: 200,
             max_telemetry_gap_s: 0.1,
@@ -348,6 +360,13 @@ pub struct MissionConfig {
     /// Touchdown needs both conditions for this long, s. Range 0..=5, default 0.3. (The
     /// autopilot's own landed flag triggers Touchdown at once.)
     pub touchdown_dwell_s: f64,
+    /// In Touchdown the drone presses down at least this fast, m/s (down). Range 0..=1.5,
+    /// default 0.5. PX4's land detector counts ground contact only while the commanded descent
+    /// is at least 1.1 × `LNDMC_Z_VEL_MAX` (0.25 m/s by default: 0.275 m/s) and the thrust has
+    /// wound down (`MulticopterLandDetector::_get_ground_contact_state`); below that it never
+    /// reports ON_GROUND and refuses the disarm. 0.5 lies between that and `MPC_LAND_SPEED` (0.7,
+    /// PX4's own Land). Raise it with `LNDMC_Z_VEL_MAX`.
+    pub touchdown_press_mps: f64,
     /// Gain of the boat-velocity feed-forward added to the PID output, 0..=1, default 1.0. Our
     /// addition beyond the paper (whose integrator alone carries the boat's speed): 0 flies the
     /// paper's controller, 1 feeds the full estimated boat velocity forward.
@@ -389,6 +408,7 @@ impl Default for MissionConfig {
             touchdown_height_m: 0.05,
             touchdown_speed_mps: 0.2,
             touchdown_dwell_s: 0.3,
+            touchdown_press_mps: 0.5,
             feedforward_gain: 1.0,
             yaw_gain_per_s: 0.7,
             velocity_feedback_gain: 1.0,
@@ -679,6 +699,8 @@ impl ControllerConfig {
         if !(1..=100).contains(&e.max_consecutive_rejections) {
             return Err(bad("estimate.max_consecutive_rejections", e.max_consecutive_rejections, "must be within 1..=100"));
         }
+        range("estimate.change_gate_mps", e.change_gate_mps, 0.0, 20.0)?;
+        range_int("estimate.change_samples", e.change_samples, 1, e.velocity_window_n)?;
         range("estimate.reset_timeout_s", e.reset_timeout_s, 0.1, 60.0)?;
         range_int("estimate.telemetry_history_len", e.telemetry_history_len, 10, 10_000)?;
         range("estimate.max_telemetry_gap_s", e.max_telemetry_gap_s, 0.0, 1.0)?;
@@ -708,6 +730,7 @@ impl ControllerConfig {
         }
         range("mission.touchdown_speed_mps", m.touchdown_speed_mps, 0.01, 2.0)?;
         range("mission.touchdown_dwell_s", m.touchdown_dwell_s, 0.0, 5.0)?;
+        range("mission.touchdown_press_mps", m.touchdown_press_mps, 0.0, 1.5)?;
         range("mission.feedforward_gain", m.feedforward_gain, 0.0, 1.0)?;
         range("mission.velocity_feedback_gain", m.velocity_feedback_gain, 0.0, 5.0)?;
         range("mission.velocity_feedback_zone_m", m.velocity_feedback_zone_m, 0.0, 100.0)?;

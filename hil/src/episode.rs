@@ -328,6 +328,7 @@ pub fn run_episode_with(
                 Pilot::Autoland => {
                     if !started && t >= start_s {
                         started = true;
+                        world.release_boat();
                         rates_at_start = world.rate_integrals();
                         phases.push((Phase::Land, t));
                         land_entry_s = Some(t);
@@ -356,6 +357,7 @@ pub fn run_episode_with(
                     let command = if !started && t >= start_s {
                         started = true;
                         start_s = t;
+                        world.release_boat();
                         rates_at_start = world.rate_integrals();
                         Some(MissionCommand::Start)
                     } else {

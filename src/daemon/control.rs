@@ -78,6 +78,9 @@ type Reply = oneshot::Sender<Result<String, String>>;
 /// Disarm attempts after touchdown, one a second (PX4's own auto-disarm, `COM_DISARM_LAND`,
 /// follows 2 s after its land detector in any case).
 const MAX_DISARM_ATTEMPTS: u32 = 5;
+/// How long Touchdown presses without the autopilot's ON_GROUND before the daemon says so in
+/// `last_error` (PX4 SIH: ON_GROUND 0.4–0.9 s after contact when its conditions hold).
+const LAND_DETECTOR_PATIENCE: Duration = Duration::from_secs(5);
 
 /// What the loop is given by the daemon.
 pub(crate) struct Channels {
@@ -110,8 +113,10 @@ pub(crate) struct ControlLoop {
     /// until its own land detector agrees, ~0.5 s after the core's touchdown rule).
     disarm_attempts: u32,
     disarm_due: Option<Instant>,
-    /// Touchdown: the core's rule fired but the autopilot does not report ON_GROUND yet.
-    awaiting_land_detector: bool,
+    /// Touchdown: the core's rule fired but the autopilot does not report ON_GROUND yet; since
+    /// when, and whether the long wait was reported.
+    awaiting_land_detector: Option<Instant>,
+    land_detector_reported: bool,
     last_error: Option<String>,
     ticks: u64,
     ticks_late: u64,
@@ -147,7 +152,8 @@ impl ControlLoop {
             queued: None,
             disarm_attempts: 0,
             disarm_due: None,
-            awaiting_land_detector: false,
+            awaiting_land_detector: None,
+            land_detector_reported: false,
             last_error: None,
             ticks: 0,
             ticks_late: 0,
@@ -491,9 +497,21 @@ impl ControlLoop {
             // asked in the air on our rule alone would drop the vehicle. An autopilot that sends
             // no EXTENDED_SYS_STATE (landed unknown) is disarmed on the core's rule.
             let agreed = landed(state) != Some(false);
-            if !agreed && !self.awaiting_land_detector {
-                self.awaiting_land_detector = true;
+            if !agreed && self.awaiting_land_detector.is_none() {
+                self.awaiting_land_detector = Some(Instant::now());
                 tracing::info!("touchdown: pressing down until the autopilot's land detector reports on ground");
+            }
+            let waited = self.awaiting_land_detector.map_or(Duration::ZERO, |t| t.elapsed());
+            if !agreed && waited >= LAND_DETECTOR_PATIENCE && !self.land_detector_reported {
+                // Still armed and pressing on the deck: safe, but not done. Say why it may be.
+                self.land_detector_reported = true;
+                let boat = out.status.boat_speed_mps.map_or("unknown".to_string(), |v| format!("{v:.1} m/s"));
+                self.fail(format!(
+                    "touchdown: the autopilot's land detector has not reported ON_GROUND {} s after touchdown (boat speed {boat}); \
+                     PX4 needs the vehicle's velocity estimate below LNDMC_XY_VEL_MAX (1.5 m/s by default: raise it above the boat's speed) \
+                     and a descent command of at least 1.1 x LNDMC_Z_VEL_MAX (mission.touchdown_press_mps); still pressing down",
+                    LAND_DETECTOR_PATIENCE.as_secs()
+                ));
             }
             if out.disarm_request && agreed && due && state.armed == Some(true) && self.disarm_attempts < MAX_DISARM_ATTEMPTS {
                 self.disarm_attempts += 1;
@@ -508,7 +526,8 @@ impl ControlLoop {
         } else {
             self.disarm_attempts = 0;
             self.disarm_due = None;
-            self.awaiting_land_detector = false;
+            self.awaiting_land_detector = None;
+            self.land_detector_reported = false;
         }
         if !out.active && self.offboard == Offboard::Off && !self.pending_abort.is_empty() {
             self.answer_aborts(Ok("landing mission stopped".into()));

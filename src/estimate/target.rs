@@ -66,6 +66,8 @@ pub struct EstimatorCounters {
     pub velocity_skipped: u64,
     /// Window restarts after consecutive rejections.
     pub window_resets: u64,
+    /// Window restarts at a change of the boat's speed (`estimate.change_gate_mps`).
+    pub speed_changes: u64,
     /// Full resets after `reset_timeout_s` without an observation.
     pub timeout_resets: u64,
     /// Telemetry samples (attitude, velocity, range) dropped as invalid or out of order.
@@ -439,6 +441,23 @@ impl TargetEstimator {
         self.window.push_back(v);
         self.counters.velocity_accepted += 1;
         self.vel_ref = Some((tc, rel_ned));
+        self.detect_speed_change();
+    }
+
+    /// The speed-change test (`estimate.change_gate_mps`): the newest `change_samples` against
+    /// the older rest of the window; on a change, only the newest stay.
+    fn detect_speed_change(&mut self) {
+        let m = self.cfg.change_samples;
+        let len = self.window.len();
+        if self.cfg.change_gate_mps <= 0.0 || m == 0 || len < 2 * m {
+            return;
+        }
+        let newest = self.window.iter().skip(len - m).sum::<Vector3<f64>>() / m as f64;
+        let older = self.window.iter().take(len - m).sum::<Vector3<f64>>() / (len - m) as f64;
+        if (newest - older).norm() > self.cfg.change_gate_mps {
+            self.window.drain(..len - m);
+            self.counters.speed_changes += 1;
+        }
     }
 
     /// The relative position (NED-aligned) predicted to `t_s` from the last fix.

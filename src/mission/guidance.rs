@@ -2,7 +2,8 @@
 //!
 //! - Idle, Abort: zero.
 //! - Touchdown: the feed-forward horizontally (ride with the deck, no PID), v_z from Land's
-//!   height tracking, at least v_min (press down until the autopilot disarms).
+//!   height tracking, at least `mission.touchdown_press_mps` (press down until the autopilot
+//!   disarms: PX4's land detector needs a commanded descent to see ground contact).
 //! - Explore: climb at `search_climb_mps` until `search_height_m` (no climb without a height),
 //!   and hold horizontally; but while the last observation is younger than `predict_max_s` and
 //!   the boat velocity is valid, fly towards the predicted target: feed-forward + PID.
@@ -181,11 +182,14 @@ impl Guidance {
                 // Until the autopilot disarms: ride with the deck at the estimated boat velocity
                 // (the feed-forward; no PID, which would wind up against a deck the feet already
                 // stand on), and keep descending on Land's height tracking, at least at v_min:
-                // PX4's EKF was seen 0.2-0.3 m/s off near the deck, so v_min alone rose off it.
+                // PX4's EKF was seen 0.2-0.3 m/s off near the deck, so v_min alone rose off it,
+                // and PX4's land detector needs a commanded descent of at least 0.275 m/s to
+                // see ground contact (`mission.touchdown_press_mps`).
                 // Not the drone's own velocity: fed back to an autopilot that flies its biased
                 // estimate, that drifts without bound (PX4 SIH under the bridge: 11 m).
-                let down = est.height_m.map_or(self.descent.v_min_mps, |h| self.height_tracking.next(&self.descent, h, dt));
-                (ff, down.max(self.descent.v_min_mps))
+                let press = self.descent.v_min_mps.max(m.touchdown_press_mps);
+                let down = est.height_m.map_or(press, |h| self.height_tracking.next(&self.descent, h, dt));
+                (ff, down.max(press))
             }
             Phase::Explore => {
                 let predicting = est.velocity_valid && est.target_age_s.is_some_and(|a| a < m.predict_max_s);

@@ -512,6 +512,11 @@ impl Mock {
             let text = match &ev {
                 Event::ModeChanged { to, reason, .. } => {
                     self.land_mode_since_s = (*to == Px4Mode::LAND).then_some(t);
+                    if to.is_offboard() && self.px4.armed() {
+                        // The companion's mission took control: a boat held until then
+                        // (`BoatStart::WithMission`) starts, as the bridge starts its deck.
+                        self.world.release_boat();
+                    }
                     if *reason == "offboard lost" {
                         Some((MavSeverity::MAV_SEVERITY_WARNING, format!("Failsafe: offboard lost, {}", to.name())))
                     } else {

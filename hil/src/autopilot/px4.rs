@@ -25,9 +25,17 @@
 //! mean sea level (NaN: `MIS_TAKEOFF_ALT` above the vehicle); one at or below the vehicle's own
 //! altitude is ACCEPTED, "Already higher than takeoff altitude", the vehicle stays on the ground
 //! in AUTO.TAKEOFF and `COM_DISARM_PRFLT` disarms it. A disarm while the land detector says
-//! flying is refused (TEMPORARILY_REJECTED, "Disarming denied: not landed"); the detector says
-//! landed 0.25 s after ground contact, and the auto-disarm follows 2.4 s later (2.65 s after
-//! touchdown: SIH 2.4–2.9 s).
+//! flying is refused (TEMPORARILY_REJECTED, "Disarming denied: not landed").
+//!
+//! The land detector follows PX4's `MulticopterLandDetector`: ground contact needs the vehicle
+//! on the surface, not moving vertically (|v_z| < `LNDMC_Z_VEL_MAX`, 0.25 m/s) nor horizontally
+//! (|v_xy| < `LNDMC_XY_VEL_MAX`, 1.5 m/s, on its own velocity estimate: on a moving deck that is
+//! the boat's speed), and a commanded descent of at least 1.1 × `LNDMC_Z_VEL_MAX` (the offboard
+//! velocity setpoint, or Land's `MPC_LAND_SPEED`), which winds the thrust down to the detector's
+//! low-thrust threshold; held through its three hysteresis stages it is ON_GROUND
+//! (`land_detect_s` after contact in Land, `land_detect_offboard_s` under an offboard press:
+//! both measured on SIH). So an offboard companion that only hovers on the deck, or a boat
+//! faster than 1.5 m/s, never gets ON_GROUND and its disarm is refused, as on PX4.
 //!
 //! Not modelled (documented simplifications): RC and manual modes (there is no RC, so armed
 //! manual modes are refused), missions (AUTO.MISSION behaves as Hold and cannot be armed into),
@@ -73,18 +81,25 @@ pub struct Px4Params {
     pub xy_p_per_s: f64,
     pub z_p_per_s: f64,
     pub cruise_speed_mps: f64,
-    /// The land detector: on the surface this long = landed (PX4's detector takes ~0.5 s).
+    /// The land detector: ground contact (see the module doc) held this long = landed, in
+    /// PX4's own Land (SIH: auto-disarm 2.4–2.9 s after touchdown, `COM_DISARM_LAND` 2 s).
     pub land_detect_s: f64,
+    /// ... and under an offboard companion's descent setpoint (SIH, pressing at 0.3–0.5 m/s:
+    /// ON_GROUND 3.2–4.1 s after contact, three flights; the thrust winds down more slowly
+    /// than under Land's 0.7 m/s, and the range reads below its minimum on the ground, which
+    /// triples the detector's hysteresis).
+    pub land_detect_offboard_s: f64,
+    /// `LNDMC_Z_VEL_MAX`: faster vertically is movement; a commanded descent must be at least
+    /// 1.1 times this for ground contact, m/s.
+    pub land_z_vel_max_mps: f64,
+    /// `LNDMC_XY_VEL_MAX`: faster horizontally (on the estimate) is movement, m/s.
+    pub land_xy_vel_max_mps: f64,
     /// ... and off it this long = in the air.
     pub air_detect_s: f64,
     /// Arming is refused (not ready) until this long after boot. 0 = ready at once, as PX4 SIH.
     pub prearm_delay_s: f64,
     /// The maximum climb rate the ramp grows to (`MPC_Z_VEL_MAX_UP`).
     pub max_up_speed_mps: f64,
-    /// The auto-disarm after landing waits this much more than `disarm_land_s`: PX4's land
-    /// detector reports ON_GROUND before the "landed" its `COM_DISARM_LAND` hysteresis counts
-    /// from (SIH: disarmed 2.4–2.9 s after touchdown).
-    pub disarm_land_extra_s: f64,
     /// Take-off: the climb rate is this gain times the height still to climb (below
     /// `takeoff_speed_mps`), 1/s. PX4's take-off flight task slows down smoothly towards the
     /// altitude; 0.45 makes ground → 4 m hover take 8–11 s as on SIH.
@@ -111,11 +126,13 @@ impl Default for Px4Params {
             xy_p_per_s: crate::episode::AUTOLAND_XY_P,
             z_p_per_s: 1.0,
             cruise_speed_mps: 5.0,
-            land_detect_s: 0.25,
+            land_detect_s: 0.65,
+            land_detect_offboard_s: 3.5,
+            land_z_vel_max_mps: 0.25,
+            land_xy_vel_max_mps: 1.5,
             air_detect_s: 0.3,
             prearm_delay_s: 0.0,
             max_up_speed_mps: 3.0,
-            disarm_land_extra_s: 0.4,
             takeoff_approach_p_per_s: 0.45,
             home_amsl_m: 489.0,
         }
@@ -482,7 +499,7 @@ impl Px4 {
         }
         // Auto-disarm.
         if self.armed && self.landed {
-            if self.took_off_since_arming && now_s - self.landed_since_s >= self.params.disarm_land_s + self.params.disarm_land_extra_s {
+            if self.took_off_since_arming && now_s - self.landed_since_s >= self.params.disarm_land_s {
                 self.disarm_now("landed (COM_DISARM_LAND)");
             } else if !self.took_off_since_arming && now_s - self.armed_at_s >= self.params.disarm_preflight_s {
                 self.disarm_now("no take-off (COM_DISARM_PRFLT)");
@@ -568,17 +585,42 @@ impl Px4 {
         c
     }
 
+    /// The descent PX4's position controller is asked for now, m/s (down), for the detector.
+    fn commanded_descent_mps(&self, view: &VehicleView) -> f64 {
+        match self.mode {
+            m if m.is_offboard() => match self.target {
+                Some(Target::Velocity(v, _)) => v.z,
+                Some(Target::Position(t, _)) => self.params.z_p_per_s * (t.z - view.position_ned_m.z),
+                None => 0.0,
+            },
+            Px4Mode::LAND => self.params.land_speed_mps,
+            Px4Mode::RTL if (view.position_ned_m - self.home_ned).xy().norm() < 1.0 => self.params.land_speed_mps,
+            _ => 0.0,
+        }
+    }
+
     fn land_detector(&mut self, now_s: f64, view: &VehicleView) {
-        if view.on_surface != self.last_on_surface {
-            self.last_on_surface = view.on_surface;
+        let p = &self.params;
+        // Landed, it stays landed until off the surface; flying, it needs PX4's ground contact.
+        let contact = if self.landed {
+            view.on_surface
+        } else {
+            view.on_surface
+                && view.velocity_ned_mps.z.abs() < p.land_z_vel_max_mps
+                && view.velocity_ned_mps.xy().norm() < p.land_xy_vel_max_mps
+                && self.commanded_descent_mps(view) >= 1.1 * p.land_z_vel_max_mps
+        };
+        if contact != self.last_on_surface {
+            self.last_on_surface = contact;
             self.surface_changed_s = now_s;
         }
         let held = now_s - self.surface_changed_s;
-        if !self.landed && view.on_surface && held >= self.params.land_detect_s {
+        let needed = if self.mode.is_offboard() { self.params.land_detect_offboard_s } else { self.params.land_detect_s };
+        if !self.landed && contact && held >= needed {
             self.landed = true;
             self.landed_since_s = now_s;
             self.events.push(Event::Landed);
-        } else if self.landed && !view.on_surface && held >= self.params.air_detect_s {
+        } else if self.landed && !contact && held >= self.params.air_detect_s {
             self.landed = false;
             if self.armed {
                 self.took_off_since_arming = true;
@@ -708,12 +750,54 @@ mod tests {
         assert_eq!(p.landed_state(&air), MavLandedState::MAV_LANDED_STATE_LANDING);
         p.update(5.0, &g); // touchdown at 5 s
         p.update(5.5, &g);
+        assert!(!p.landed());
+        p.update(5.7, &g);
         assert!(p.landed());
-        // Landed at 5.5 s (the first update 0.25 s after contact): COM_DISARM_LAND 2 s + 0.4 s.
-        p.update(7.9 - 1e-6, &g);
+        // Landed at 5.7 s (the first update 0.65 s after contact): COM_DISARM_LAND 2 s, 2.7 s
+        // after touchdown (SIH 2.4–2.9 s).
+        p.update(7.7 - 1e-6, &g);
         assert!(p.armed());
-        p.update(7.9, &g);
+        p.update(7.7, &g);
         assert!(!p.armed());
+    }
+
+    /// Offboard on the ground: ON_GROUND only while a descent of at least 0.275 m/s is asked
+    /// and the vehicle is still; a hover on the deck or a fast boat never lands.
+    #[test]
+    fn land_detector_needs_a_commanded_descent_and_no_movement() {
+        let g = ground();
+        let mut air = g;
+        air.on_surface = false;
+        let offboard = |vz: f32, deck: &VehicleView, speed: f64| {
+            let mut p = Px4::new_in_air(Px4Params::default(), &air);
+            let mut t = 0.0;
+            while t < 1.5 {
+                p.on_setpoint(t, &sp(MavFrame::MAV_FRAME_LOCAL_NED, [0.0, 0.0, 0.0]), true, 0.0);
+                p.update(t, &air);
+                t += 0.05;
+            }
+            assert_eq!(p.command_set_mode(t, 1.0, 6.0, 0.0, &air), MavResult::MAV_RESULT_ACCEPTED);
+            assert!(p.mode().is_offboard() && !p.landed());
+            let mut view = *deck;
+            view.velocity_ned_mps.x = speed;
+            let mut landed_at = None;
+            let first = t;
+            while t < 8.0 {
+                p.on_setpoint(t, &sp(MavFrame::MAV_FRAME_LOCAL_NED, [speed as f32, 0.0, vz]), true, 0.0);
+                p.update(t, &view);
+                if p.landed() && landed_at.is_none() {
+                    landed_at = Some(t - first);
+                }
+                t += 0.05;
+            }
+            landed_at
+        };
+        let t = offboard(0.5, &g, 0.0).expect("pressing at 0.5 m/s lands");
+        assert!((3.49..3.6).contains(&t), "{t}"); // 3.5 s after the first pressing tick
+        assert_eq!(offboard(0.15, &g, 0.0), None, "0.15 m/s is below 1.1 x LNDMC_Z_VEL_MAX");
+        assert_eq!(offboard(0.0, &g, 0.0), None, "a hover on the deck is not a landing");
+        assert_eq!(offboard(0.5, &g, 2.0), None, "a 2 m/s deck is horizontal movement");
+        assert!(offboard(0.5, &g, 1.0).is_some());
     }
 
     #[test]
@@ -760,12 +844,13 @@ mod tests {
         p.take_events();
         assert_eq!(p.command_arm(2.0, false, false, &air), MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
         assert_eq!(p.take_events(), vec![Event::DisarmDenied]);
-        // Touchdown at 3 s: refused just before the detector's 0.25 s, accepted at it.
+        // Land, touchdown at 3 s: refused just before the detector's 0.65 s, accepted at it.
+        p.command_land(2.5, &air);
         p.update(3.0, &g);
-        p.update(3.25 - 1e-6, &g);
-        assert_eq!(p.command_arm(3.25 - 1e-6, false, false, &g), MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
-        p.update(3.25, &g);
-        assert_eq!(p.command_arm(3.25, false, false, &g), MavResult::MAV_RESULT_ACCEPTED);
+        p.update(3.65 - 1e-6, &g);
+        assert_eq!(p.command_arm(3.65 - 1e-6, false, false, &g), MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+        p.update(3.651, &g);
+        assert_eq!(p.command_arm(3.651, false, false, &g), MavResult::MAV_RESULT_ACCEPTED);
         assert!(!p.armed());
     }
 

@@ -107,6 +107,9 @@ pub struct Boat {
     arm: f64,
     /// The most negative z (highest point) any point of the deck can reach, m, NED.
     top_bound_z: f64,
+    /// The hull stands still until this time, s (`BoatStart`); `None`: moving from 0. Set
+    /// once by [`Boat::release`] for `BoatStart::WithMission`.
+    held_until_s: Option<f64>,
 }
 
 impl Boat {
@@ -163,7 +166,8 @@ impl Boat {
         };
         let r = (half_size[0].powi(2) + half_size[1].powi(2)).sqrt();
         let top_bound_z = -(cfg.rotation_centre_height_m + heave_max + arm + r * tilt_max.sin());
-        Boat { hull, waves, half_size, rotation_centre_height: cfg.rotation_centre_height_m, arm, top_bound_z }
+        let held_until_s = (cfg.starts == super::config::BoatStart::WithMission).then_some(f64::INFINITY);
+        Boat { hull, waves, half_size, rotation_centre_height: cfg.rotation_centre_height_m, arm, top_bound_z, held_until_s }
     }
 
     /// The highest any deck point can be (most negative NED z), m.
@@ -190,9 +194,24 @@ impl Boat {
         }
     }
 
+    /// A held hull (`BoatStart::WithMission`) starts to move at `t_s` (the first call counts).
+    pub fn release(&mut self, t_s: f64) {
+        if self.held_until_s == Some(f64::INFINITY) {
+            self.held_until_s = Some(t_s);
+        }
+    }
+
     /// The deck at time `t`, s.
     pub fn deck(&self, t: f64) -> DeckState {
-        let (n, e, yaw, (sy, cy), speed, yaw_rate) = self.hull_at(t);
+        let (n, e, yaw, (sy, cy), speed, yaw_rate) = match self.held_until_s {
+            None => self.hull_at(t),
+            Some(start) if t > start => self.hull_at(t - start),
+            Some(_) => {
+                // At rest where the motion will start: the hull's pose at 0, no velocity.
+                let (n, e, yaw, sc, _, _) = self.hull_at(0.0);
+                (n, e, yaw, sc, 0.0, 0.0)
+            }
+        };
         let hull_v = Vector3::new(speed * cy, speed * sy, 0.0);
         let ((heave, heave_rate), (roll, roll_rate), (pitch, pitch_rate)) = match &self.waves {
             Some(w) => (w[0].eval(t), w[1].eval(t), w[2].eval(t)),

@@ -333,6 +333,21 @@ pub struct BoatConfig {
     /// Default 0.5: an assumption, roughly a WAM-V's centre of gravity. The deck centre sways by
     /// (deck height - this) x angle.
     pub rotation_centre_height_m: f64,
+    /// When the hull starts its motion (the waves run from the start either way).
+    pub starts: BoatStart,
+}
+
+/// When the boat's hull starts to move.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BoatStart {
+    /// At the episode's start: the paper's flights begin over a boat already under way.
+    #[default]
+    AtOnce,
+    /// When the landing mission takes control (`eval`: the mission start; the mock: the first
+    /// OFFBOARD engagement), from rest to its speed at once, as `boatland-sim bridge` starts
+    /// it under a real SITL: the controller meets the whole speed step from a hover.
+    WithMission,
 }
 
 impl Default for BoatConfig {
@@ -342,6 +357,7 @@ impl Default for BoatConfig {
             deck_size_m: [1.2, 1.2],
             deck_height_m: 1.25,
             rotation_centre_height_m: 0.5,
+            starts: BoatStart::AtOnce,
         }
     }
 }

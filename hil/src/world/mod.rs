@@ -28,7 +28,7 @@ pub mod wind;
 
 pub use boat::{Boat, DeckState};
 pub use config::{
-    BoatConfig, BoatMotion, CameraConfig, DroneConfig, DroneParams, DroneProfile, RangeConfig, StartConfig, TelemetryConfig,
+    BoatConfig, BoatMotion, BoatStart, CameraConfig, DroneConfig, DroneParams, DroneProfile, RangeConfig, StartConfig, TelemetryConfig,
     WavesConfig, WindConfig, WorldConfig,
 };
 pub use contact::{ContactKind, Touchdown};
@@ -169,6 +169,12 @@ impl World {
 
     /// The velocity setpoint (NED, m/s) and yaw rate setpoint (rad/s) the autopilot flies, as
     /// from `SET_POSITION_TARGET_LOCAL_NED`. PX4's limits apply (see [`drone::Drone::set_setpoint`]).
+    /// The landing mission took control now: a hull held by `BoatStart::WithMission` starts to
+    /// move (later calls do nothing).
+    pub fn release_boat(&mut self) {
+        self.boat.release(self.time_s);
+    }
+
     pub fn set_setpoint(&mut self, velocity_ned_mps: Vector3<f64>, yaw_rate_radps: f64) {
         self.drone.set_setpoint(velocity_ned_mps, yaw_rate_radps);
     }
