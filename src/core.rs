@@ -473,15 +473,17 @@ mod tests {
         let o = run(&mut c, Tick::new(t_land + 0.05, Some(1.15), Some([0.0, 0.0, 1.0])));
         assert!((o.setpoint.velocity_level_mps[2] - TanhDescent { v_max_mps: 1.5, v_min_mps: 0.1, alpha: 2.0 }.next(1.0)).abs() < 1e-12);
         // The autopilot says landed: Touchdown, disarm requested; until the disarm the drone
-        // keeps riding the deck (the boat velocity: none here) and presses down on the descent
-        // profile at the deck's height (h = 0: v_min + v_max/2 (tanh(-3) + 1)).
+        // keeps riding the deck (the boat velocity: none here) and presses down at
+        // `mission.touchdown_press_mps` (0.5), above the descent profile at the deck's height
+        // (h = 0: v_min + v_max/2 (tanh(-3) + 1) = 0.104).
         let mut t = Tick::new(t_land + 0.1, Some(0.15), Some([0.0, 0.0, 0.15]));
         t.landed = Some(true);
         let o = run(&mut c, t);
         assert_eq!(o.phase, Phase::Touchdown);
         assert!(o.disarm_request && o.active);
         let [x, y, z] = o.setpoint.velocity_level_mps;
-        assert!((z - TanhDescent { v_max_mps: 1.5, v_min_mps: 0.1, alpha: 2.0 }.next(0.0)).abs() < 1e-12, "{z}");
+        assert!(TanhDescent { v_max_mps: 1.5, v_min_mps: 0.1, alpha: 2.0 }.next(0.0) < 0.5);
+        assert!((z - 0.5).abs() < 1e-12, "{z}");
         assert!(x.hypot(y) < 0.05, "{:?}", o.setpoint);
         assert_eq!(o.status.last_transition.unwrap().reason, Reason::AutopilotLanded);
     }
