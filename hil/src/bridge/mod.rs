@@ -441,7 +441,10 @@ pub async fn run(opts: BridgeOptions, shutdown: impl Future<Output = ()>, mut on
         r.set_stream(s);
         r
     };
-    let boat = Boat::new(&cfg.boat, &cfg.waves, &mut stream(1));
+    let mut boat = Boat::new(&cfg.boat, &cfg.waves, &mut stream(1));
+    // The bridge runs the boat on its own clock from `--boat-starts` (VirtualDeck::boat_time):
+    // a scenario's `boat.starts = "with_mission"` hold is released at that clock's zero.
+    boat.release(0.0);
     let gear = cfg.drone.params().gear_height_m;
     let deck = VirtualDeck::new(boat, cfg.start.offset_m, gear, opts.boat_starts == BoatStart::Liftoff);
     let sitl = Side::open("SITL", &opts.sitl).await?;

@@ -314,6 +314,26 @@ mod tests {
         Boat::new(&cfg, &waves, &mut ChaCha8Rng::seed_from_u64(3))
     }
 
+    /// `starts = "with_mission"`: at rest where it will start until released, then the whole
+    /// speed at once, on the clock from the release.
+    #[test]
+    fn a_held_boat_rests_until_released() {
+        let cfg = BoatConfig { motion: BoatMotion::Linear { speed_mps: 2.0, heading_deg: 90.0 }, starts: super::super::config::BoatStart::WithMission, ..BoatConfig::default() };
+        let mut b = Boat::new(&cfg, &WavesConfig { calm: true, ..WavesConfig::default() }, &mut ChaCha8Rng::seed_from_u64(3));
+        let at_rest = b.deck(0.0);
+        for t in [1.0, 7.5] {
+            let d = b.deck(t);
+            assert!((d.position_ned_m - at_rest.position_ned_m).norm() < 1e-12);
+            assert!(d.velocity_ned_mps.norm() < 1e-12);
+        }
+        b.release(3.0);
+        b.release(5.0); // only the first release counts
+        assert!((b.deck(2.0).position_ned_m - at_rest.position_ned_m).norm() < 1e-12);
+        let d = b.deck(4.0);
+        assert!((d.position_ned_m - at_rest.position_ned_m - Vector3::new(0.0, 2.0, 0.0)).norm() < 1e-9, "{:?}", d.position_ned_m);
+        assert!((d.velocity_ned_mps - Vector3::new(0.0, 2.0, 0.0)).norm() < 1e-9);
+    }
+
     #[test]
     fn calm_static_deck_is_level_at_deck_height() {
         let b = boat(BoatMotion::Static { heading_deg: 0.0 }, true);
