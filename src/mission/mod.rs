@@ -160,7 +160,7 @@ pub struct Mission {
     /// Land's last known height was at or below `commit_height_m` (cleared on every phase entry).
     committed: bool,
     /// The height when it first fell below `touchdown_height_m` (cleared when it rises above).
-    low_since_height_m: Option<f64>,
+    low_since_height_m: Option<(f64, f64)>,
     last: Option<Transition>,
 }
 
@@ -256,19 +256,18 @@ impl Mission {
                 // Still: the autopilot's vertical speed is small, or the measured height has not
                 // moved by more than `TOUCHDOWN_HEIGHT_STEADY_M` since the dwell began (PX4's
                 // EKF was seen 0.2-0.3 m/s off near the deck: on the deck its v_z is no proof).
+                // Steady: within `TOUCHDOWN_HEIGHT_STEADY_M` of a reference that restarts (with
+                // its clock) whenever the height leaves it, so a drone that sank onto the deck
+                // and then sits still counts from where it stopped.
                 let low = h.is_some_and(|h| h < c.touchdown_height_m);
                 let slow = s.vertical_speed_mps.is_some_and(|v| v.abs() < c.touchdown_speed_mps);
-                let steady = match (h, self.low_since_height_m) {
-                    (Some(h), Some(h0)) => (h - h0).abs() <= TOUCHDOWN_HEIGHT_STEADY_M,
-                    _ => false,
-                };
-                if low && self.low_since_height_m.is_none() {
-                    self.low_since_height_m = h;
-                } else if !low {
-                    self.low_since_height_m = None;
+                match (low, h, self.low_since_height_m) {
+                    (true, Some(h), Some((h0, _))) if (h - h0).abs() <= TOUCHDOWN_HEIGHT_STEADY_M => {}
+                    (true, Some(h), _) => self.low_since_height_m = Some((h, now)),
+                    _ => self.low_since_height_m = None,
                 }
-                let low_and_still = low && (slow || steady);
-                if dwell(&mut self.still_since_s, low_and_still, now, c.touchdown_dwell_s) {
+                let steady = self.low_since_height_m.is_some_and(|(_, since)| now - since >= c.touchdown_dwell_s);
+                if dwell(&mut self.still_since_s, low && slow, now, c.touchdown_dwell_s) || steady {
                     return Some((Phase::Touchdown, Reason::TouchdownDetected));
                 }
                 if let Some(h) = h {
@@ -450,17 +449,26 @@ mod tests {
         let mut m = started(Phase::Land, 10.0);
         assert_eq!(m.step(&low(11.0, 0.05, 0.0)), None);
         assert_eq!(m.step(&low(12.0, 0.05, 0.0)), None);
-        assert_eq!(m.step(&low(12.1, 0.04, 0.2)), None);
-        assert_eq!(m.step(&low(12.2, 0.019, 0.2)), None, "still sinking: 2.1 cm since 12.1");
-        assert_eq!(m.step(&low(13.0, 0.0, 0.2)), None);
+        // Still sinking, 2.1 cm every 0.1 s at the speed limit: never steady, never slow.
+        for k in 0..3 {
+            assert_eq!(m.step(&low(12.1 + 0.1 * k as f64, 0.045 - 0.021 * k as f64, 0.2)), None, "tick {k}");
+        }
         // A biased v_z (0.25 m/s "down" on the deck), but the measured height is steady: touchdown
-        // after the dwell.
+        // after the dwell from the first low tick.
         let mut m = started(Phase::Land, 10.0);
-        assert_eq!(m.step(&low(11.0, 0.01, 0.25)), None, "the first low tick only sets the reference");
+        assert_eq!(m.step(&low(11.0, 0.01, 0.25)), None);
         assert_eq!(m.step(&low(11.25, 0.0, 0.25)), None);
-        assert_eq!(m.step(&low(11.549_999, 0.02, 0.25)), None);
-        let t = m.step(&low(11.55, 0.005, 0.25)).unwrap();
+        let t = m.step(&low(11.3, 0.02, 0.25)).unwrap();
         assert_eq!((t.to, t.reason), (Phase::Touchdown, Reason::TouchdownDetected));
+        // PX4 SIH under the bridge: sank 3.7 cm onto the deck (the reference moves with it),
+        // then sat at 0 with its EKF reading 0.35 m/s of climb: touchdown 0.3 s after it stopped.
+        let mut m = started(Phase::Land, 10.0);
+        assert_eq!(m.step(&low(11.0, 0.037, 0.08)), None);
+        assert_eq!(m.step(&low(11.05, 0.018, 0.11)), None);
+        assert_eq!(m.step(&low(11.1, 0.0, -0.38)), None);
+        assert_eq!(m.step(&low(11.35, 0.0, -0.35)), None);
+        let t = m.step(&low(11.4, 0.0, -0.35)).unwrap();
+        assert_eq!((t.to, t.reason, t.time_s), (Phase::Touchdown, Reason::TouchdownDetected, 11.4));
         // Touchdown stays until Start.
         let mut m = started(Phase::Touchdown, 10.0);
         assert_eq!(m.step(&low(20.0, 3.0, 1.0)), None);
