@@ -192,11 +192,30 @@ pub struct DescentConfig {
     /// Largest extra descent speed the integral may add, m/s. Range 0..=1, default 0.25 (so the
     /// touchdown stays far below the 1 m/s of a hard landing).
     pub height_integral_max_mps: f64,
+    /// Below `mission.commit_height_m`, once the target has not been seen for
+    /// `blind_after_s`, Land descends at least this fast, m/s (down). Range 0..=1.5, default
+    /// 0.5; 0 disables. Our addition: the last decimetre is flown blind (the board leaves the
+    /// view), on a prediction from the autopilot's velocity estimate, which on PX4 SIH changed
+    /// by 0.3–0.5 m/s near the deck: at v_min 0.15 m/s that was 0.6 s of drift and a 0.24 m
+    /// landing error on a still deck; at 0.5 m/s it is 0.2 s. Raising it lands harder.
+    pub blind_drop_mps: f64,
+    /// How long the target must be unseen below the commit height before the blind drop, s.
+    /// Range 0..=2, default 0.1 (three frames at 30 fps).
+    pub blind_after_s: f64,
 }
 
 impl Default for DescentConfig {
     fn default() -> Self {
-        Self { v_max_mps: 1.5, v_min_mps: 0.15, alpha: 3.2, height_gain_per_s: 0.0, height_integral_per_s2: 0.5, height_integral_max_mps: 0.25 }
+        Self {
+            v_max_mps: 1.5,
+            v_min_mps: 0.15,
+            alpha: 3.2,
+            height_gain_per_s: 0.0,
+            height_integral_per_s2: 0.5,
+            height_integral_max_mps: 0.25,
+            blind_drop_mps: 0.5,
+            blind_after_s: 0.1,
+        }
     }
 }
 
@@ -677,6 +696,8 @@ impl ControllerConfig {
         range("descent.height_gain_per_s", d.height_gain_per_s, 0.0, 10.0)?;
         range("descent.height_integral_per_s2", d.height_integral_per_s2, 0.0, 10.0)?;
         range("descent.height_integral_max_mps", d.height_integral_max_mps, 0.0, 1.0)?;
+        range("descent.blind_drop_mps", d.blind_drop_mps, 0.0, 1.5)?;
+        range("descent.blind_after_s", d.blind_after_s, 0.0, 2.0)?;
 
         range("ramp.accel_mps2", self.ramp.accel_mps2, 0.01, 20.0)?;
         range("ramp.deadband_mps", self.ramp.deadband_mps, 0.0, 2.0)?;

@@ -437,6 +437,38 @@ mod tests {
         assert_eq!(o.setpoint.velocity_level_mps[2], 0.0);
     }
 
+    /// Below the commit height, with the target unseen for `descent.blind_after_s`, Land drops
+    /// at `descent.blind_drop_mps` instead of the profile's last centimetres per second.
+    #[test]
+    fn blind_below_the_commit_height_drops_faster() {
+        let mut c = controller();
+        let mut t = Tick::new(1.0, Some(3.15), Some([0.05, 0.0, 3.0]));
+        t.cmd = Some(MissionCommand::Start);
+        run(&mut c, t);
+        let mut now = 1.05;
+        while c.phase() != Phase::Land {
+            run(&mut c, Tick::new(now, Some(3.15), Some([0.05, 0.0, 3.0])));
+            now += 0.05;
+            assert!(now < 3.0, "never landed");
+        }
+        // Seen at 0.2 m: the profile (about 0.16 m/s), reached through the rate limit.
+        let mut vz = 0.0;
+        for _ in 0..40 {
+            vz = run(&mut c, Tick::new(now, Some(0.35), Some([0.0, 0.0, 0.2]))).setpoint.velocity_level_mps[2];
+            now += 0.05;
+        }
+        assert!(vz < 0.2, "{vz}");
+        // Unseen: the last capture was at now - 0.1; blind after 0.1 s, then 0.5 m/s.
+        let o = run(&mut c, Tick::new(now - 0.01, Some(0.35), None));
+        assert!(o.setpoint.velocity_level_mps[2] < 0.2, "{:?}", o.setpoint);
+        for _ in 0..10 {
+            vz = run(&mut c, Tick::new(now, Some(0.35), None)).setpoint.velocity_level_mps[2];
+            now += 0.05;
+        }
+        assert_eq!(c.phase(), Phase::Land);
+        assert!((vz - 0.5).abs() < 1e-9, "{vz}");
+    }
+
     #[test]
     fn align_ramps_then_lands_on_tanh() {
         let mut c = controller();

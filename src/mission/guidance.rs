@@ -12,7 +12,7 @@
 //!   towards the error, the PID does not integrate on that axis (`control.ramp_holds_integrator`).
 //! - Land: feed-forward + PID(e), no ramp; v_z from the tanh descent along a reference height,
 //!   with a PI term on the measured height above it (`descent.height_gain_per_s`; 0 without a
-//!   height).
+//!   height); below the commit height with the target unseen, at least `descent.blind_drop_mps`.
 //! - Yaw (Align, Land): `yaw_gain_per_s` × the board's yaw relative to the heading; 0 without a
 //!   fresh board pose.
 //!
@@ -60,6 +60,8 @@ pub struct Guidance {
     dt_min_s: f64,
     dt_max_s: f64,
     ramp_holds_integrator: bool,
+    /// Land's blind drop: (speed, after how long unseen) (`descent.blind_drop_mps`).
+    blind_drop: (f64, f64),
     /// The feed-forward of the last tick, level frame, m/s (Align's ramp restarts from the
     /// command minus it).
     last_ff: [f64; 2],
@@ -129,6 +131,7 @@ impl Guidance {
             dt_min_s: cfg.control.dt_min_s,
             dt_max_s: cfg.control.dt_max_s,
             ramp_holds_integrator: cfg.control.ramp_holds_integrator,
+            blind_drop: (cfg.descent.blind_drop_mps, cfg.descent.blind_after_s),
             last_ff: [0.0; 2],
         }
     }
@@ -233,7 +236,12 @@ impl Guidance {
                     Some(e) => add(ff, self.pid.next(e, inp.dt_s, &inp.gains)),
                     None => ff,
                 };
-                (v, est.height_m.map_or(0.0, |h| self.height_tracking.next(&self.descent, h, dt)))
+                let down = est.height_m.map_or(0.0, |h| self.height_tracking.next(&self.descent, h, dt));
+                // Committed and blind (`descent.blind_drop_mps`): shorten the drift on prediction.
+                let (drop, after) = self.blind_drop;
+                let blind = est.target_age_s.is_none_or(|a| a > after);
+                let committed = est.height_m.is_some_and(|h| h <= m.commit_height_m);
+                (v, if blind && committed { down.max(drop) } else { down })
             }
         };
         let horizontal = match (inp.phase, est.drone_velocity_ned_mps, err) {
