@@ -320,7 +320,12 @@ pub fn run_episode_with(
         setpoint_line.drain_into(t, &mut setpoints);
         if let Some(&(v_level, yaw_rate)) = setpoints.last() {
             let yaw = world.drone().attitude.yaw_rad;
-            world.set_setpoint(rot_z(yaw) * v_level, yaw_rate);
+            match scenario.pilot {
+                // The companion's setpoints: the autopilot flies them on its velocity estimate.
+                Pilot::Controller => world.set_setpoint_on_estimate(rot_z(yaw) * v_level, yaw_rate),
+                // AUTO.LAND closes its own loop on a position estimate taken as the truth.
+                Pilot::Autoland => world.set_setpoint(rot_z(yaw) * v_level, yaw_rate),
+            }
         }
 
         if control.due(t) {

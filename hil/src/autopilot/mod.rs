@@ -495,7 +495,12 @@ impl Mock {
         let t = self.now_s();
         let v = view(&self.world);
         let c = self.px4.update(t, &v);
-        self.world.set_setpoint(c.velocity_ned_mps, c.yaw_rate_radps);
+        if self.px4.mode().is_offboard() {
+            // The companion's setpoints: PX4 flies them on its velocity estimate.
+            self.world.set_setpoint_on_estimate(c.velocity_ned_mps, c.yaw_rate_radps);
+        } else {
+            self.world.set_setpoint(c.velocity_ned_mps, c.yaw_rate_radps);
+        }
         self.handle_events(t);
         if self.px4.armed() {
             self.battery = (self.battery - dt * 100.0 / 1200.0).max(0.0); // 20 min of flight

@@ -523,7 +523,8 @@ pub struct TelemetryConfig {
     /// link latency).
     pub latency_s: f64,
     /// The position estimate's slowly wandering error (an Ornstein–Uhlenbeck process per
-    /// axis): stationary σ per horizontal axis, m, 0..10. Default 0.11. With the two below and
+    /// axis): stationary σ per horizontal axis, m, 0..10. Default 0.03 (the position follows
+    /// the GPS; most of the disagreement is the velocity's bias). With the two below and
     /// the velocity bias it makes position and velocity disagree as PX4's GPS-aided EKF2 does
     /// (AUTOPILOTS.md: |Δpos/Δt − vel| rms over 0.5 s windows 0.25–0.29 m/s on SIH, whose GPS
     /// has 0.2 m of white noise; floor >= 0.25, see [`super::sensors::estimate_disagreement_rms`]).
@@ -533,10 +534,16 @@ pub struct TelemetryConfig {
     /// ... its correlation time, s, 0.05..600. Default 1.5.
     pub position_error_time_constant_s: f64,
     /// The velocity estimate's slowly wandering bias (Ornstein–Uhlenbeck per axis; the vertical
-    /// axis gets half): stationary σ per horizontal axis, m/s, 0..2. Default 0.04. It is on top
-    /// of `velocity_noise_sigma_mps` (white).
+    /// axis gets half): stationary σ per horizontal axis, m/s, 0..2. Default 0.17 (0.24 m/s rms
+    /// horizontally): PX4 SIH's estimate was 0.26–0.45 m/s rms off its ground truth in a hover,
+    /// and |Δpos/Δt − vel| 0.25–0.29 m/s, which bounds the bias of an estimate whose position
+    /// follows the GPS. It is on top of `velocity_noise_sigma_mps` (white), and the drone flies
+    /// it: the autopilot holds its *estimated* velocity at a companion's setpoint
+    /// ([`super::World::set_setpoint_on_estimate`]).
     pub velocity_bias_sigma_mps: f64,
-    /// ... its correlation time, s, 0.05..600. Default 5.
+    /// ... its correlation time, s, 0.05..600. Default 5 (an assumption: not measured on SIH,
+    /// whose truth came unstamped; with it `px4-flights`' landing errors in `eval` are PX4
+    /// SIH's, 0.065–0.078 m per row against 0.03–0.10).
     pub velocity_bias_time_constant_s: f64,
     /// The mock autopilot's boot clock (`time_boot_ms` and every autopilot timestamp) runs at
     /// `(1 + this)` times real time, -0.05..0.05. Default -0.006: PX4 SIH's ran 0.4–0.8 % slow
@@ -553,10 +560,10 @@ impl Default for TelemetryConfig {
             velocity_noise_sigma_mps: 0.03,
             velocity_rate_hz: 30.0,
             latency_s: 0.012,
-            position_error_sigma_m: 0.11,
+            position_error_sigma_m: 0.03,
             position_error_vertical_sigma_m: 0.08,
             position_error_time_constant_s: 1.5,
-            velocity_bias_sigma_mps: 0.04,
+            velocity_bias_sigma_mps: 0.17,
             velocity_bias_time_constant_s: 5.0,
             boot_clock_rate_error: -0.006,
         }
@@ -871,7 +878,7 @@ mod tests {
         };
         assert_eq!(flags(&|c| c.telemetry.boot_clock_rate_error = -0.002), vec!["telemetry.boot_clock_rate_error"]);
         assert!(flags(&|c| c.telemetry.boot_clock_rate_error = 0.005).is_empty(), "fast by 0.5 % is as hard");
-        assert_eq!(flags(&|c| c.telemetry.position_error_sigma_m = 0.02), vec!["telemetry.estimate_disagreement"]);
+        assert_eq!(flags(&|c| c.telemetry.velocity_bias_sigma_mps = 0.04), vec!["telemetry.estimate_disagreement"]);
         assert!(flags(&|c| c.telemetry.position_error_sigma_m = 0.3).is_empty());
         assert_eq!(flags(&|c| c.camera.calibration_focal_error = 0.0), vec!["camera.calibration_focal_error"]);
         assert_eq!(flags(&|c| c.camera.calibration_principal_point_error_px = 1.0), vec!["camera.calibration_principal_point_error_px"]);

@@ -167,16 +167,29 @@ impl World {
         self.time_s
     }
 
-    /// The velocity setpoint (NED, m/s) and yaw rate setpoint (rad/s) the autopilot flies, as
-    /// from `SET_POSITION_TARGET_LOCAL_NED`. PX4's limits apply (see [`drone::Drone::set_setpoint`]).
     /// The landing mission took control now: a hull held by `BoatStart::WithMission` starts to
     /// move (later calls do nothing).
     pub fn release_boat(&mut self) {
         self.boat.release(self.time_s);
     }
 
+    /// The velocity setpoint (NED, m/s) and yaw rate setpoint (rad/s) the drone flies, in true
+    /// velocity. PX4's limits apply (see [`drone::Drone::set_setpoint`]). For the autopilot's
+    /// own position loops (take-off, Hold, Land, RTL), which close on its estimates.
     pub fn set_setpoint(&mut self, velocity_ned_mps: Vector3<f64>, yaw_rate_radps: f64) {
         self.drone.set_setpoint(velocity_ned_mps, yaw_rate_radps);
+    }
+
+    /// A companion's velocity setpoint (`SET_POSITION_TARGET_LOCAL_NED`, NED, m/s), which the
+    /// autopilot tracks on *its estimate*: in the air the true velocity it settles at is the
+    /// setpoint minus the estimate's bias (`telemetry.velocity_bias_sigma_mps`), as PX4 flies
+    /// its EKF's velocity.
+    pub fn set_setpoint_on_estimate(&mut self, velocity_ned_mps: Vector3<f64>, yaw_rate_radps: f64) {
+        let bias = match self.phase {
+            Phase::Airborne => self.telemetry.velocity_bias(self.time_s),
+            _ => Vector3::zeros(),
+        };
+        self.drone.set_setpoint(velocity_ned_mps - bias, yaw_rate_radps);
     }
 
     /// Advances the world by `dt_s` (ignored unless finite and > 0): wind, drone, contact. The
@@ -400,6 +413,7 @@ mod tests {
         let mut c = WorldConfig::default();
         c.waves.calm = true;
         c.wind.still = true;
+        c.telemetry.velocity_bias_sigma_mps = 0.0;
         c
     }
 

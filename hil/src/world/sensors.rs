@@ -153,6 +153,13 @@ impl Telemetry {
         s.position_ned_m + self.errors.position_m
     }
 
+    /// The velocity estimate's bias at `t_s` (the estimate minus the truth, without its white
+    /// noise), m/s: what an autopilot flying its estimate is off by.
+    pub fn velocity_bias(&mut self, t_s: f64) -> Vector3<f64> {
+        self.errors.advance(t_s);
+        self.errors.bias_mps
+    }
+
     /// The velocity estimate at `t_s` without its white noise (truth + bias): what an EKF's
     /// smoother outputs (`GLOBAL_POSITION_INT`'s velocity).
     pub fn velocity_smooth(&mut self, s: &DroneState, t_s: f64) -> Vector3<f64> {
@@ -316,7 +323,8 @@ mod tests {
 
     #[test]
     fn estimates_disagree_like_px4_ekf2() {
-        // PX4 SIH: |Δpos/Δt − vel| rms over 0.5 s windows 0.25–0.29 m/s (AUTOPILOTS.md).
+        // PX4 SIH: |Δpos/Δt − vel| rms over 0.5 s windows 0.25–0.29 m/s (AUTOPILOTS.md), mostly
+        // the velocity's bias (the position follows the GPS).
         let cfg = TelemetryConfig::default();
         let stats: Vec<f64> = (1..=4).map(|seed| estimate_disagreement_rms(&cfg, seed, 600.0)).collect();
         eprintln!("|dpos/dt - vel| rms over 0.5 s: {stats:.3?}");
@@ -347,7 +355,7 @@ mod tests {
             e2 += a.x * a.x;
         }
         let sigma = (e2 / n as f64).sqrt();
-        assert!((sigma - 0.11).abs() < 0.01, "sigma {sigma}");
-        assert!((d_short / n as f64).sqrt() < 0.05, "{}", (d_short / n as f64).sqrt());
+        assert!((sigma - cfg.position_error_sigma_m).abs() < 0.1 * cfg.position_error_sigma_m, "sigma {sigma}");
+        assert!((d_short / n as f64).sqrt() < 0.5 * sigma, "{}", (d_short / n as f64).sqrt());
     }
 }
