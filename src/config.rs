@@ -38,9 +38,9 @@ pub struct ControllerConfig {
     pub gains: Gains,
     /// Which schedule flies when no `gains_file` is set: `"constant"` (default: `gains`, and
     /// this config's `descent.alpha`) or `"trained"` (the committed
-    /// `config/gains/trained.toml`, compiled in, with its descent alpha; it lands closer on
-    /// average on `paper-table` and `adaptive-vs-constant` but misses the dual-marker and
-    /// touchdown-speed bounds of the closed-loop tests, see README).
+    /// `config/gains/trained.toml`, compiled in, with its descent alpha; on the default world
+    /// it lands 2 % wider than the constant gains on `paper-table` and 12 % closer on
+    /// `adaptive-vs-constant`, see README).
     pub schedule: ScheduleKind,
     /// A trained gain schedule (`boatland-sim train`'s gains file, e.g.
     /// `config/gains/trained.toml`) to fly instead of the embedded one. Default none. A
