@@ -90,7 +90,10 @@ fn tanh_descent_beats_autoland_from_five_metres() {
     // Align dwell before the descent).
     let (t_ours, t_auto) = (ours.flight_time_s.unwrap(), autoland.flight_time_s.unwrap());
     assert!(t_ours < t_auto, "mission start to touchdown {t_ours:.2} s vs AutoLand {t_auto:.2} s");
-    assert!(ours.touchdown_vz_max_mps.unwrap() <= 0.3, "touchdown at {:?} m/s", ours.touchdown_vz_max_mps);
+    // Soft: the profile ends at v_min 0.15 m/s, and a board lost below the commit height drops
+    // at `descent.blind_drop_mps` (0.5 m/s), never faster.
+    let blind_drop = boatland::config::DescentConfig::default().blind_drop_mps;
+    assert!(ours.touchdown_vz_max_mps.unwrap() <= blind_drop, "touchdown at {:?} m/s", ours.touchdown_vz_max_mps);
     // AutoLand never looks at the target: it lands where it hovered.
     assert!(autoland.landing_error_m.unwrap().mean > ours.landing_error_m.unwrap().mean);
 }

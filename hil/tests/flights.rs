@@ -447,22 +447,28 @@ fn lands_after_a_full_take_off_when_the_boat_has_moved_on() {
     assert!(ahead > 3.0, "the boat is only {ahead} m ahead: {m}");
     assert_eq!(s["target_valid"], false, "the board is still in view: {s}");
     assert_eq!(daemon.ok(&["land"]).trim(), "landing mission started (OFFBOARD engaged)");
-    let deadline = Instant::now() + Duration::from_secs(45);
+    // Bound by behaviour: the mission ends in a touchdown, never in an abort; the wall-clock
+    // deadline only stops a hung run (Explore alone may take its 60 s timeout, and the search
+    // and the realignment took 35-50 s here on a loaded machine).
+    let deadline = Instant::now() + Duration::from_secs(150);
     let summary = loop {
         let m = mock.latest();
         if !m["touchdown"].is_null() {
             break m;
         }
-        assert!(Instant::now() < deadline, "no touchdown in 45 s: status {}\nmock {m}", daemon.status());
+        let s = daemon.status();
+        assert!(s["phase"] != "abort", "the mission aborted: status {s}\nmock {m}");
+        assert!(Instant::now() < deadline, "no touchdown in 150 s: status {s}\nmock {m}");
         std::thread::sleep(Duration::from_millis(200));
     };
     let td = &summary["touchdown"];
     eprintln!("full take-off: touchdown {td}");
     assert_eq!(summary["touchdown_success"], true, "{summary}");
     let error = td["error_m"].as_f64().unwrap();
-    // Half the success radius: on the world that follows PX4 SIH the mock's landings scatter
-    // 4-15 cm (0.11 m for this seed), as real PX4's did under the bridge (0.03-0.14 m).
-    assert!(error < 0.15, "landing error {error} m: {td}");
+    // Within the success radius: on the world whose drone flies PX4 SIH's biased velocity
+    // estimate the mock's landings scatter 2-26 cm (`px4-flights`, README), real PX4's under the
+    // bridge 3-14 cm.
+    assert!(error < 0.30, "landing error {error} m: {td}");
 }
 
 #[test]
