@@ -307,7 +307,7 @@ fn lands_on_a_static_boat() {
     assert_eq!(td["on_deck"], true, "{td}");
     // Issue 4's acceptance figure was 10 cm on a kinder world. Since the drone flies PX4 SIH's
     // biased velocity estimate, real PX4 landed still decks 3-14 cm off (README, 6 flights) and
-    // this flight 2-12 cm: the bound is half the success radius.
+    // this flight landed 11.9 cm off once: the bound is half the success radius.
     let error = td["error_m"].as_f64().unwrap();
     assert!(error < 0.15, "landing error {error} m: {td}");
     assert!(td["vz_rel_mps"].as_f64().unwrap().abs() <= 1.0, "{td}");
