@@ -4,6 +4,7 @@
 //!
 //! # Layout
 //! - [`types`]: the core's inputs and outputs, and the frames they are expressed in.
+//! - [`clock`]: the autopilot's clock fitted to the daemon's (offset and rate), UTC civil time (pure).
 //! - [`geometry`]: rotations between those frames.
 //! - [`config`]: the controller's typed, validated configuration.
 //! - [`control`]: PID, ramp, tanh descent, gain schedules (pure).
@@ -17,6 +18,7 @@
 //! Everything in this crate so far is pure: no I/O, no clock, no threads. Time arrives with the
 //! inputs. The simulator in `hil/` and the tests drive the same code the daemon will.
 
+pub mod clock;
 pub mod config;
 pub mod control;
 pub mod core;

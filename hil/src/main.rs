@@ -601,7 +601,7 @@ fn code_revision() -> String {
 
 /// Now as RFC 3339 UTC (seconds), from the system clock (the civil-from-days algorithm).
 fn utc_now() -> String {
-    let (y, m, d, h, mi, s) = boatland::daemon::utc_civil(std::time::SystemTime::now());
+    let (y, m, d, h, mi, s) = boatland::clock::utc_civil(std::time::SystemTime::now());
     format!("{y:04}-{m:02}-{d:02}T{h:02}:{mi:02}:{s:02}Z")
 }
 

@@ -48,7 +48,7 @@ pub fn open_source(config: &DaemonConfig, stop: &Arc<AtomicBool>) -> Result<Opti
 ///
 /// # Errors
 /// As [`open_source`], and a detector that cannot be made.
-pub fn start(config: &DaemonConfig, epoch: tokio::time::Instant, boot_offset: crate::daemon::clock::SharedClock) -> Result<Option<(mpsc::Receiver<TargetObservation>, Pipeline)>, DaemonError> {
+pub fn start(config: &DaemonConfig, epoch: tokio::time::Instant, boot_offset: crate::clock::SharedClock) -> Result<Option<(mpsc::Receiver<TargetObservation>, Pipeline)>, DaemonError> {
     let stop = Arc::new(AtomicBool::new(false));
     let Some(source) = open_source(config, &stop)? else { return Ok(None) };
     tracing::info!("camera: {}", source.describe());

@@ -93,7 +93,7 @@ pub(crate) struct Channels {
     pub camera: Option<mpsc::Receiver<TargetObservation>>,
     pub camera_health: Option<Arc<std::sync::Mutex<CameraHealth>>>,
     /// The telemetry's fit of the autopilot's clock (for `status`).
-    pub clock: super::clock::SharedClock,
+    pub clock: crate::clock::SharedClock,
 }
 
 pub(crate) struct ControlLoop {

@@ -40,7 +40,6 @@
 //! - [`logging`]: tracing on a terminal or the journal.
 
 pub mod camera;
-pub mod clock;
 pub mod config;
 pub mod control;
 pub mod csv;
@@ -51,12 +50,13 @@ pub mod status;
 use std::future::Future;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, SystemTime};
 
 use tokio::sync::{mpsc, oneshot, watch};
 use tokio::task::JoinSet;
 use tokio::time::Instant;
 
+use crate::clock::{self, utc_civil};
 use crate::core::Controller;
 use crate::link::companion::{self, AckResult, CompanionRequest};
 use crate::link::{Link, LinkError, LinkEvent, LinkHandle, VehicleState};
@@ -110,22 +110,6 @@ fn utc_stamp(t: SystemTime) -> String {
     format!("{y:04}{m:02}{d:02}-{h:02}{mi:02}{s:02}")
 }
 
-/// `t` as UTC (year, month, day, hour, minute, second), whole seconds; times before the UNIX
-/// epoch read as the epoch. Howard Hinnant's days_from_civil, inverted.
-pub fn utc_civil(t: SystemTime) -> (i64, i64, i64, i64, i64, i64) {
-    let secs = t.duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0) as i64;
-    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    (y, m, d, rem / 3600, rem % 3600 / 60, rem % 60)
-}
 
 /// Creates `dir`, deletes the oldest `boatland-*.tlog` so that `max_files - 1` remain, and
 /// returns the new file's path.
@@ -409,6 +393,7 @@ pub async fn run(resolved: Resolved, shutdown: impl Future<Output = ()>) -> Resu
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::time::UNIX_EPOCH;
 
     #[test]
     fn utc_stamps() {

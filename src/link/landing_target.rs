@@ -28,7 +28,7 @@
 //!   of `LOCAL_POSITION_NED` and `ATTITUDE`, interpolated at a boot-clock capture time (their
 //!   `time_boot_ms` is on the same clock); without one, the latest samples;
 //! - the daemon turns a boot-clock stamp into its own clock with the same `ClockSync` as the
-//!   telemetry (`daemon::clock`).
+//!   telemetry (`clock`).
 //!
 //! Measured on the demo (boat at 1 m/s), before this: the observation stamped at its arrival and
 //! differenced against the newest position sample (10–43 ms old, depending on how the 30 Hz

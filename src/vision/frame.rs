@@ -16,7 +16,7 @@
 //! | 28     | 4    | payload_len      | bytes of pixels that follow; width × height for GRAY8     |
 //!
 //! The capture time is on the autopilot's clock so that the daemon maps it to its own clock
-//! with the same [`crate::daemon::clock::ClockSync`] it uses for the MAVLink stream: a frame
+//! with the same [`crate::clock::ClockSync`] it uses for the MAVLink stream: a frame
 //! delivered late (latency) keeps the time it was taken.
 
 use thiserror::Error;

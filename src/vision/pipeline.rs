@@ -31,7 +31,7 @@ use super::detect::{Detector, DetectorConfig};
 use super::frame::Frame;
 use super::pose::{estimate_board_pose, BoardPose, PoseOptions};
 use super::source::{monotonic_now_s, CaptureClock, FrameSource, SourceError};
-use crate::daemon::clock::ClockSync;
+use crate::clock::ClockSync;
 use crate::types::BoardObservation;
 
 /// What the pipeline needs besides its source.
@@ -43,9 +43,9 @@ pub struct PipelineConfig {
     pub pose: PoseOptions,
     /// The autopilot boot clock's fit (offset and skew) as the telemetry measures it, for sources stamped on
     /// that clock (the simulator's stream): used once known, the pipeline's own `ClockSync`
-    /// only before (see [`crate::daemon::clock::SharedClock`]: the frames' constant latency
+    /// only before (see [`crate::clock::SharedClock`]: the frames' constant latency
     /// would otherwise be taken for the offset and every frame stamped at its arrival).
-    pub boot_offset: Option<crate::daemon::clock::SharedClock>,
+    pub boot_offset: Option<crate::clock::SharedClock>,
 }
 
 /// One board pose out of one frame.
@@ -110,7 +110,7 @@ pub struct Pipeline {
 struct TimeMapper {
     clock: CaptureClock,
     sync: ClockSync,
-    boot_offset: Option<crate::daemon::clock::SharedClock>,
+    boot_offset: Option<crate::clock::SharedClock>,
     epoch: Instant,
 }
 
@@ -121,7 +121,7 @@ impl TimeMapper {
             CaptureClock::AutopilotBoot => {
                 let own = self.sync.capture_time_boot_s(source_time_s, now);
                 match self.boot_offset.as_ref().and_then(|o| o.get()) {
-                    Some(model) => crate::daemon::clock::map_with(Some(&model), source_time_s, now),
+                    Some(model) => crate::clock::map_with(Some(&model), source_time_s, now),
                     None => own,
                 }
             }
@@ -307,8 +307,8 @@ mod tests {
         // measures it); frames captured at boot time b arrive 45 ms later. Their own ClockSync
         // would see a constant 45 ms and take it for the offset: capture = arrival.
         let epoch = Instant::now() - Duration::from_secs(2);
-        let offset = crate::daemon::clock::SharedClock::new();
-        let model = |o: f64| Some(crate::daemon::clock::ClockModel { ref_boot_s: 0.0, offset_s: o, skew: 0.0 });
+        let offset = crate::clock::SharedClock::new();
+        let model = |o: f64| Some(crate::clock::ClockModel { ref_boot_s: 0.0, offset_s: o, skew: 0.0 });
         let mut own = TimeMapper { clock: CaptureClock::AutopilotBoot, sync: ClockSync::new(), boot_offset: None, epoch };
         let mut shared = TimeMapper { clock: CaptureClock::AutopilotBoot, sync: ClockSync::new(), boot_offset: Some(offset.clone()), epoch };
         let boot_now = || 100.0 + epoch.elapsed().as_secs_f64();

@@ -13,7 +13,7 @@ use super::frame::Frame;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum CaptureClock {
     /// The autopilot's boot clock (the simulator's stream): mapped through
-    /// [`crate::daemon::clock::ClockSync`], as the MAVLink telemetry is.
+    /// [`crate::clock::ClockSync`], as the MAVLink telemetry is.
     AutopilotBoot,
     /// The kernel's `CLOCK_MONOTONIC` (V4L2 buffer timestamps).
     Monotonic,

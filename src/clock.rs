@@ -374,3 +374,20 @@ mod tests {
         assert_eq!(skew, -ClockSync::MAX_SKEW);
     }
 }
+
+/// `t` as UTC (year, month, day, hour, minute, second), whole seconds; times before the UNIX
+/// epoch read as the epoch. Howard Hinnant's days_from_civil, inverted.
+pub fn utc_civil(t: std::time::SystemTime) -> (i64, i64, i64, i64, i64, i64) {
+    let secs = t.duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0) as i64;
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    (y, m, d, rem / 3600, rem % 3600 / 60, rem % 60)
+}
