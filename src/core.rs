@@ -184,11 +184,6 @@ impl Controller {
         self.mission.phase()
     }
 
-    /// The last transition, whenever it happened.
-    pub fn last_transition(&self) -> Option<Transition> {
-        self.mission.last_transition()
-    }
-
     /// One control tick (see the module doc). A non-finite `now_s` changes nothing and returns a
     /// zero setpoint with the previous status.
     pub fn tick(&mut self, inputs: &Inputs<'_>) -> Output {
@@ -790,10 +785,6 @@ mod tests {
                 started = true;
                 let o = c.tick(&inputs);
                 check_output(&o, &cfg.limits, 0);
-                if std::env::var_os("BOATLAND_TRACE").is_some() {
-                    let e = (boat(t) - p).xy();
-                    eprintln!("{t:.2} {:?} err {:.3} {:.3} h {:.2} sp {:?} est {:?} v {:?}", o.phase, e.x, e.y, -p.z, o.setpoint.velocity_level_mps, o.status.target_level_m, o.status.boat_velocity_ned_mps);
-                }
                 if let Some(tr) = o.transition {
                     seen.push(tr.reason);
                 }

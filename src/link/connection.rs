@@ -403,7 +403,7 @@ impl LinkHandle {
                 }
             }
         });
-        Ok(SetpointStream { tx, sent, skipped, started, rate_hz, task })
+        Ok(SetpointStream { tx, sent, skipped, started, task })
     }
 }
 
@@ -414,7 +414,6 @@ pub struct SetpointStream {
     sent: Arc<AtomicU64>,
     skipped: Arc<AtomicU64>,
     started: Instant,
-    rate_hz: f64,
     task: tokio::task::JoinHandle<Result<(), LinkError>>,
 }
 
@@ -437,11 +436,6 @@ impl SetpointStream {
     /// When streaming began.
     pub fn started(&self) -> Instant {
         self.started
-    }
-
-    /// The configured rate.
-    pub fn rate_hz(&self) -> f64 {
-        self.rate_hz
     }
 
     /// Whether the stream task is still running (it stops on an I/O error).

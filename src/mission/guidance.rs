@@ -143,11 +143,6 @@ impl Guidance {
         self.height_tracking.reset();
     }
 
-    /// The PID (for status and tests).
-    pub fn pid(&self) -> &HorizontalPid {
-        &self.pid
-    }
-
     /// Entry actions of a phase. `flying_mps` is the horizontal velocity commanded last tick
     /// (level frame): Align's ramp starts from it so the command does not jump.
     /// - Explore: the PID restarts (no derivative kick when a target reappears).
