@@ -35,9 +35,7 @@ use boatland::vision::detect::{Detector, DetectorConfig};
 use boatland::vision::frame::GrayImage;
 use crate::world::{Touchdown, World};
 
-/// Physics rate of every episode, Hz. 200 Hz is the floor the issue sets; the attitude time
-/// constant (≥ 0.1 s) is 20 steps.
-pub const PHYSICS_RATE_HZ: f64 = 200.0;
+pub use crate::world::PHYSICS_RATE_HZ;
 
 /// When the mission is started after the episode begins, seconds: long enough for the
 /// estimator's attitude and velocity histories to fill, as a daemon has them when `land` comes.

@@ -135,7 +135,7 @@ pub fn render_scenario(
 ) -> Result<(GrayImage, ShotTruth), String> {
     let layout = scenario.marker.layout();
     let mut world = crate::world::World::new(&scenario.world, &layout, seed)?;
-    let dt = 1.0 / crate::episode::PHYSICS_RATE_HZ;
+    let dt = 1.0 / crate::world::PHYSICS_RATE_HZ;
     while world.time_s() + dt / 2.0 < time_s && world.touchdown().is_none() {
         world.set_setpoint(world.deck().hull_velocity_ned_mps, 0.0);
         world.step(dt);

@@ -46,6 +46,10 @@ use rand_chacha::ChaCha8Rng;
 use sensors::{RangeSensor, Telemetry};
 use wind::Wind;
 
+X
+/// sets; the attitude time constant (≥ 0.1 s) is 20 steps.
+pub const PHYSICS_RATE_HZ: f64 = 200.0;
+
 /// An upward velocity setpoint faster than this, m/s, while landed asks for a take-off (PX4
 /// keeps the motors at idle on the ground until the setpoint asks to climb).
 pub const TAKEOFF_SPEED_MPS: f64 = 0.3;
