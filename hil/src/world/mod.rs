@@ -46,8 +46,8 @@ use rand_chacha::ChaCha8Rng;
 use sensors::{RangeSensor, Telemetry};
 use wind::Wind;
 
-X
-/// sets; the attitude time constant (≥ 0.1 s) is 20 steps.
+/// Physics rate of every episode and of the stills' hover, Hz. 200 Hz is the floor the issue
+/// that built the world set; the attitude time constant (≥ 0.1 s) is 20 steps.
 pub const PHYSICS_RATE_HZ: f64 = 200.0;
 
 /// An upward velocity setpoint faster than this, m/s, while landed asks for a take-off (PX4
