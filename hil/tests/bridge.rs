@@ -142,15 +142,9 @@ fn recv_forwarded(s: &UdpSocket, what: &str) -> Vec<u8> {
     }
 }
 
+/// A disarmed PX4 in Hold, as the mock sends it.
 fn heartbeat() -> MavMessage {
-    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: 0x0304_0000,
-        mavtype: MavType::MAV_TYPE_QUADROTOR,
-        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
-        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-        system_status: MavState::MAV_STATE_STANDBY,
-        mavlink_version: 3,
-    })
+    boatland_hil::autopilot::telemetry::heartbeat(false, boatland::link::Px4Mode::HOLD)
 }
 
 fn ack(target_component: u8, result: MavResult) -> MavMessage {

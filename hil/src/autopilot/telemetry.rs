@@ -441,19 +441,27 @@ pub fn landing_target(
     let p_body = cam_offset_body + r_body_cam * p_cam;
     let p_ned = drone_position_ned + r_ned_body * p_body;
     let r_ned_board = r_ned_body * r_body_cam * r_cam_board;
+    landing_target_in(MavFrame::MAV_FRAME_LOCAL_NED, us(capture_s), p_cam, &p_ned, &r_ned_board)
+}
+
+/// LANDING_TARGET with `position_valid` in `frame`: the board origin at `position` and the
+/// board's orientation `rotation` (board → `frame`), both in that frame; the angles and distance
+/// are the line of sight `p_cam` in the camera frame. The mock's (LOCAL_NED) and the bridge's
+/// (BODY_FRD) messages.
+pub fn landing_target_in(frame: MavFrame, time_usec: u64, p_cam: &Vector3<f64>, position: &Vector3<f64>, rotation: &Matrix3<f64>) -> MavMessage {
     MavMessage::LANDING_TARGET(LANDING_TARGET_DATA {
-        time_usec: us(capture_s),
+        time_usec,
         angle_x: p_cam.x.atan2(p_cam.z) as f32,
         angle_y: p_cam.y.atan2(p_cam.z) as f32,
         distance: p_cam.norm() as f32,
         size_x: 0.0,
         size_y: 0.0,
         target_num: 0,
-        frame: MavFrame::MAV_FRAME_LOCAL_NED,
-        x: p_ned.x as f32,
-        y: p_ned.y as f32,
-        z: p_ned.z as f32,
-        q: quat(&r_ned_board),
+        frame,
+        x: position.x as f32,
+        y: position.y as f32,
+        z: position.z as f32,
+        q: quat(rotation),
         mavtype: LandingTargetType::LANDING_TARGET_TYPE_VISION_FIDUCIAL,
         position_valid: MavBool::MAV_BOOL_TRUE,
     })

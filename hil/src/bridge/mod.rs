@@ -923,23 +923,7 @@ pub fn landing_target_body(
     cam_offset_body: &Vector3<f64>,
 ) -> MavMessage {
     let p_body = cam_offset_body + r_body_cam * p_cam;
-    let q = UnitQuaternion::from_matrix(&(r_body_cam * r_cam_board));
-    MavMessage::LANDING_TARGET(LANDING_TARGET_DATA {
-        time_usec,
-        angle_x: p_cam.x.atan2(p_cam.z) as f32,
-        angle_y: p_cam.y.atan2(p_cam.z) as f32,
-        distance: p_cam.norm() as f32,
-        size_x: 0.0,
-        size_y: 0.0,
-        target_num: 0,
-        frame: MavFrame::MAV_FRAME_BODY_FRD,
-        x: p_body.x as f32,
-        y: p_body.y as f32,
-        z: p_body.z as f32,
-        q: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
-        mavtype: LandingTargetType::LANDING_TARGET_TYPE_VISION_FIDUCIAL,
-        position_valid: MavBool::MAV_BOOL_TRUE,
-    })
+    crate::autopilot::telemetry::landing_target_in(MavFrame::MAV_FRAME_BODY_FRD, time_usec, p_cam, &p_body, &(r_body_cam * r_cam_board))
 }
 
 #[cfg(test)]
