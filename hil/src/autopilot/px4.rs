@@ -204,10 +204,11 @@ pub struct Px4 {
     takeoff_z: f64,
     home_ned: Vector3<f64>,
     took_off_since_arming: bool,
-    /// Land detector output and when its input last changed.
+    /// Land detector output, its input (ground contact, see `land_detector`) and when that
+    /// input last changed.
     landed: bool,
-    surface_changed_s: f64,
-    last_on_surface: bool,
+    contact_changed_s: f64,
+    last_contact: bool,
     landed_since_s: f64,
     /// Take-off ramp start (the first climb request while landed after spool-up).
     ramp_start_s: Option<f64>,
@@ -235,8 +236,8 @@ impl Px4 {
             home_ned: view.position_ned_m,
             took_off_since_arming: false,
             landed: view.on_surface,
-            surface_changed_s: 0.0,
-            last_on_surface: view.on_surface,
+            contact_changed_s: 0.0,
+            last_contact: view.on_surface,
             landed_since_s: 0.0,
             ramp_start_s: None,
             stream_start_s: None,
@@ -610,11 +611,11 @@ impl Px4 {
                 && view.velocity_ned_mps.xy().norm() < p.land_xy_vel_max_mps
                 && self.commanded_descent_mps(view) >= 1.1 * p.land_z_vel_max_mps
         };
-        if contact != self.last_on_surface {
-            self.last_on_surface = contact;
-            self.surface_changed_s = now_s;
+        if contact != self.last_contact {
+            self.last_contact = contact;
+            self.contact_changed_s = now_s;
         }
-        let held = now_s - self.surface_changed_s;
+        let held = now_s - self.contact_changed_s;
         let needed = if self.mode.is_offboard() { self.params.land_detect_offboard_s } else { self.params.land_detect_s };
         if !self.landed && contact && held >= needed {
             self.landed = true;
