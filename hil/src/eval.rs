@@ -8,22 +8,25 @@ use crate::episode::{run_episode_with, run_seed, EpisodeResult};
 use crate::scenario::{Marker, Pilot, Scenario, Suite};
 use boatland::control::schedule::{ConstantSchedule, GainSchedule};
 
-/// Mean and maximum of a figure over the runs that have it.
+/// Mean, 90th percentile and maximum of a figure over the runs that have it.
 #[derive(Debug, Clone, Copy, Serialize, PartialEq)]
 pub struct Stat {
     pub mean: f64,
+    /// The nearest-rank 90th percentile (the value below which 90 % of the runs lie).
+    pub p90: f64,
     pub max: f64,
 }
 
 impl Stat {
     fn of(values: impl Iterator<Item = f64>) -> Option<Stat> {
-        let (mut n, mut sum, mut max) = (0usize, 0.0, f64::NEG_INFINITY);
-        for v in values {
-            n += 1;
-            sum += v;
-            max = max.max(v);
+        let mut v: Vec<f64> = values.collect();
+        if v.is_empty() {
+            return None;
         }
-        (n > 0).then(|| Stat { mean: sum / n as f64, max })
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        let rank = (0.9 * n as f64).ceil() as usize;
+        Some(Stat { mean: v.iter().sum::<f64>() / n as f64, p90: v[rank.clamp(1, n) - 1], max: v[n - 1] })
     }
 }
 
@@ -167,10 +170,10 @@ pub fn table(reports: &[ScenarioReport]) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "{:<28} {:>4} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9}",
-        "scenario", "runs", "success", "err mean", "err max", "paper", "descent", "vz td"
+        "{:<28} {:>4} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "scenario", "runs", "success", "err mean", "err p90", "err max", "paper", "descent", "vz td"
     );
-    let _ = writeln!(out, "{:<28} {:>4} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9}", "", "", "", "m", "m", "m", "s", "m/s");
+    let _ = writeln!(out, "{:<28} {:>4} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}", "", "", "", "m", "m", "m", "m", "s", "m/s");
     for r in reports {
         let paper = match r.paper_error_m {
             None => "-".to_string(),
@@ -179,11 +182,12 @@ pub fn table(reports: &[ScenarioReport]) -> String {
         };
         let _ = writeln!(
             out,
-            "{:<28} {:>4} {:>7.0}% {:>9} {:>9} {:>9} {:>9} {:>9}",
+            "{:<28} {:>4} {:>7.0}% {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
             r.scenario,
             r.runs,
             r.success_rate * 100.0,
             opt(r.landing_error_m.map(|s| s.mean), 4),
+            opt(r.landing_error_m.map(|s| s.p90), 4),
             opt(r.landing_error_m.map(|s| s.max), 4),
             paper,
             opt(r.descent_time_s, 2),

@@ -533,18 +533,18 @@ pub struct TelemetryConfig {
     pub position_error_vertical_sigma_m: f64,
     /// ... its correlation time, s, 0.05..600. Default 1.5.
     pub position_error_time_constant_s: f64,
-    /// The velocity estimate's slowly wandering bias (Ornstein–Uhlenbeck per axis; the vertical
-    /// axis gets half): stationary σ per horizontal axis, m/s, 0..2. Default 0.17 (0.24 m/s rms
-    /// horizontally): PX4 SIH's estimate was 0.26–0.45 m/s rms off its ground truth in a hover,
-    /// and |Δpos/Δt − vel| 0.25–0.29 m/s, which bounds the bias of an estimate whose position
-    /// follows the GPS. It is on top of `velocity_noise_sigma_mps` (white), and the drone flies
-    /// it: the autopilot holds its *estimated* velocity at a companion's setpoint
+    /// The velocity estimate's wandering bias (a critically damped second-order Gauss–Markov
+    /// process per axis, see [`super::sensors::bias_increment_sigma_mps`]; the vertical axis gets
+    /// half): stationary σ per horizontal axis, m/s, 0..2. Default 0.23: PX4 SIH's EKF2 velocity
+    /// was 0.234 m/s rms per axis off its ground truth (24 flights, its own flight logs), and
+    /// |Δpos/Δt − vel| 0.25–0.29 m/s. It is on top of `velocity_noise_sigma_mps` (white), and the
+    /// drone flies it: the autopilot holds its *estimated* velocity at a companion's setpoint
     /// ([`super::World::set_setpoint_on_estimate`]).
     pub velocity_bias_sigma_mps: f64,
-    /// ... its correlation time, s, 0.05..600. Default 5 (an assumption: not measured on SIH,
-    /// whose truth came unstamped; with it `px4-flights`' landing errors in `eval` are PX4
-    /// SIH's, 0.065–0.078 m per row against 0.03–0.10).
-    pub velocity_bias_time_constant_s: f64,
+    /// ... its natural frequency ω, rad/s, 0.01..20. Default 0.75: with σ 0.23 the bias changes by
+    /// 0.135 m/s (σ) in 1 s and 0.216 in 2 s, as PX4 SIH's did (0.138 and 0.224; floor: 0.13 in
+    /// 1 s). Higher wanders faster.
+    pub velocity_bias_frequency_radps: f64,
     /// The mock autopilot's boot clock (`time_boot_ms` and every autopilot timestamp) runs at
     /// `(1 + this)` times real time, -0.05..0.05. Default -0.006: PX4 SIH's ran 0.4–0.8 % slow
     /// (AUTOPILOTS.md; floor |this| >= 0.004).
@@ -563,8 +563,8 @@ impl Default for TelemetryConfig {
             position_error_sigma_m: 0.03,
             position_error_vertical_sigma_m: 0.08,
             position_error_time_constant_s: 1.5,
-            velocity_bias_sigma_mps: 0.17,
-            velocity_bias_time_constant_s: 5.0,
+            velocity_bias_sigma_mps: 0.23,
+            velocity_bias_frequency_radps: 0.75,
             boot_clock_rate_error: -0.006,
         }
     }
@@ -705,7 +705,7 @@ impl WorldConfig {
         check("telemetry.position_error_vertical_sigma_m", t.position_error_vertical_sigma_m, 0.0, 10.0)?;
         check("telemetry.position_error_time_constant_s", t.position_error_time_constant_s, 0.05, 600.0)?;
         check("telemetry.velocity_bias_sigma_mps", t.velocity_bias_sigma_mps, 0.0, 2.0)?;
-        check("telemetry.velocity_bias_time_constant_s", t.velocity_bias_time_constant_s, 0.05, 600.0)?;
+        check("telemetry.velocity_bias_frequency_radps", t.velocity_bias_frequency_radps, 0.01, 20.0)?;
         check("telemetry.boot_clock_rate_error", t.boot_clock_rate_error, -0.05, 0.05)?;
         check("camera.calibration_focal_error", c.calibration_focal_error, 0.0, 0.2)?;
         check("camera.calibration_principal_point_error_px", c.calibration_principal_point_error_px, 0.0, 50.0)?;
@@ -778,6 +778,8 @@ impl WorldConfig {
         easier(t.latency_s < 0.010, "telemetry.latency_s");
         easier(t.boot_clock_rate_error.abs() < 0.004, "telemetry.boot_clock_rate_error");
         easier(super::sensors::estimate_disagreement_rms(t, 1, 300.0) < 0.25, "telemetry.estimate_disagreement");
+        let wander = super::sensors::bias_increment_sigma_mps(t.velocity_bias_sigma_mps, t.velocity_bias_frequency_radps, 1.0);
+        easier(wander < 0.13, "telemetry.velocity_bias_wander");
         easier(c.calibration_focal_error < 0.01, "camera.calibration_focal_error");
         easier(c.calibration_principal_point_error_px < 2.0, "camera.calibration_principal_point_error_px");
         easier(c.calibration_mount_error_deg < 1.0, "camera.calibration_mount_error_deg");
@@ -878,7 +880,9 @@ mod tests {
         };
         assert_eq!(flags(&|c| c.telemetry.boot_clock_rate_error = -0.002), vec!["telemetry.boot_clock_rate_error"]);
         assert!(flags(&|c| c.telemetry.boot_clock_rate_error = 0.005).is_empty(), "fast by 0.5 % is as hard");
-        assert_eq!(flags(&|c| c.telemetry.velocity_bias_sigma_mps = 0.04), vec!["telemetry.estimate_disagreement"]);
+        assert_eq!(flags(&|c| c.telemetry.velocity_bias_sigma_mps = 0.04), vec!["telemetry.estimate_disagreement", "telemetry.velocity_bias_wander"]);
+        // Version 2's slow bias (an Ornstein–Uhlenbeck τ 5 s, σ 0.17 changed 0.10 m/s in 1 s).
+        assert_eq!(flags(&|c| c.telemetry.velocity_bias_frequency_radps = 0.3), vec!["telemetry.velocity_bias_wander"]);
         assert!(flags(&|c| c.telemetry.position_error_sigma_m = 0.3).is_empty());
         assert_eq!(flags(&|c| c.camera.calibration_focal_error = 0.0), vec!["camera.calibration_focal_error"]);
         assert_eq!(flags(&|c| c.camera.calibration_principal_point_error_px = 1.0), vec!["camera.calibration_principal_point_error_px"]);

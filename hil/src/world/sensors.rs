@@ -88,47 +88,88 @@ pub struct Telemetry {
 }
 
 /// The slowly wandering errors of the position estimate and the velocity estimate's bias.
+///
+/// The position error is an Ornstein–Uhlenbeck process per axis. The velocity bias is a
+/// critically damped second-order Gauss–Markov process per axis (`b'' = -2ω b' - ω² b + q w`):
+/// smooth over a tenth of a second, wandering over seconds, which is how PX4 SIH's EKF2 velocity
+/// error moved against its ground truth (see [`bias_increment_sigma_mps`]).
 #[derive(Debug, Clone)]
 struct EstimateErrors {
     /// Stationary σ per axis of the position error, m, and of the velocity bias, m/s.
     pos_sigma: Vector3<f64>,
     bias_sigma: Vector3<f64>,
     pos_tau: f64,
-    bias_tau: f64,
+    /// The bias process's natural frequency ω, rad/s.
+    bias_omega: f64,
     position_m: Vector3<f64>,
     bias_mps: Vector3<f64>,
+    /// The bias's rate of change, m/s², per axis (the second state of its process).
+    bias_rate_mps2: Vector3<f64>,
     /// Time the errors were last advanced to, s.
     time_s: f64,
     rng: ChaCha8Rng,
+}
+
+/// The σ of the velocity bias's change over `dt_s` (per axis, m/s) for stationary σ `sigma` and
+/// natural frequency `omega`: `sqrt(2σ²(1 − (1 + ωΔ) e^(−ωΔ)))`, the structure function of the
+/// critically damped process. PX4 SIH (24 flights of `px4-flights`, `vehicle_local_position`
+/// against `vehicle_local_position_groundtruth` in its own flight logs, airborne samples, both
+/// horizontal axes; `scripts/ekf-bias.py`): rms 0.234 m/s, changes 0.029 / 0.052 / 0.083 / 0.138 /
+/// 0.224 m/s over 0.1 / 0.25 / 0.5 / 1 / 2 s; this model with σ 0.23 and ω 0.75 rad/s gives
+/// 0.017 / 0.041 / 0.076 / 0.135 / 0.216 (smoother than PX4 below 0.25 s, where the drone's
+/// own lag filters it anyway).
+pub fn bias_increment_sigma_mps(sigma: f64, omega: f64, dt_s: f64) -> f64 {
+    let x = omega * dt_s;
+    (2.0 * sigma * sigma * (1.0 - (1.0 + x) * (-x).exp())).max(0.0).sqrt()
 }
 
 impl EstimateErrors {
     fn new(cfg: &TelemetryConfig, mut rng: ChaCha8Rng) -> Self {
         let h = cfg.position_error_sigma_m;
         let b = cfg.velocity_bias_sigma_mps;
+        let w = cfg.velocity_bias_frequency_radps;
         let pos_sigma = Vector3::new(h, h, cfg.position_error_vertical_sigma_m);
         let bias_sigma = Vector3::new(b, b, 0.5 * b);
-        // Start in the stationary distribution (the EKF has been running since boot).
+        // Start in the stationary distribution (the EKF has been running since boot): the bias
+        // and its rate are independent, the rate's σ is ω times the bias's.
         let mut draw = |s: &Vector3<f64>| s.map(|x| x * rng.sample::<f64, _>(StandardNormal));
         let position_m = draw(&pos_sigma);
         let bias_mps = draw(&bias_sigma);
-        Self { pos_sigma, bias_sigma, pos_tau: cfg.position_error_time_constant_s, bias_tau: cfg.velocity_bias_time_constant_s, position_m, bias_mps, time_s: 0.0, rng }
+        let bias_rate_mps2 = draw(&(bias_sigma * w));
+        Self { pos_sigma, bias_sigma, pos_tau: cfg.position_error_time_constant_s, bias_omega: w, position_m, bias_mps, bias_rate_mps2, time_s: 0.0, rng }
     }
 
-    /// Advances both processes to `t_s` (no-op unless later than the last call).
+    /// Advances both processes to `t_s` (no-op unless later than the last call), exactly for
+    /// any step: the state moves by the processes' transition matrices and gains the noise whose
+    /// covariance keeps them stationary (`Q = P∞ − Φ P∞ Φᵀ`).
     fn advance(&mut self, t_s: f64) {
         let dt = t_s - self.time_s;
         if dt.is_nan() || dt <= 0.0 {
             return;
         }
         self.time_s = t_s;
-        let (ap, ab) = ((-dt / self.pos_tau).exp(), (-dt / self.bias_tau).exp());
-        let (kp, kb) = ((1.0 - ap * ap).sqrt(), (1.0 - ab * ab).sqrt());
+        let ap = (-dt / self.pos_tau).exp();
+        let kp = (1.0 - ap * ap).sqrt();
+        // Critically damped: Φ = e^(−ωt) [[1 + ωt, t], [−ω²t, 1 − ωt]].
+        let w = self.bias_omega;
+        let e = (-w * dt).exp();
+        let phi = [[e * (1.0 + w * dt), e * dt], [-e * w * w * dt, e * (1.0 - w * dt)]];
         for i in 0..3 {
             let n1: f64 = self.rng.sample(StandardNormal);
             let n2: f64 = self.rng.sample(StandardNormal);
+            let n3: f64 = self.rng.sample(StandardNormal);
             self.position_m[i] = ap * self.position_m[i] + kp * self.pos_sigma[i] * n1;
-            self.bias_mps[i] = ab * self.bias_mps[i] + kb * self.bias_sigma[i] * n2;
+            // P∞ = diag(σ², ω²σ²); Q = P∞ − Φ P∞ Φᵀ, then its Cholesky factor.
+            let (s2, r2) = (self.bias_sigma[i].powi(2), (w * self.bias_sigma[i]).powi(2));
+            let q11 = s2 - (phi[0][0].powi(2) * s2 + phi[0][1].powi(2) * r2);
+            let q12 = -(phi[0][0] * phi[1][0] * s2 + phi[0][1] * phi[1][1] * r2);
+            let q22 = r2 - (phi[1][0].powi(2) * s2 + phi[1][1].powi(2) * r2);
+            let l11 = q11.max(0.0).sqrt();
+            let l21 = if l11 > 1e-15 { q12 / l11 } else { 0.0 };
+            let l22 = (q22 - l21 * l21).max(0.0).sqrt();
+            let (b, r) = (self.bias_mps[i], self.bias_rate_mps2[i]);
+            self.bias_mps[i] = phi[0][0] * b + phi[0][1] * r + l11 * n2;
+            self.bias_rate_mps2[i] = phi[1][0] * b + phi[1][1] * r + l21 * n2 + l22 * n3;
         }
     }
 }
@@ -322,13 +363,53 @@ mod tests {
     }
 
     #[test]
+    fn velocity_bias_wanders_like_px4_sih() {
+        // The simulated bias against the closed form, at the mock's 30 Hz and with uneven steps:
+        // stationary σ, and its change over 0.1 / 1 / 2 s (PX4 SIH: 0.029 / 0.138 / 0.224).
+        let cfg = TelemetryConfig::default();
+        let (sigma, omega) = (cfg.velocity_bias_sigma_mps, cfg.velocity_bias_frequency_radps);
+        for uneven in [false, true] {
+            let mut t = Telemetry::new(&cfg, ChaCha8Rng::seed_from_u64(8), ChaCha8Rng::seed_from_u64(9), ChaCha8Rng::seed_from_u64(10));
+            let mut jitter = ChaCha8Rng::seed_from_u64(11);
+            let (mut time, mut xs) = (0.0, Vec::new());
+            while time < 4000.0 {
+                xs.push((time, t.velocity_bias(time).x));
+                time += if uneven { jitter.gen_range(0.005..0.06) } else { 1.0 / 30.0 };
+            }
+            let var = xs.iter().map(|x| x.1 * x.1).sum::<f64>() / xs.len() as f64;
+            assert!((var.sqrt() - sigma).abs() < 0.1 * sigma, "σ {}", var.sqrt());
+            for lag in [0.1, 1.0, 2.0] {
+                // Pairs at least `lag` apart; the closed form at each pair's actual lag.
+                let (mut j, mut sum2, mut want2, mut n) = (0, 0.0, 0.0, 0);
+                for i in 0..xs.len() {
+                    while j < xs.len() && xs[j].0 < xs[i].0 + lag {
+                        j += 1;
+                    }
+                    if j == xs.len() {
+                        break;
+                    }
+                    sum2 += (xs[j].1 - xs[i].1).powi(2);
+                    want2 += bias_increment_sigma_mps(sigma, omega, xs[j].0 - xs[i].0).powi(2);
+                    n += 1;
+                }
+                let (got, want) = ((sum2 / n as f64).sqrt(), (want2 / n as f64).sqrt());
+                assert!((got - want).abs() < 0.12 * want, "lag {lag} s: {got} against {want} (uneven {uneven})");
+            }
+        }
+        let one_s = bias_increment_sigma_mps(sigma, omega, 1.0);
+        assert!((0.13..0.16).contains(&one_s), "{one_s}");
+    }
+
+    #[test]
     fn estimates_disagree_like_px4_ekf2() {
-        // PX4 SIH: |Δpos/Δt − vel| rms over 0.5 s windows 0.25–0.29 m/s (AUTOPILOTS.md), mostly
-        // the velocity's bias (the position follows the GPS).
+        // PX4 SIH: |Δpos/Δt − vel| rms over 0.5 s windows 0.25–0.29 m/s over MAVLink in hovers
+        // (AUTOPILOTS.md); in the 24 landing flights' own logs 0.213 m/s per horizontal axis
+        // (0.30 horizontally, more with the vertical; `scripts/ekf-bias.py`). Mostly the
+        // velocity's bias (the position follows the GPS). The world's is harder than both.
         let cfg = TelemetryConfig::default();
         let stats: Vec<f64> = (1..=4).map(|seed| estimate_disagreement_rms(&cfg, seed, 600.0)).collect();
         eprintln!("|dpos/dt - vel| rms over 0.5 s: {stats:.3?}");
-        assert!(stats.iter().all(|&x| (0.25..=0.31).contains(&x)), "{stats:?}");
+        assert!(stats.iter().all(|&x| (0.30..=0.40).contains(&x)), "{stats:?}");
         // The same at the mock's 30 Hz and at 10 Hz (the errors advance with time, not samples).
         let slow = TelemetryConfig { velocity_rate_hz: 10.0, ..cfg };
         let x = estimate_disagreement_rms(&slow, 1, 600.0);
