@@ -583,7 +583,10 @@ impl Mock {
                 let a = self.world.sample_attitude();
                 telemetry::attitude(tb, &a)
             }
-            id::ATTITUDE_QUATERNION => telemetry::attitude_quaternion(tb, self.world.drone()),
+            id::ATTITUDE_QUATERNION => {
+                let a = self.world.sample_attitude();
+                telemetry::attitude_quaternion(tb, &a)
+            }
             id::LOCAL_POSITION_NED => {
                 let p = self.world.sample_position();
                 let v = self.world.sample_velocity();

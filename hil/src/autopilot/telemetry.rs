@@ -115,17 +115,19 @@ pub fn attitude(t_s: f64, a: &Attitude) -> MavMessage {
     })
 }
 
-pub fn attitude_quaternion(t_s: f64, d: &DroneState) -> MavMessage {
-    let [q1, q2, q3, q4] = quat(&d.rotation_ned_body);
+/// ATTITUDE_QUATERNION of the attitude estimate `a` (PX4 sends its estimate's, as ATTITUDE).
+pub fn attitude_quaternion(t_s: f64, a: &Attitude) -> MavMessage {
+    let r = boatland::geometry::rot_z(a.yaw_rad) * boatland::geometry::rot_level_body(a.roll_rad, a.pitch_rad);
+    let [q1, q2, q3, q4] = quat(&r);
     MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
         time_boot_ms: ms(t_s),
         q1,
         q2,
         q3,
         q4,
-        rollspeed: d.attitude.roll_rate_radps as f32,
-        pitchspeed: d.attitude.pitch_rate_radps as f32,
-        yawspeed: d.attitude.yaw_rate_radps as f32,
+        rollspeed: a.roll_rate_radps as f32,
+        pitchspeed: a.pitch_rate_radps as f32,
+        yawspeed: a.yaw_rate_radps as f32,
         repr_offset_q: [0.0; 4],
     })
 }

@@ -507,6 +507,19 @@ impl Default for CameraConfig {
 pub struct TelemetryConfig {
     /// Gaussian noise on roll, pitch and yaw, deg, 0..10. Default 0.2 (floor >= 0.2).
     pub attitude_noise_sigma_deg: f64,
+    /// The attitude estimate's wandering bias on roll and pitch (a critically damped
+    /// second-order process per axis, as the velocity bias), stationary σ, deg, 0..20. Default
+    /// 1.2: PX4 SIH's EKF2 roll was 1.45° and its pitch 0.80° (σ) off its ground truth over the
+    /// 24 landing flights (their own logs), changing 0.68° / 0.35° in 1 s and 1.7° / 0.9° in 5 s
+    /// (floor 1.0°). The camera's view is turned into the level frame with it: h × its error.
+    pub attitude_bias_sigma_deg: f64,
+    /// ... its natural frequency ω, rad/s, 0.01..20. Default 0.46 (1.2° · ω fits the changes).
+    pub attitude_bias_frequency_radps: f64,
+    /// The yaw estimate's wandering bias, σ, deg, 0..45. Default 4.6: PX4 SIH's (5.9° rms with its
+    /// mean; changes 1.5° in 1 s, 4.3° in 5 s; floor 3°).
+    pub yaw_bias_sigma_deg: f64,
+    /// ... its natural frequency ω, rad/s, 0.01..20. Default 0.3.
+    pub yaw_bias_frequency_radps: f64,
     /// Gaussian noise on the body rates, deg/s, 0..50. Default 0.5 (gyro noise after the
     /// autopilot's filter; an assumption).
     pub rate_noise_sigma_degps: f64,
@@ -555,6 +568,10 @@ impl Default for TelemetryConfig {
     fn default() -> Self {
         Self {
             attitude_noise_sigma_deg: 0.2,
+            attitude_bias_sigma_deg: 1.2,
+            attitude_bias_frequency_radps: 0.46,
+            yaw_bias_sigma_deg: 4.6,
+            yaw_bias_frequency_radps: 0.3,
             rate_noise_sigma_degps: 0.5,
             attitude_rate_hz: 50.0,
             velocity_noise_sigma_mps: 0.03,
@@ -696,6 +713,10 @@ impl WorldConfig {
 
         let t = &self.telemetry;
         check("telemetry.attitude_noise_sigma_deg", t.attitude_noise_sigma_deg, 0.0, 10.0)?;
+        check("telemetry.attitude_bias_sigma_deg", t.attitude_bias_sigma_deg, 0.0, 20.0)?;
+        check("telemetry.attitude_bias_frequency_radps", t.attitude_bias_frequency_radps, 0.01, 20.0)?;
+        check("telemetry.yaw_bias_sigma_deg", t.yaw_bias_sigma_deg, 0.0, 45.0)?;
+        check("telemetry.yaw_bias_frequency_radps", t.yaw_bias_frequency_radps, 0.01, 20.0)?;
         check("telemetry.rate_noise_sigma_degps", t.rate_noise_sigma_degps, 0.0, 50.0)?;
         check("telemetry.attitude_rate_hz", t.attitude_rate_hz, 1.0, 1000.0)?;
         check("telemetry.velocity_noise_sigma_mps", t.velocity_noise_sigma_mps, 0.0, 2.0)?;
@@ -774,6 +795,8 @@ impl WorldConfig {
         easier(c.min_tag_size_px < cf.min_tag_size_px, "camera.min_tag_size_px");
         let (t, tf) = (&self.telemetry, &f.telemetry);
         easier(t.attitude_noise_sigma_deg < tf.attitude_noise_sigma_deg, "telemetry.attitude_noise_sigma_deg");
+        easier(t.attitude_bias_sigma_deg < 1.0, "telemetry.attitude_bias_sigma_deg");
+        easier(t.yaw_bias_sigma_deg < 3.0, "telemetry.yaw_bias_sigma_deg");
         easier(t.attitude_rate_hz > tf.attitude_rate_hz, "telemetry.attitude_rate_hz");
         easier(t.latency_s < 0.010, "telemetry.latency_s");
         easier(t.boot_clock_rate_error.abs() < 0.004, "telemetry.boot_clock_rate_error");
@@ -884,6 +907,8 @@ mod tests {
         // Version 2's slow bias (an Ornstein–Uhlenbeck τ 5 s, σ 0.17 changed 0.10 m/s in 1 s).
         assert_eq!(flags(&|c| c.telemetry.velocity_bias_frequency_radps = 0.3), vec!["telemetry.velocity_bias_wander"]);
         assert!(flags(&|c| c.telemetry.position_error_sigma_m = 0.3).is_empty());
+        assert_eq!(flags(&|c| c.telemetry.attitude_bias_sigma_deg = 0.0), vec!["telemetry.attitude_bias_sigma_deg"]);
+        assert_eq!(flags(&|c| c.telemetry.yaw_bias_sigma_deg = 1.0), vec!["telemetry.yaw_bias_sigma_deg"]);
         assert_eq!(flags(&|c| c.camera.calibration_focal_error = 0.0), vec!["camera.calibration_focal_error"]);
         assert_eq!(flags(&|c| c.camera.calibration_principal_point_error_px = 1.0), vec!["camera.calibration_principal_point_error_px"]);
         assert_eq!(flags(&|c| c.camera.calibration_mount_error_deg = 0.5), vec!["camera.calibration_mount_error_deg"]);

@@ -364,7 +364,7 @@ impl World {
 
     /// Noisy attitude telemetry now.
     pub fn sample_attitude(&mut self) -> Attitude {
-        self.telemetry.attitude(self.drone.state())
+        self.telemetry.attitude(self.drone.state(), self.time_s)
     }
 
     /// The autopilot's NED velocity estimate now (bias + white noise), m/s.

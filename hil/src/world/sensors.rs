@@ -2,12 +2,14 @@
 //! sampled "now" from the true state (rates and latencies are the episode runner's business).
 //! Each has its own seeded random stream.
 //!
-//! The position and velocity estimates carry the errors of a GPS-aided EKF (PX4's EKF2 as
-//! AUTOPILOTS.md measured it on SIH): the position wanders off the truth (an Ornstein–Uhlenbeck
-//! error per axis, σ 0.11 m horizontally, τ 1.5 s), the velocity has white noise (0.03 m/s) on
-//! a slowly wandering bias (σ 0.04 m/s, τ 5 s). The two then disagree: |Δpos/Δt − vel| rms over
-//! 0.5 s windows ([`estimate_disagreement_rms`]) is 0.27 m/s on the default (PX4 SIH 0.25–0.29;
-//! test `estimates_disagree_like_px4_ekf2`). The error processes advance with the time of each
+//! The estimates carry the errors of a GPS-aided EKF, as PX4 SIH's EKF2 showed against its own
+//! ground truth (`scripts/ekf-bias.py` on its flight logs): the position wanders off the truth
+//! (an Ornstein–Uhlenbeck error per axis, σ 0.03 m horizontally, τ 1.5 s); the velocity has
+//! white noise (0.03 m/s) on a wandering bias (σ 0.23 m/s, a second-order process that changes
+//! 0.135 m/s in 1 s); the attitude has white noise (0.2°) on wandering biases (roll and pitch
+//! σ 1.2°, yaw σ 4.6°). Position and velocity then disagree: |Δpos/Δt − vel| rms over 0.5 s
+//! windows ([`estimate_disagreement_rms`]) 0.35–0.38 m/s (test
+//! `estimates_disagree_like_px4_ekf2`). The error processes advance with the time of each
 //! sample (exact discretisation), so their statistics do not depend on the sample rate.
 
 use super::boat::DeckState;
@@ -87,27 +89,65 @@ pub struct Telemetry {
     errors: EstimateErrors,
 }
 
-/// The slowly wandering errors of the position estimate and the velocity estimate's bias.
+/// The slowly wandering errors of the position estimate, the velocity estimate's bias and the
+/// attitude estimate's biases.
 ///
-/// The position error is an Ornstein–Uhlenbeck process per axis. The velocity bias is a
-/// critically damped second-order Gauss–Markov process per axis (`b'' = -2ω b' - ω² b + q w`):
-/// smooth over a tenth of a second, wandering over seconds, which is how PX4 SIH's EKF2 velocity
-/// error moved against its ground truth (see [`bias_increment_sigma_mps`]).
+/// The position error is an Ornstein–Uhlenbeck process per axis. The velocity and attitude
+/// biases are critically damped second-order Gauss–Markov processes per axis ([`Gm2`]): smooth
+/// over a tenth of a second, wandering over seconds, which is how PX4 SIH's EKF2 errors moved
+/// against its ground truth (see [`bias_increment_sigma_mps`]).
 #[derive(Debug, Clone)]
 struct EstimateErrors {
-    /// Stationary σ per axis of the position error, m, and of the velocity bias, m/s.
+    /// Stationary σ per axis of the position error, m.
     pos_sigma: Vector3<f64>,
-    bias_sigma: Vector3<f64>,
     pos_tau: f64,
-    /// The bias process's natural frequency ω, rad/s.
-    bias_omega: f64,
     position_m: Vector3<f64>,
-    bias_mps: Vector3<f64>,
-    /// The bias's rate of change, m/s², per axis (the second state of its process).
-    bias_rate_mps2: Vector3<f64>,
+    /// The velocity bias per NED axis, m/s.
+    bias: [Gm2; 3],
+    /// The attitude biases: roll, pitch, yaw, rad.
+    attitude: [Gm2; 3],
     /// Time the errors were last advanced to, s.
     time_s: f64,
     rng: ChaCha8Rng,
+}
+
+/// A critically damped second-order Gauss–Markov process (`x'' = -2ω x' - ω² x + q w`) of
+/// stationary σ `sigma`: smooth over short times, wandering over `1/ω`. Advanced exactly for any
+/// step (transition matrix, and the noise whose covariance keeps it stationary).
+#[derive(Debug, Clone, Copy)]
+struct Gm2 {
+    sigma: f64,
+    omega: f64,
+    x: f64,
+    rate: f64,
+}
+
+impl Gm2 {
+    /// Drawn from the stationary distribution (the value and its rate are independent, the
+    /// rate's σ is ω σ).
+    fn new(sigma: f64, omega: f64, rng: &mut ChaCha8Rng) -> Self {
+        let x = sigma * rng.sample::<f64, _>(StandardNormal);
+        let rate = omega * sigma * rng.sample::<f64, _>(StandardNormal);
+        Self { sigma, omega, x, rate }
+    }
+
+    /// Advances by `dt` (> 0) with two standard normal draws.
+    fn advance(&mut self, dt: f64, n1: f64, n2: f64) {
+        // Φ = e^(−ωt) [[1 + ωt, t], [−ω²t, 1 − ωt]]; P∞ = diag(σ², ω²σ²); Q = P∞ − Φ P∞ Φᵀ.
+        let w = self.omega;
+        let e = (-w * dt).exp();
+        let phi = [[e * (1.0 + w * dt), e * dt], [-e * w * w * dt, e * (1.0 - w * dt)]];
+        let (s2, r2) = (self.sigma * self.sigma, (w * self.sigma).powi(2));
+        let q11 = s2 - (phi[0][0].powi(2) * s2 + phi[0][1].powi(2) * r2);
+        let q12 = -(phi[0][0] * phi[1][0] * s2 + phi[0][1] * phi[1][1] * r2);
+        let q22 = r2 - (phi[1][0].powi(2) * s2 + phi[1][1].powi(2) * r2);
+        let l11 = q11.max(0.0).sqrt();
+        let l21 = if l11 > 1e-15 { q12 / l11 } else { 0.0 };
+        let l22 = (q22 - l21 * l21).max(0.0).sqrt();
+        let (x, r) = (self.x, self.rate);
+        self.x = phi[0][0] * x + phi[0][1] * r + l11 * n1;
+        self.rate = phi[1][0] * x + phi[1][1] * r + l21 * n1 + l22 * n2;
+    }
 }
 
 /// The σ of the velocity bias's change over `dt_s` (per axis, m/s) for stationary σ `sigma` and
@@ -129,14 +169,17 @@ impl EstimateErrors {
         let b = cfg.velocity_bias_sigma_mps;
         let w = cfg.velocity_bias_frequency_radps;
         let pos_sigma = Vector3::new(h, h, cfg.position_error_vertical_sigma_m);
-        let bias_sigma = Vector3::new(b, b, 0.5 * b);
-        // Start in the stationary distribution (the EKF has been running since boot): the bias
-        // and its rate are independent, the rate's σ is ω times the bias's.
-        let mut draw = |s: &Vector3<f64>| s.map(|x| x * rng.sample::<f64, _>(StandardNormal));
-        let position_m = draw(&pos_sigma);
-        let bias_mps = draw(&bias_sigma);
-        let bias_rate_mps2 = draw(&(bias_sigma * w));
-        Self { pos_sigma, bias_sigma, pos_tau: cfg.position_error_time_constant_s, bias_omega: w, position_m, bias_mps, bias_rate_mps2, time_s: 0.0, rng }
+        // Start in the stationary distribution (the EKF has been running since boot).
+        let position_m = pos_sigma.map(|x| x * rng.sample::<f64, _>(StandardNormal));
+        let bias = [Gm2::new(b, w, &mut rng), Gm2::new(b, w, &mut rng), Gm2::new(0.5 * b, w, &mut rng)];
+        let (rp, rpw) = (cfg.attitude_bias_sigma_deg.to_radians(), cfg.attitude_bias_frequency_radps);
+        let (y, yw) = (cfg.yaw_bias_sigma_deg.to_radians(), cfg.yaw_bias_frequency_radps);
+        let attitude = [Gm2::new(rp, rpw, &mut rng), Gm2::new(rp, rpw, &mut rng), Gm2::new(y, yw, &mut rng)];
+        Self { pos_sigma, pos_tau: cfg.position_error_time_constant_s, position_m, bias, attitude, time_s: 0.0, rng }
+    }
+
+    fn bias_mps(&self) -> Vector3<f64> {
+        Vector3::new(self.bias[0].x, self.bias[1].x, self.bias[2].x)
     }
 
     /// Advances both processes to `t_s` (no-op unless later than the last call), exactly for
@@ -150,26 +193,11 @@ impl EstimateErrors {
         self.time_s = t_s;
         let ap = (-dt / self.pos_tau).exp();
         let kp = (1.0 - ap * ap).sqrt();
-        // Critically damped: Φ = e^(−ωt) [[1 + ωt, t], [−ω²t, 1 − ωt]].
-        let w = self.bias_omega;
-        let e = (-w * dt).exp();
-        let phi = [[e * (1.0 + w * dt), e * dt], [-e * w * w * dt, e * (1.0 - w * dt)]];
         for i in 0..3 {
-            let n1: f64 = self.rng.sample(StandardNormal);
-            let n2: f64 = self.rng.sample(StandardNormal);
-            let n3: f64 = self.rng.sample(StandardNormal);
-            self.position_m[i] = ap * self.position_m[i] + kp * self.pos_sigma[i] * n1;
-            // P∞ = diag(σ², ω²σ²); Q = P∞ − Φ P∞ Φᵀ, then its Cholesky factor.
-            let (s2, r2) = (self.bias_sigma[i].powi(2), (w * self.bias_sigma[i]).powi(2));
-            let q11 = s2 - (phi[0][0].powi(2) * s2 + phi[0][1].powi(2) * r2);
-            let q12 = -(phi[0][0] * phi[1][0] * s2 + phi[0][1] * phi[1][1] * r2);
-            let q22 = r2 - (phi[1][0].powi(2) * s2 + phi[1][1].powi(2) * r2);
-            let l11 = q11.max(0.0).sqrt();
-            let l21 = if l11 > 1e-15 { q12 / l11 } else { 0.0 };
-            let l22 = (q22 - l21 * l21).max(0.0).sqrt();
-            let (b, r) = (self.bias_mps[i], self.bias_rate_mps2[i]);
-            self.bias_mps[i] = phi[0][0] * b + phi[0][1] * r + l11 * n2;
-            self.bias_rate_mps2[i] = phi[1][0] * b + phi[1][1] * r + l21 * n2 + l22 * n3;
+            let n: [f64; 5] = std::array::from_fn(|_| self.rng.sample(StandardNormal));
+            self.position_m[i] = ap * self.position_m[i] + kp * self.pos_sigma[i] * n[0];
+            self.bias[i].advance(dt, n[1], n[2]);
+            self.attitude[i].advance(dt, n[3], n[4]);
         }
     }
 }
@@ -198,27 +226,30 @@ impl Telemetry {
     /// noise), m/s: what an autopilot flying its estimate is off by.
     pub fn velocity_bias(&mut self, t_s: f64) -> Vector3<f64> {
         self.errors.advance(t_s);
-        self.errors.bias_mps
+        self.errors.bias_mps()
     }
 
     /// The velocity estimate at `t_s` without its white noise (truth + bias): what an EKF's
     /// smoother outputs (`GLOBAL_POSITION_INT`'s velocity).
     pub fn velocity_smooth(&mut self, s: &DroneState, t_s: f64) -> Vector3<f64> {
         self.errors.advance(t_s);
-        s.velocity_ned_mps + self.errors.bias_mps
+        s.velocity_ned_mps + self.errors.bias_mps()
     }
 
-    /// The drone's attitude with noise on the angles and the rates (yaw wrapped to ±pi).
-    pub fn attitude(&mut self, s: &DroneState) -> Attitude {
+    /// The attitude estimate at `t_s`: the truth + the wandering biases + white noise on the
+    /// angles, white noise on the rates (yaw wrapped to ±pi).
+    pub fn attitude(&mut self, s: &DroneState, t_s: f64) -> Attitude {
+        self.errors.advance(t_s);
+        let bias = [self.errors.attitude[0].x, self.errors.attitude[1].x, self.errors.attitude[2].x];
         let a = &s.attitude;
         let mut n = [0.0f64; 6];
         for x in &mut n {
             *x = self.rng_attitude.sample(StandardNormal);
         }
         Attitude {
-            roll_rad: a.roll_rad + self.att_sigma * n[0],
-            pitch_rad: a.pitch_rad + self.att_sigma * n[1],
-            yaw_rad: boatland::geometry::wrap_pi(a.yaw_rad + self.att_sigma * n[2]),
+            roll_rad: a.roll_rad + bias[0] + self.att_sigma * n[0],
+            pitch_rad: a.pitch_rad + bias[1] + self.att_sigma * n[1],
+            yaw_rad: boatland::geometry::wrap_pi(a.yaw_rad + bias[2] + self.att_sigma * n[2]),
             roll_rate_radps: a.roll_rate_radps + self.rate_sigma * n[3],
             pitch_rate_radps: a.pitch_rate_radps + self.rate_sigma * n[4],
             yaw_rate_radps: a.yaw_rate_radps + self.rate_sigma * n[5],
@@ -337,7 +368,7 @@ mod tests {
 
     #[test]
     fn telemetry_noise_statistics() {
-        let quiet = TelemetryConfig { velocity_bias_sigma_mps: 0.0, ..TelemetryConfig::default() };
+        let quiet = TelemetryConfig { velocity_bias_sigma_mps: 0.0, attitude_bias_sigma_deg: 0.0, yaw_bias_sigma_deg: 0.0, ..TelemetryConfig::default() };
         let mut t = Telemetry::new(&quiet, ChaCha8Rng::seed_from_u64(2), ChaCha8Rng::seed_from_u64(3), ChaCha8Rng::seed_from_u64(4));
         let s = DroneState {
             position_ned_m: Vector3::zeros(),
@@ -351,7 +382,7 @@ mod tests {
         let n = 20_000;
         let (mut sr, mut sr2, mut sv2) = (0.0, 0.0, 0.0);
         for _ in 0..n {
-            let a = t.attitude(&s);
+            let a = t.attitude(&s, 0.0);
             sr += a.roll_rad - 0.1;
             sr2 += (a.roll_rad - 0.1).powi(2);
             sv2 += (t.velocity(&s, 0.0).x - 1.0).powi(2);
@@ -398,6 +429,34 @@ mod tests {
         }
         let one_s = bias_increment_sigma_mps(sigma, omega, 1.0);
         assert!((0.13..0.16).contains(&one_s), "{one_s}");
+    }
+
+    #[test]
+    fn attitude_bias_wanders_like_px4_sih() {
+        // Roll's bias against the closed form: σ 1.2°, and its change over 1 and 5 s (PX4 SIH's
+        // roll 0.68° and 1.73°, pitch 0.35° and 0.89°; the model sits between them).
+        let cfg = TelemetryConfig { attitude_noise_sigma_deg: 0.0, ..TelemetryConfig::default() };
+        let mut t = Telemetry::new(&cfg, ChaCha8Rng::seed_from_u64(12), ChaCha8Rng::seed_from_u64(13), ChaCha8Rng::seed_from_u64(14));
+        let s = DroneState {
+            position_ned_m: Vector3::zeros(),
+            velocity_ned_mps: Vector3::zeros(),
+            acceleration_ned_mps2: Vector3::zeros(),
+            rotation_ned_body: Matrix3::identity(),
+            attitude: Attitude::default(),
+            thrust_mps2: 9.81,
+            landed: false,
+        };
+        let dt = 0.02;
+        let xs: Vec<(f64, f64)> = (0..400_000).map(|k| (t.attitude(&s, k as f64 * dt).roll_rad.to_degrees(), t.attitude(&s, k as f64 * dt).yaw_rad.to_degrees())).collect();
+        let rms = |f: &dyn Fn(&(f64, f64)) -> f64| (xs.iter().map(|x| f(x).powi(2)).sum::<f64>() / xs.len() as f64).sqrt();
+        assert!((rms(&|x| x.0) - 1.2).abs() < 0.15, "roll σ {}", rms(&|x| x.0));
+        assert!((rms(&|x| x.1) - 4.6).abs() < 0.8, "yaw σ {}", rms(&|x| x.1));
+        for lag_s in [1.0, 5.0] {
+            let k = (lag_s / dt) as usize;
+            let got = (xs.windows(k + 1).map(|w| (w[k].0 - w[0].0).powi(2)).sum::<f64>() / (xs.len() - k) as f64).sqrt();
+            let want = bias_increment_sigma_mps(1.2, cfg.attitude_bias_frequency_radps, lag_s);
+            assert!((got - want).abs() < 0.15 * want, "roll change over {lag_s} s: {got} against {want}");
+        }
     }
 
     #[test]
