@@ -243,8 +243,13 @@ impl Default for RampConfig {
 #[serde(default, deny_unknown_fields)]
 pub struct EstimateConfig {
     /// n, the number of per-frame velocity samples averaged (paper eq. 10). Range 1..=200,
-    /// default 12 (0.4 s at 30 fps). Raising it smooths the boat velocity and slows its response
-    /// to a real change of speed.
+    /// default 8 (0.27 s at 30 fps). Raising it smooths the boat velocity and slows its response
+    /// to a real change of speed — and to the autopilot's velocity bias, which the window also
+    /// measures (the boat velocity it feeds forward is the boat's plus that bias, which is what
+    /// an autopilot flying its estimate needs). On the world whose bias wanders as PX4 SIH's,
+    /// 8 against 12 (with the speed-change gate): `px4-flights` mean error 0.079 against 0.083 m,
+    /// 90th percentile 0.145 against 0.160 (400 runs, seed 2), paper-table 0.087–0.089 against
+    /// 0.095–0.101 m (seeds 1, 2); 6 about the same, 5 and fewer fail.
     pub velocity_window_n: usize,
     /// Samples the window needs before the boat velocity counts as valid (and is fed forward).
     /// Range 1..=velocity_window_n, default 5. Raising it delays the first feed-forward but makes
@@ -268,12 +273,15 @@ pub struct EstimateConfig {
     /// speed), and the last rejected sample seeds the new window. Range 1..=100, default 5.
     /// Raising it tolerates longer bursts of bad frames and adapts later to a real change.
     pub max_consecutive_rejections: u32,
-    /// Speed-change gate, m/s. Range 0..=20, default 0.8; 0 disables. Our addition to eq. 10:
+    /// Speed-change gate, m/s. Range 0..=20, default 0 (off); 0.8 was the default while the
+    /// window held 12 samples. Our addition to eq. 10:
     /// when the mean of the newest `change_samples` samples differs from the mean of the older
     /// ones by more than this, the boat changed speed and the window restarts from those newest
     /// samples. A boat that starts under a hovering drone (PX4 SIH through the bridge: from rest
     /// to 2 m/s) is then matched in about 6 frames instead of a whole window, before the drone's
-    /// tilt can take it out of the camera's view. Lowering it restarts on noise.
+    /// tilt can take it out of the camera's view. Lowering it restarts on noise. With the window
+    /// of 8 the window itself follows such a start in 0.27 s, and the gate (0.8, 4 samples)
+    /// restarted on the bias's wander: 3 % of `px4-flights` runs failed.
     pub change_gate_mps: f64,
     /// The newest samples the speed-change test compares with the rest of the window. Range
     /// 1..velocity_window_n, default 6 (0.2 s at 30 fps). Fewer react sooner and noisier.
@@ -309,13 +317,13 @@ pub struct EstimateConfig {
 impl Default for EstimateConfig {
     fn default() -> Self {
         Self {
-            velocity_window_n: 12,
+            velocity_window_n: 8,
             min_velocity_samples: 5,
             min_sample_dt_s: 0.01,
             max_sample_dt_s: 0.5,
             outlier_gate_mps: 4.0,
             max_consecutive_rejections: 5,
-            change_gate_mps: 0.8,
+            change_gate_mps: 0.0,
             change_samples: 6,
             reset_timeout_s: 20.0,
             telemetry_history_len: 200,

@@ -725,8 +725,39 @@ mod tests {
     }
 
     #[test]
+    fn the_speed_change_gate_restarts_the_window_when_enabled() {
+        // 1 m/s for 13 frames, then 3 m/s (a boat speeding up, positions continuous).
+        let frames: Vec<(f64, f64)> = (0..22)
+            .map(|i| {
+                let t = 1.0 + i as f64 * DT;
+                (t, if i < 13 { t } else { 1.0 + 12.0 * DT + 3.0 * (t - 1.0 - 12.0 * DT) })
+            })
+            .collect();
+        let fly = |gate: f64| {
+            let mut cfg = ControllerConfig::default();
+            cfg.estimate.velocity_window_n = 12;
+            cfg.estimate.change_gate_mps = gate;
+            cfg.estimate.change_samples = 6;
+            let mut e = TargetEstimator::new(&cfg);
+            run_track(&mut e, &frames, 0.0)
+        };
+        let on = fly(0.8);
+        // Twice: the first restart keeps the newest 6, half of them still at 1 m/s.
+        assert_eq!(on.counters.speed_changes, 2);
+        assert!((on.boat_velocity_ned_mps.unwrap().x - 3.0).abs() < 1e-6, "{:?}", on.boat_velocity_ned_mps);
+        // Off (the default): the window of 12 still mixes both speeds 9 frames after the change.
+        let off = fly(0.0);
+        assert_eq!(off.counters.speed_changes, 0);
+        let v = off.boat_velocity_ned_mps.unwrap().x;
+        assert!(v > 1.5 && v < 2.9, "{v}");
+        assert_eq!(ControllerConfig::default().estimate.change_gate_mps, 0.0);
+    }
+
+    #[test]
     fn outlier_rejected_and_counted() {
-        let mut e = TargetEstimator::new(&ControllerConfig::default());
+        let mut cfg = ControllerConfig::default();
+        cfg.estimate.velocity_window_n = 12;
+        let mut e = TargetEstimator::new(&cfg);
         let (t, x) = steady(&mut e, 1.0, 9, 1.0); // 8 samples at 1 m/s (>= n/2 = 7.5)
         // One frame 0.3 m off: (DT + 0.3)/DT = 10.6 m/s, 9.6 from the mean > 4: rejected.
         let est = run_track(&mut e, &[(t + DT, x + DT + 0.3)], 0.0);
