@@ -11,7 +11,8 @@
 //!   keeps its least delayed sample (its smallest `r - b`);
 //! - the skew `s` is the Theil–Sen slope (the median of the pairwise slopes) of the last
 //!   [`ClockSync::WINDOW_S`] of bucket minima, refitted when a bucket closes, limited to
-//!   ±[`ClockSync::MAX_SKEW`] (±2.5 %, beyond which the clock is broken, not drifting); a
+//!   ±[`ClockSync::MAX_SKEW`] (±50 %, beyond which the clock is broken, not drifting: a
+//!   simulator that cannot keep real time runs that slow); a
 //!   stalled or delayed bucket does not tilt a median;
 //! - the intercept `c` is the highest line of that slope that lies under every bucket minimum
 //!   (and under the current sample): delays are never negative, so the least delayed samples
@@ -107,8 +108,12 @@ impl ClockSync {
     pub const WINDOW_S: f64 = 60.0;
     /// Below this span of buckets the skew is taken as 0, s.
     pub const MIN_FIT_SPAN_S: f64 = 2.0;
-    /// The largest skew believed: ±2.5 % (PX4 SIH: −0.4…−0.8 %).
-    pub const MAX_SKEW: f64 = 0.025;
+    /// The largest skew believed: ±50 %. A crystal is ppm off; a simulator's clock is what the
+    /// machine gives it: PX4 SIH's ran 0.4–1.2 % slow on an idle 2-core machine, and 15–41 %
+    /// slow on the same machine when its host was contended (it cannot keep real time; the
+    /// daemon measured it, 2026-12-17). With the old ±2.5 % bound the fit stopped there, every
+    /// stamp fell further behind, and after ~15 s every observation and range looked stale.
+    pub const MAX_SKEW: f64 = 0.5;
     /// A `time_boot_ms` this far behind the last one is a reboot, s (streams arrive slightly out
     /// of order over UDP).
     pub const REBOOT_BACKSTEP_S: f64 = 1.0;
@@ -369,9 +374,17 @@ mod tests {
 
     #[test]
     fn the_skew_is_bounded() {
-        // A broken clock running 10 % fast is fitted at the bound, not followed.
-        let (_, skew) = drifting_run(1.1, 0.0, 50.0, 30.0, 5.0, 9);
+        // A broken clock running three times as fast is fitted at the bound, not followed.
+        let (_, skew) = drifting_run(3.0, 0.0, 50.0, 30.0, 5.0, 9);
         assert_eq!(skew, -ClockSync::MAX_SKEW);
+    }
+
+    #[test]
+    fn a_simulator_that_cannot_keep_real_time_is_followed() {
+        // PX4 SIH on a contended machine: its boot clock at 0.75 of real time (25 % slow).
+        let (worst, skew) = drifting_run(0.75, 0.0, 50.0, 120.0, 20.0, 10);
+        assert!((skew - (1.0 / 0.75 - 1.0)).abs() < 0.01, "skew {skew}");
+        assert!(worst < 0.01, "worst {worst}");
     }
 }
 
