@@ -14,9 +14,11 @@
 //!   ±[`ClockSync::MAX_SKEW`] (±50 %, beyond which the clock is broken, not drifting: a
 //!   simulator that cannot keep real time runs that slow); a
 //!   stalled or delayed bucket does not tilt a median;
-//! - the intercept `c` is the highest line of that slope that lies under every bucket minimum
-//!   (and under the current sample): delays are never negative, so the least delayed samples
-//!   carry the offset.
+//! - the intercept `c` is the highest line of that slope that lies under the bucket minima of
+//!   the newest [`ClockSync::INTERCEPT_S`] (and under the current sample): delays are never
+//!   negative, so the least delayed samples carry the offset, and only recent ones, so that a
+//!   clock whose rate changes (PX4 SIH slowing down on a busy machine) is followed at its newest
+//!   end.
 //!
 //! The capture time of a sample is then `b + offset(b)`, never later than its arrival. With
 //! less than [`ClockSync::MIN_FIT_SPAN_S`] of buckets the skew is 0 (the first seconds).
@@ -104,8 +106,12 @@ pub struct ClockSync {
 impl ClockSync {
     /// A bucket of autopilot time, s: its least delayed sample stands for it.
     pub const BUCKET_S: f64 = 0.5;
-    /// The fit spans this much autopilot time, s.
-    pub const WINDOW_S: f64 = 60.0;
+    /// The skew's fit spans this much autopilot time, s.
+    pub const WINDOW_S: f64 = 10.0;
+    /// The intercept lies under the bucket minima of this much of the newest autopilot time, s:
+    /// a clock whose rate changes (a simulator slowing down as its machine gets busy) bends the
+    /// offset, and a line under a whole window's minima then falls below the newest samples.
+    pub const INTERCEPT_S: f64 = 2.0;
     /// Below this span of buckets the skew is taken as 0, s.
     pub const MIN_FIT_SPAN_S: f64 = 2.0;
     /// The largest skew believed: ±50 %. A crystal is ppm off; a simulator's clock is what the
@@ -208,12 +214,15 @@ impl ClockSync {
         }
         let newest = self.last_boot_s.map_or(boot_s, |l| l.max(boot_s));
         self.last_boot_s = Some(newest);
-        // The highest line of slope `skew` under every bucket minimum and this sample.
+        // The highest line of slope `skew` under the newest `INTERCEPT_S` of bucket minima and
+        // this sample.
         let s = self.skew;
         let under = |q: &Point| q.d_s - s * (q.boot_s - newest);
         let mut c = under(&p);
         for q in self.closed.iter().chain(self.open.as_ref().map(|(_, q)| q)) {
-            c = c.min(under(q));
+            if newest - q.boot_s <= Self::INTERCEPT_S {
+                c = c.min(under(q));
+            }
         }
         self.model = Some(ClockModel { ref_boot_s: newest, offset_s: c, skew: s });
     }
@@ -377,6 +386,28 @@ mod tests {
         // A broken clock running three times as fast is fitted at the bound, not followed.
         let (_, skew) = drifting_run(3.0, 0.0, 50.0, 30.0, 5.0, 9);
         assert_eq!(skew, -ClockSync::MAX_SKEW);
+    }
+
+    #[test]
+    fn a_simulator_slowing_down_is_followed_at_its_newest_end() {
+        // PX4 SIH as its machine got busy: real time at first, then its boot clock slowing to
+        // 0.96 of real time over 20 s (measured 1-4 % slow in one flight), and staying there.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut c = ClockSync::new();
+        let (hz, mut boot, mut worst) = (50.0, 0.0, 0.0f64);
+        for i in 0..(90.0 * hz) as usize {
+            let sent = i as f64 / hz;
+            let rate = 1.0 - 0.04 * ((sent - 10.0) / 20.0).clamp(0.0, 1.0);
+            boot += rate / hz;
+            let ms = (boot * 1000.0).floor();
+            let delay = 0.001 + -0.004 * (1.0 - rng.gen::<f64>()).ln();
+            let t = c.capture_time(Some(ms as u32), sent + delay);
+            if sent > 5.0 {
+                worst = worst.max((t - sent).abs());
+            }
+        }
+        // The old fit (a line under a minute of minima) was 0.5 s behind at the end.
+        assert!(worst < 0.03, "worst {worst}");
     }
 
     #[test]
