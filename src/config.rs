@@ -249,7 +249,8 @@ pub struct EstimateConfig {
     /// an autopilot flying its estimate needs). On the world whose bias wanders as PX4 SIH's,
     /// 8 against 12 (with the speed-change gate): `px4-flights` mean error 0.079 against 0.083 m,
     /// 90th percentile 0.145 against 0.160 (400 runs, seed 2), paper-table 0.087–0.089 against
-    /// 0.095–0.101 m (seeds 1, 2); 6 about the same, 5 and fewer fail.
+    /// 0.095–0.101 m (seeds 1, 2); 6 about the same (below 6, `change_samples` must come down
+    /// with it).
     pub velocity_window_n: usize,
     /// Samples the window needs before the boat velocity counts as valid (and is fed forward).
     /// Range 1..=velocity_window_n, default 5. Raising it delays the first feed-forward but makes
