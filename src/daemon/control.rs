@@ -557,6 +557,7 @@ impl ControlLoop {
                 garbage_bytes: stats.garbage_bytes,
                 crc_errors: stats.crc_errors,
                 unknown_messages: stats.unknown_messages,
+                foreign_datagrams: stats.foreign_datagrams,
                 clock_skew_ppm: ch.clock.get().map(|m| m.skew * 1e6),
             },
             armed: state.armed,

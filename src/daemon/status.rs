@@ -26,8 +26,12 @@ pub struct LinkReport {
     pub crc_errors: u64,
     /// Whole frames of messages outside our dialect (PX4 streams ids 8, 380, 411, 436), skipped.
     pub unknown_messages: u64,
+    /// Datagrams a `udpout` link dropped because they came from another address than the one
+    /// it sends to.
+    pub foreign_datagrams: u64,
     /// How much faster the daemon's clock runs than the autopilot's boot clock, ppm, as fitted
-    /// (`clock::ClockSync`; PX4 SIH: about +4,000 to +8,000, i.e. its clock 0.4-0.8 % slow).
+    /// (`clock::ClockSync`; PX4 SIH: about +4,000 to +12,000 on an idle machine, i.e. its clock
+    /// 0.4-1.2 % slow, and far more on a busy one).
     pub clock_skew_ppm: Option<f64>,
 }
 

@@ -73,6 +73,10 @@ pub struct LinkStats {
     pub tx_no_peer: AtomicU64,
     /// Transient UDP errors (ICMP port unreachable reported on a socket) that were skipped.
     pub udp_transient_errors: AtomicU64,
+    /// Datagrams dropped unread because they came from another address than a `udpout`
+    /// link's autopilot (a forged HEARTBEAT from another port once made the daemon leave
+    /// OFFBOARD: issue 12).
+    pub foreign_datagrams: AtomicU64,
 }
 
 /// A plain copy of [`LinkStats`] at one instant.
@@ -94,6 +98,7 @@ pub struct LinkStatsSnapshot {
     pub tx_bytes: u64,
     pub tx_no_peer: u64,
     pub udp_transient_errors: u64,
+    pub foreign_datagrams: u64,
 }
 
 impl LinkStats {
@@ -121,6 +126,7 @@ impl LinkStats {
             tx_bytes: r(&self.tx_bytes),
             tx_no_peer: r(&self.tx_no_peer),
             udp_transient_errors: r(&self.udp_transient_errors),
+            foreign_datagrams: r(&self.foreign_datagrams),
         }
     }
 }

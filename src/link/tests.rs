@@ -632,3 +632,34 @@ async fn tlog_records_everything_in_pymavlink_format() {
     drop(link);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Issue 12's forged HEARTBEAT: sys/comp 1/1, AUTO.LOITER, sent to a `udpout` link's port from
+/// another socket. The link reads only its autopilot's address: the state stays OFFBOARD and the
+/// datagrams are counted, not decoded.
+#[tokio::test]
+async fn a_udpout_link_ignores_datagrams_from_other_addresses() {
+    let (link, mut fake) = udp_pair(config, None).await;
+    let h = link.handle();
+    fake.send(&px4_heartbeat(true, Px4Mode::OFFBOARD)).await;
+    wait_state(&h, |s| s.px4_mode == Some(Px4Mode::OFFBOARD)).await;
+    let port = link.local_addr().expect("a udp link's local address").port();
+    let forger = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let mut enc = Encoder::new(1, 1, None);
+    let forged = enc.encode(&px4_heartbeat(true, Px4Mode::HOLD));
+    for _ in 0..5 {
+        forger.send_to(&forged, ("127.0.0.1", port)).await.unwrap();
+    }
+    // The real autopilot still speaks (its frames are read), the forger's are not.
+    let rx_before = h.stats().rx_frames;
+    for _ in 0..20 {
+        fake.send(&px4_heartbeat(true, Px4Mode::OFFBOARD)).await;
+        tokio::time::sleep(Duration::from_millis(5)).await;
+        if h.stats().foreign_datagrams == 5 && h.stats().rx_frames > rx_before {
+            break;
+        }
+    }
+    let stats = h.stats();
+    assert_eq!(stats.foreign_datagrams, 5);
+    assert!(stats.rx_frames > rx_before);
+    assert_eq!(h.state().borrow().px4_mode, Some(Px4Mode::OFFBOARD));
+}

@@ -30,7 +30,8 @@ type BoxWrite = Box<dyn AsyncWrite + Send + Unpin>;
 
 /// The receiving half.
 pub(crate) enum Reader {
-    Udp { socket: Arc<UdpSocket>, peer: Arc<Mutex<Option<SocketAddr>>>, learn_peer: bool },
+    /// `only_from`: a `udpout` link reads only datagrams from the address it sends to.
+    Udp { socket: Arc<UdpSocket>, peer: Arc<Mutex<Option<SocketAddr>>>, learn_peer: bool, only_from: Option<SocketAddr> },
     Stream(BoxRead),
 }
 
@@ -49,7 +50,7 @@ pub(crate) async fn open(address: &Address) -> io::Result<(Reader, Writer, Optio
             let local = socket.local_addr()?;
             let peer = Arc::new(Mutex::new(None));
             Ok((
-                Reader::Udp { socket: Arc::clone(&socket), peer: Arc::clone(&peer), learn_peer: true },
+                Reader::Udp { socket: Arc::clone(&socket), peer: Arc::clone(&peer), learn_peer: true, only_from: None },
                 Writer::Udp { socket, peer },
                 Some(local),
             ))
@@ -65,7 +66,7 @@ pub(crate) async fn open(address: &Address) -> io::Result<(Reader, Writer, Optio
             let local = socket.local_addr()?;
             let peer = Arc::new(Mutex::new(Some(target)));
             Ok((
-                Reader::Udp { socket: Arc::clone(&socket), peer: Arc::clone(&peer), learn_peer: false },
+                Reader::Udp { socket: Arc::clone(&socket), peer: Arc::clone(&peer), learn_peer: false, only_from: Some(target) },
                 Writer::Udp { socket, peer },
                 Some(local),
             ))
@@ -117,8 +118,13 @@ impl Reader {
     /// stream is `UnexpectedEof`.
     pub(crate) async fn read(&mut self, buf: &mut [u8], stats: &LinkStats) -> io::Result<Chunk> {
         match self {
-            Reader::Udp { socket, peer, learn_peer } => loop {
+            Reader::Udp { socket, peer, learn_peer, only_from } => loop {
                 match socket.recv_from(buf).await {
+                    Ok((_, from)) if only_from.is_some_and(|t| t != from) => {
+                        // A `udpout` link talks to one address: anything else is not its
+                        // autopilot, whatever system id its frames claim.
+                        LinkStats::add(&stats.foreign_datagrams, 1);
+                    }
                     Ok((n, from)) => {
                         // First datagram: answer it even before we know it is the autopilot
                         // (the receive task then pins the peer to the autopilot's address).
