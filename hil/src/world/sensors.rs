@@ -8,7 +8,7 @@
 //! white noise (0.03 m/s) on a wandering bias (σ 0.23 m/s, a second-order process that changes
 //! 0.135 m/s in 1 s); the attitude has white noise (0.2°) on wandering biases (roll and pitch
 //! σ 1.2°, yaw σ 4.6°). Position and velocity then disagree: |Δpos/Δt − vel| rms over 0.5 s
-//! windows ([`estimate_disagreement_rms`]) 0.35–0.38 m/s (test
+//! windows ([`estimate_disagreement_rms`]) 0.34–0.39 m/s (test
 //! `estimates_disagree_like_px4_ekf2`). The error processes advance with the time of each
 //! sample (exact discretisation), so their statistics do not depend on the sample rate.
 
