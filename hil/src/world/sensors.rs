@@ -323,6 +323,19 @@ mod tests {
     use crate::world::config::{BoatConfig, WavesConfig};
     use rand::SeedableRng;
 
+    /// A drone hovering level at the origin.
+    fn at_rest() -> DroneState {
+        DroneState {
+            position_ned_m: Vector3::zeros(),
+            velocity_ned_mps: Vector3::zeros(),
+            acceleration_ned_mps2: Vector3::zeros(),
+            rotation_ned_body: Matrix3::identity(),
+            attitude: Attitude::default(),
+            thrust_mps2: 9.81,
+            landed: false,
+        }
+    }
+
     fn deck() -> DeckState {
         Boat::new(&BoatConfig::default(), &WavesConfig { calm: true, ..Default::default() }, &mut ChaCha8Rng::seed_from_u64(0)).deck(0.0)
     }
@@ -437,17 +450,14 @@ mod tests {
         // roll 0.68° and 1.73°, pitch 0.35° and 0.89°; the model sits between them).
         let cfg = TelemetryConfig { attitude_noise_sigma_deg: 0.0, ..TelemetryConfig::default() };
         let mut t = Telemetry::new(&cfg, ChaCha8Rng::seed_from_u64(12), ChaCha8Rng::seed_from_u64(13), ChaCha8Rng::seed_from_u64(14));
-        let s = DroneState {
-            position_ned_m: Vector3::zeros(),
-            velocity_ned_mps: Vector3::zeros(),
-            acceleration_ned_mps2: Vector3::zeros(),
-            rotation_ned_body: Matrix3::identity(),
-            attitude: Attitude::default(),
-            thrust_mps2: 9.81,
-            landed: false,
-        };
+        let s = at_rest();
         let dt = 0.02;
-        let xs: Vec<(f64, f64)> = (0..400_000).map(|k| (t.attitude(&s, k as f64 * dt).roll_rad.to_degrees(), t.attitude(&s, k as f64 * dt).yaw_rad.to_degrees())).collect();
+        let xs: Vec<(f64, f64)> = (0..400_000)
+            .map(|k| {
+                let a = t.attitude(&s, k as f64 * dt);
+                (a.roll_rad.to_degrees(), a.yaw_rad.to_degrees())
+            })
+            .collect();
         let rms = |f: &dyn Fn(&(f64, f64)) -> f64| (xs.iter().map(|x| f(x).powi(2)).sum::<f64>() / xs.len() as f64).sqrt();
         assert!((rms(&|x| x.0) - 1.2).abs() < 0.15, "roll σ {}", rms(&|x| x.0));
         assert!((rms(&|x| x.1) - 4.6).abs() < 0.8, "yaw σ {}", rms(&|x| x.1));
@@ -478,15 +488,7 @@ mod tests {
         assert!(estimate_disagreement_rms(&exact, 1, 100.0) < 0.02);
         // The wander is slow: over 0.1 s the position error moves little, over 10 s it decorrelates.
         let mut t = Telemetry::new(&cfg, ChaCha8Rng::seed_from_u64(5), ChaCha8Rng::seed_from_u64(6), ChaCha8Rng::seed_from_u64(7));
-        let s = DroneState {
-            position_ned_m: Vector3::zeros(),
-            velocity_ned_mps: Vector3::zeros(),
-            acceleration_ned_mps2: Vector3::zeros(),
-            rotation_ned_body: Matrix3::identity(),
-            attitude: Attitude::default(),
-            thrust_mps2: 9.81,
-            landed: false,
-        };
+        let s = at_rest();
         let (mut d_short, mut e2, n) = (0.0, 0.0, 20_000);
         for k in 0..n {
             let a = t.position(&s, k as f64 * 10.0);
