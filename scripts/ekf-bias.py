@@ -11,9 +11,13 @@ least 0.5 m up (z < -0.5) it takes the newest estimate and, per horizontal axis:
   - the position error's spread about its per-file mean;
   - |d(pos error)/dt - mean b| over 0.5 s windows (what an observer of the estimate sees as
     |Delta pos / Delta t - vel|), per axis.
+With --vertical it also fits, per file, the horizontal velocity error against the true vertical
+speed low-passed over --lag seconds (b = a + c * lowpass(v_z), least squares per axis) and prints
+each file's c and the median (the world's `telemetry.velocity_bias_vertical_coupling` is its
+norm).
 Needs numpy and pyulog (`pip install pyulog`); PX4 writes the logs under its run directory
 (log/DATE/*.ulg). Usage:
-    scripts/ekf-bias.py RUN/px4/log/*/*.ulg [--sigma 0.23 --omega 0.75]
+    scripts/ekf-bias.py RUN/px4/log/*/*.ulg [--sigma 0.23 --omega 0.75] [--vertical --lag 0.5]
 """
 import argparse
 import math
@@ -29,13 +33,24 @@ def model(sigma, omega, lag):
     return math.sqrt(max(0.0, 2 * sigma * sigma * (1 - (1 + x) * math.exp(-x))))
 
 
+def lowpass(t, x, tau):
+    y = np.zeros_like(x)
+    for k in range(1, len(x)):
+        dt = t[k] - t[k - 1]
+        a = 1.0 - math.exp(-dt / tau) if tau > 0 else 1.0
+        y[k] = y[k - 1] + a * (x[k] - y[k - 1])
+    return y
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("logs", nargs="+")
     ap.add_argument("--sigma", type=float, default=0.23, help="the model's stationary sigma, m/s")
     ap.add_argument("--omega", type=float, default=0.75, help="the model's natural frequency, rad/s")
+    ap.add_argument("--vertical", action="store_true", help="fit the error against the vertical speed")
+    ap.add_argument("--lag", type=float, default=0.5, help="the vertical speed's low-pass, s")
     a = ap.parse_args()
-    b2, inc, pos, dis = [], {lag: [] for lag in LAGS}, [], []
+    b2, inc, pos, dis, coupling = [], {lag: [] for lag in LAGS}, [], [], []
     for f in a.logs:
         u = ULog(f, ["vehicle_local_position", "vehicle_local_position_groundtruth"])
         d = {x.name: x.data for x in u.data_list}
@@ -46,6 +61,12 @@ def main():
         i = np.clip(np.searchsorted(est["timestamp"], gt["timestamp"]), 0, len(est["timestamp"]) - 1)
         t = gt["timestamp"] / 1e6
         air = gt["z"] < -0.5
+        if a.vertical and air.sum() > 50:
+            vz = lowpass(t, gt["vz"], a.lag)[air]
+            fit = np.c_[np.ones_like(vz), vz]
+            c = [np.linalg.lstsq(fit, (est[v][i] - gt[v])[air], rcond=None)[0][1] for v in ("vx", "vy")]
+            coupling.append(c)
+            print(f"{f}: {c[0]:+.2f} {c[1]:+.2f} m/s per m/s of vertical speed (north, east)")
         for p, v in (("x", "vx"), ("y", "vy")):
             b = est[v][i] - gt[v]
             dp = est[p][i] - gt[p]
@@ -69,6 +90,9 @@ def main():
     print(f"  model s={a.sigma} w={a.omega} " + "  ".join(f"{model(a.sigma, a.omega, lag):7.3f}" for lag in LAGS))
     print(f"position error spread per axis: median {np.median(pos):.3f} m")
     print(f"|d(pos error)/dt - velocity error| over 0.5 s, rms per axis: {np.std(dis):.3f} m/s")
+    if coupling:
+        c = np.median(np.array(coupling), axis=0)
+        print(f"vertical coupling (low-pass {a.lag} s), median of {len(coupling)} files: ({c[0]:+.2f}, {c[1]:+.2f}), norm {math.hypot(*c):.2f}")
 
 
 if __name__ == "__main__":

@@ -164,17 +164,24 @@ impl ControlConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DescentConfig {
-    /// `v_max`, the span of the descent speed, m/s (down). Range 0.05..=5, default 1.5 (PX4's
-    /// MPC_Z_VEL_MAX_DN). High up the drone descends at `v_max + v_min` (then clamped to
-    /// `limits.max_down_speed_mps`). Raising it shortens the descent and raises the touchdown speed
-    /// unless `alpha` is lowered too.
+    /// `v_max`, the span of the descent speed, m/s (down). Range 0.05..=5, default 1.0 (1.5,
+    /// PX4's MPC_Z_VEL_MAX_DN, until PX4 SIH's logs showed its horizontal velocity estimate
+    /// moving by 0.2–0.3 m/s per m/s of vertical speed: a fast descent swings the bias the drone
+    /// flies right over the deck). With `alpha` 2.5 and the Kalman boat filter, against 1.5 and
+    /// 3.2 (`px4-sih`, 400 runs, seed 1): mean error 0.028 against 0.032 m, 90th percentile 0.053
+    /// against 0.061, max 0.082 against 0.133; `px4-flights` (with the floor's gusts) 0.064
+    /// against 0.072; at 7.2 s instead of 5.0 s of descent from 5 m (`descent`). High up the drone
+    /// descends at `v_max + v_min` (then clamped to `limits.max_down_speed_mps`). Raising it
+    /// shortens the descent and raises the touchdown speed unless `alpha` is lowered too.
     pub v_max_mps: f64,
     /// `v_min`, the descent speed at the deck, m/s (down). Range 0..=1, default 0.15. Keeps the
     /// drone sinking onto the deck instead of hovering a few cm above it; raising it hits the deck
     /// harder.
     pub v_min_mps: f64,
-    /// `alpha`, the tanh's slope, 1/m. Range 0.01..=20, default 3.2 (the braking knee is at
-    /// h = 3/alpha = 0.94 m). Raising it moves the knee lower: faster descent, later braking.
+    /// `alpha`, the tanh's slope, 1/m. Range 0.01..=20, default 2.5 (the braking knee is at
+    /// h = 3/alpha = 1.2 m; 3.2 until the estimate's vertical coupling, see `v_max_mps`; 1.5 and
+    /// 2.0 landed about as close and slower). Raising it moves the knee lower: faster descent,
+    /// later braking.
     /// Trained by PSO together with the descent gains.
     pub alpha: f64,
     /// Height-tracking gain of the descent, 1/s. Range 0..=10, default 0 (with a 0 integral:
@@ -207,9 +214,9 @@ pub struct DescentConfig {
 impl Default for DescentConfig {
     fn default() -> Self {
         Self {
-            v_max_mps: 1.5,
+            v_max_mps: 1.0,
             v_min_mps: 0.15,
-            alpha: 3.2,
+            alpha: 2.5,
             height_gain_per_s: 0.0,
             height_integral_per_s2: 0.5,
             height_integral_max_mps: 0.25,
@@ -238,10 +245,51 @@ impl Default for RampConfig {
     }
 }
 
+/// How the boat velocity (and the relative position) is filtered (`estimate.filter`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum BoatFilterKind {
+    /// The paper's eq. 10: the mean of the last `velocity_window_n` per-frame velocities; the
+    /// relative position is the newest observation's.
+    Window,
+    /// A constant-velocity Kalman filter per horizontal axis on the relative position, with the
+    /// drone's odometry as its input (`estimate::kalman`, `kalman_*` keys).
+    #[default]
+    Kalman,
+}
+
 /// Target and boat-velocity estimation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EstimateConfig {
+    /// `"kalman"` (default) or `"window"` (the paper's moving average, eq. 10; the window keys
+    /// below apply to it only). See [`BoatFilterKind`] and the figures in `kalman_velocity_noise`.
+    pub filter: BoatFilterKind,
+    /// The Kalman filter's process noise: spectral density of the white acceleration of `w`
+    /// (the boat's velocity plus the autopilot's velocity bias), m²/s³. Range 0.0001..=100,
+    /// default 1.0 (σ 1 m/s of change in 1 s: PX4 SIH's bias moved 0.14 m/s in 1 s at rest and
+    /// ~0.4 m/s within a second of a 1.4 m/s descent, and the filter must follow both). On
+    /// `px4-sih` (400 runs, seed 1, before `alpha` 2.5) 0.1 / 0.3 / 1 / 3 gave mean errors of
+    /// 0.037 / 0.033 / 0.031 / 0.032 m (the paper's window of 8: 0.056, of 4: 0.034), and
+    /// `px4-flights` 0.076 / 0.072 / 0.070 / 0.072. Raising it follows faster and noisier.
+    pub kalman_velocity_noise: f64,
+    /// The observed relative position's σ near the target, m. Range 0.0001..=1, default 0.01.
+    pub kalman_sigma_m: f64,
+    /// ... its growth per metre of distance to the target, m/m. Range 0..=1, default 0.01 (a
+    /// 0.2° attitude noise is 0.35 cm per metre; the tag's pose a few millimetres more).
+    pub kalman_sigma_per_m: f64,
+    /// `w`'s σ at the first observation, m/s. Range 0.1..=50, default 5 (boats up to 10 m/s
+    /// under a hovering drone).
+    pub kalman_initial_velocity_sigma_mps: f64,
+    /// The boat velocity counts as valid (fed forward, predicted with) once `w`'s σ is below this
+    /// and `min_velocity_samples` observations were taken in, m/s. Range 0.01..=10, default 1.0:
+    /// from its initial 5 m/s the σ falls below 0.7 within 5 frames at 30 fps at any height;
+    /// its steady state grows with the process noise and the distance (0.14–0.35 m/s at 1–4 m
+    /// with 0.1–1 m²/s³), and a bound near it (0.3 was tried) left a boat unmatched for good.
+    pub kalman_valid_velocity_sigma_mps: f64,
+    /// Innovation gate, σ (2-D Mahalanobis, both horizontal axes). Range 1..=100, default 5;
+    /// `max_consecutive_rejections` in a row restart the filter on the newest observation.
+    pub kalman_gate_sigma: f64,
     /// n, the number of per-frame velocity samples averaged (paper eq. 10). Range 1..=200,
     /// default 8 (0.27 s at 30 fps). Raising it smooths the boat velocity and slows its response
     /// to a real change of speed — and to the autopilot's velocity bias, which the window also
@@ -318,6 +366,13 @@ pub struct EstimateConfig {
 impl Default for EstimateConfig {
     fn default() -> Self {
         Self {
+            filter: BoatFilterKind::Kalman,
+            kalman_velocity_noise: 1.0,
+            kalman_sigma_m: 0.01,
+            kalman_sigma_per_m: 0.01,
+            kalman_initial_velocity_sigma_mps: 5.0,
+            kalman_valid_velocity_sigma_mps: 1.0,
+            kalman_gate_sigma: 5.0,
             velocity_window_n: 8,
             min_velocity_samples: 5,
             min_sample_dt_s: 0.01,
@@ -718,6 +773,12 @@ impl ControllerConfig {
         range("gains.beta_s", g.beta_s, 0.0, 60.0)?;
 
         let e = &self.estimate;
+        range("estimate.kalman_velocity_noise", e.kalman_velocity_noise, 0.0001, 100.0)?;
+        range("estimate.kalman_sigma_m", e.kalman_sigma_m, 0.0001, 1.0)?;
+        range("estimate.kalman_sigma_per_m", e.kalman_sigma_per_m, 0.0, 1.0)?;
+        range("estimate.kalman_initial_velocity_sigma_mps", e.kalman_initial_velocity_sigma_mps, 0.1, 50.0)?;
+        range("estimate.kalman_valid_velocity_sigma_mps", e.kalman_valid_velocity_sigma_mps, 0.01, 10.0)?;
+        range("estimate.kalman_gate_sigma", e.kalman_gate_sigma, 1.0, 100.0)?;
         range_int("estimate.velocity_window_n", e.velocity_window_n, 1, 200)?;
         range_int("estimate.min_velocity_samples", e.min_velocity_samples, 1, e.velocity_window_n)?;
         range("estimate.max_sample_dt_s", e.max_sample_dt_s, 0.002, 5.0)?;
@@ -820,7 +881,7 @@ mod tests {
         // The constant schedule's own default stays the paper's best PSO gains.
         assert_eq!(Gains::default(), Gains::paper());
         assert_eq!((Gains::paper().kp, Gains::paper().ki, Gains::paper().kd, Gains::paper().beta_s), (1.565, 0.121, 0.245, 2.15));
-        assert_eq!((c.descent.v_max_mps, c.descent.v_min_mps, c.descent.alpha), (1.5, 0.15, 3.2));
+        assert_eq!((c.descent.v_max_mps, c.descent.v_min_mps, c.descent.alpha), (1.0, 0.15, 2.5));
         assert_eq!(c.limits.max_yaw_rate_radps, 0.785);
         assert_eq!(c.range.offset_m, 0.07);
     }
@@ -829,7 +890,7 @@ mod tests {
     fn partial_file_fills_defaults() {
         let c = ControllerConfig::from_toml_str("[descent]\nalpha = 1.2\n", "p.toml").unwrap();
         assert_eq!(c.descent.alpha, 1.2);
-        assert_eq!(c.descent.v_max_mps, 1.5);
+        assert_eq!(c.descent.v_max_mps, 1.0);
         assert_eq!(c.mission, MissionConfig::default());
     }
 

@@ -39,6 +39,7 @@ pub const BUILTIN_SUITES: &[(&str, &str)] = &[
     ("adaptive-vs-constant", include_str!("../../config/suites/adaptive-vs-constant.toml")),
     ("ramp", include_str!("../../config/suites/ramp.toml")),
     ("px4-flights", include_str!("../../config/suites/px4-flights.toml")),
+    ("px4-sih", include_str!("../../config/suites/px4-sih.toml")),
 ];
 
 /// The gains files under `config/gains/` that built-in suites may name, embedded with them:

@@ -9,12 +9,20 @@
 //! 3. The relative position (target minus drone) is stored rotated by the capture-time yaw into
 //!    a heading-free, NED-aligned frame, so the estimate stays right while the drone yaws; it is
 //!    turned back into the level frame with the current yaw for control.
-//! 4. Boat velocity (paper eq. 10): the mean of the last n per-frame velocities `Δp/Ts` (Ts
-//!    measured per frame), each made a ground velocity by adding the drone's own mean velocity
-//!    over the interval. Gates: Ts outside `[min_sample_dt_s, max_sample_dt_s]` gives no sample
-//!    (a too-long gap restarts the differencing); a sample further than `outlier_gate_mps` from the
-//!    window mean (once the window holds >= n/2 samples) is rejected and counted; after
-//!    `max_consecutive_rejections` in a row the window restarts from the last sample.
+//! 4. Boat velocity, by `estimate.filter`:
+//!    - `"kalman"` (default): a constant-velocity Kalman filter per horizontal axis on the
+//!      relative position, the drone's odometry as its input ([`super::kalman`]); it gives the
+//!      filtered relative position and `w`, the boat's velocity plus the autopilot's velocity
+//!      bias, which the feed-forward needs. Valid once `w`'s σ is below
+//!      `kalman_valid_velocity_sigma_mps` after `min_velocity_samples` observations. An
+//!      observation outside the innovation gate is not a fix; `max_consecutive_rejections` in a
+//!      row restart the filter on the newest.
+//!    - `"window"` (paper eq. 10): the mean of the last n per-frame velocities `Δp/Ts` (Ts
+//!      measured per frame), each made a ground velocity by adding the drone's own mean velocity
+//!      over the interval. Gates: Ts outside `[min_sample_dt_s, max_sample_dt_s]` gives no sample
+//!      (a too-long gap restarts the differencing); a sample further than `outlier_gate_mps` from
+//!      the window mean (once the window holds >= n/2 samples) is rejected and counted; after
+//!      `max_consecutive_rejections` in a row the window restarts from the last sample.
 //! 5. Prediction to the tick's time (our addition, latency compensation): `r(now) = r(t_c) +
 //!    (v_boat - v_drone)·(now - t_c)`, with v_boat = 0 while the velocity is not valid.
 //!
@@ -22,11 +30,12 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Vector2, Vector3};
 use serde::Serialize;
 
 use super::history::History;
-use crate::config::ControllerConfig;
+use super::kalman::{BoatFilter, KalmanParams, Outcome};
+use crate::config::{BoatFilterKind, ControllerConfig};
 use crate::geometry::{rot_level_body, rot_z, wrap_pi};
 use crate::types::{Attitude, Inputs, MarkerUse, TargetObservation, Timed};
 
@@ -180,8 +189,14 @@ pub struct TargetEstimator {
     fix: Option<Fix>,
     vel_ref: Option<(f64, Vector3<f64>)>,
     window: VecDeque<Vector3<f64>>,
+    /// The boat filter (`estimate.filter = "kalman"`), from the first observation on.
+    kalman: Option<BoatFilter>,
     innovation: Option<Vector3<f64>>,
     counters: EstimatorCounters,
+}
+
+fn horizontal(v: &Vector3<f64>) -> Vector2<f64> {
+    Vector2::new(v.x, v.y)
 }
 
 fn finite3(v: &Vector3<f64>) -> bool {
@@ -206,6 +221,7 @@ impl TargetEstimator {
             fix: None,
             vel_ref: None,
             window: VecDeque::with_capacity(e.velocity_window_n),
+            kalman: None,
             innovation: None,
             counters: EstimatorCounters::default(),
         }
@@ -216,6 +232,7 @@ impl TargetEstimator {
         self.fix = None;
         self.vel_ref = None;
         self.window.clear();
+        self.kalman = None;
         self.innovation = None;
         self.counters.consecutive_rejections = 0;
         self.counters.window_len = 0;
@@ -304,7 +321,14 @@ impl TargetEstimator {
         for obs in inputs.observations {
             self.observe(obs, now);
         }
-        self.counters.window_len = self.window.len();
+        self.counters.window_len = self.window_len();
+    }
+
+    fn window_len(&self) -> usize {
+        match self.cfg.filter {
+            BoatFilterKind::Window => self.window.len(),
+            BoatFilterKind::Kalman => self.kalman.map_or(0, |f| f.updates()),
+        }
     }
 
     /// The range sensor's vertical distance to what is below (range · cos roll · cos pitch) at
@@ -376,9 +400,79 @@ impl TargetEstimator {
         if let Some(pred) = self.predict_ned(tc) {
             self.innovation = Some(rel_ned - pred);
         }
-        self.velocity_sample(tc, rel_ned);
-        self.fix = Some(Fix { time_s: tc, rel_ned, odometry_m: self.odometry.at(tc), marker, board_yaw_ned: yaw_rel.map(|y| wrap_pi(y + att.yaw_rad)) });
+        let odometry_m = self.odometry.at(tc);
+        let rel_ned = match self.cfg.filter {
+            BoatFilterKind::Window => {
+                self.velocity_sample(tc, rel_ned);
+                rel_ned
+            }
+            BoatFilterKind::Kalman => match self.kalman_sample(tc, rel_ned, odometry_m) {
+                Some(p) => p,
+                None => return,
+            },
+        };
+        self.fix = Some(Fix { time_s: tc, rel_ned, odometry_m, marker, board_yaw_ned: yaw_rel.map(|y| wrap_pi(y + att.yaw_rad)) });
         self.counters.observations_accepted += 1;
+    }
+
+    fn kalman_params(&self) -> KalmanParams {
+        let e = &self.cfg;
+        KalmanParams {
+            velocity_noise: e.kalman_velocity_noise,
+            sigma_m: e.kalman_sigma_m,
+            sigma_per_m: e.kalman_sigma_per_m,
+            initial_velocity_sigma_mps: e.kalman_initial_velocity_sigma_mps,
+            gate_sigma: e.kalman_gate_sigma,
+        }
+    }
+
+    /// The Kalman filter takes in the observation `rel_ned` captured at `tc`; returns the
+    /// filtered relative position (the vertical is the observation's), or `None` when the gate
+    /// rejected it (it is then not a fix either). `max_consecutive_rejections` in a row restart
+    /// the filter on the newest observation, keeping its velocity (with its initial σ).
+    fn kalman_sample(&mut self, tc: f64, rel_ned: Vector3<f64>, odometry_m: Vector3<f64>) -> Option<Vector3<f64>> {
+        let params = self.kalman_params();
+        let drone_velocity = self
+            .velocity
+            .latest()
+            .filter(|v| v.time_s >= tc - self.cfg.telemetry_timeout_s)
+            .map_or(Vector2::zeros(), |v| horizontal(&v.value));
+        let (rel, odo, distance) = (horizontal(&rel_ned), horizontal(&odometry_m), rel_ned.norm());
+        let Some(filter) = self.kalman.as_mut() else {
+            self.kalman = Some(BoatFilter::start(params, tc, rel, distance, odo, drone_velocity));
+            return Some(rel_ned);
+        };
+        match filter.observe(tc, rel, distance, odo) {
+            Outcome::Accepted => {
+                self.counters.velocity_accepted += 1;
+                self.counters.consecutive_rejections = 0;
+                let p = filter.position();
+                Some(Vector3::new(p.x, p.y, rel_ned.z))
+            }
+            Outcome::Rejected => {
+                self.counters.velocity_rejected += 1;
+                self.counters.consecutive_rejections += 1;
+                if self.counters.consecutive_rejections < self.cfg.max_consecutive_rejections {
+                    return None;
+                }
+                let w = filter.velocity();
+                self.kalman = Some(BoatFilter::start(params, tc, rel, distance, odo, w));
+                self.counters.window_resets += 1;
+                self.counters.consecutive_rejections = 0;
+                Some(rel_ned)
+            }
+        }
+    }
+
+    /// The boat velocity (NED, m/s) the feed-forward and the prediction use, valid or not.
+    fn boat_velocity(&self) -> Option<Vector3<f64>> {
+        match self.cfg.filter {
+            BoatFilterKind::Window => self.window_mean(),
+            BoatFilterKind::Kalman => self.kalman.map(|f| {
+                let w = f.velocity();
+                Vector3::new(w.x, w.y, 0.0)
+            }),
+        }
     }
 
     fn window_mean(&self) -> Option<Vector3<f64>> {
@@ -389,7 +483,12 @@ impl TargetEstimator {
     }
 
     fn velocity_valid(&self) -> bool {
-        self.window.len() >= self.cfg.min_velocity_samples.max(1)
+        match self.cfg.filter {
+            BoatFilterKind::Window => self.window.len() >= self.cfg.min_velocity_samples.max(1),
+            BoatFilterKind::Kalman => self.kalman.is_some_and(|f| {
+                f.updates() >= self.cfg.min_velocity_samples.max(1) && f.velocity_sigma_mps() <= self.cfg.kalman_valid_velocity_sigma_mps
+            }),
+        }
     }
 
     fn velocity_sample(&mut self, tc: f64, rel_ned: Vector3<f64>) {
@@ -466,7 +565,7 @@ impl TargetEstimator {
         let dt = (t_s - fix.time_s).clamp(0.0, self.cfg.reset_timeout_s);
         // The boat moves horizontally (its heave is centimetres): its vertical estimate, mostly
         // the board's depth noise, is not carried forward.
-        let v_boat = if self.velocity_valid() { self.window_mean().unwrap_or_default() } else { Vector3::zeros() };
+        let v_boat = if self.velocity_valid() { self.boat_velocity().unwrap_or_default() } else { Vector3::zeros() };
         let v_boat = Vector3::new(v_boat.x, v_boat.y, 0.0);
         let drone_moved = self.odometry.at(fix.time_s + dt) - fix.odometry_m;
         let p = fix.rel_ned + v_boat * dt - drone_moved;
@@ -482,7 +581,7 @@ impl TargetEstimator {
         let relative_ned = if now_s.is_finite() { self.predict_ned(now_s) } else { None };
         let relative_level = relative_ned.map(|r| to_level * r);
         let velocity_valid = self.velocity_valid();
-        let boat_ned = if velocity_valid { self.window_mean().filter(finite3) } else { None };
+        let boat_ned = if velocity_valid { self.boat_velocity().filter(finite3) } else { None };
         let board_yaw_rel = match self.fix {
             Some(f) if target_valid => f.board_yaw_ned.map(|y| wrap_pi(y - yaw)),
             _ => None,
@@ -509,7 +608,7 @@ impl TargetEstimator {
             (None, None) => (None, HeightSource::None),
         };
         let mut counters = self.counters;
-        counters.window_len = self.window.len();
+        counters.window_len = self.window_len();
         TargetEstimate {
             target_valid,
             velocity_valid,
@@ -540,6 +639,13 @@ mod tests {
         c.mount.offset_body_m = [0.0; 3];
         c.range.offset_m = 0.15; // the hand-computed heights below assume it
         c.range.camera_height_offset_m = 0.15;
+        c
+    }
+
+    /// The default config with the paper's window instead of the Kalman filter.
+    fn window() -> ControllerConfig {
+        let mut c = ControllerConfig::default();
+        c.estimate.filter = BoatFilterKind::Window;
         c
     }
 
@@ -678,7 +784,7 @@ mod tests {
 
     #[test]
     fn boat_velocity_mean_with_uneven_dt() {
-        let mut e = TargetEstimator::new(&ControllerConfig::default());
+        let mut e = TargetEstimator::new(&window());
         // Ts = 0.03, 0.04, 0.03; Δx = 0.03, 0.06, 0.03 → samples 1.0, 1.5, 1.0 m/s. Drone still.
         let est = run_track(&mut e, &[(1.0, 0.0), (1.03, 0.03), (1.07, 0.09), (1.10, 0.12)], 0.0);
         assert_eq!(est.counters.window_len, 3);
@@ -691,7 +797,7 @@ mod tests {
 
     #[test]
     fn drone_velocity_is_added() {
-        let mut e = TargetEstimator::new(&ControllerConfig::default());
+        let mut e = TargetEstimator::new(&window());
         // The drone flies north at 2 m/s and the target stays 1 m ahead: the boat does 2 m/s.
         let frames: Vec<(f64, f64)> = (0..8).map(|i| (1.0 + i as f64 / 30.0, 1.0)).collect();
         let est = run_track(&mut e, &frames, 2.0);
@@ -700,7 +806,7 @@ mod tests {
 
     #[test]
     fn ts_gate_skips_and_restarts() {
-        let mut e = TargetEstimator::new(&ControllerConfig::default());
+        let mut e = TargetEstimator::new(&window());
         // 0.005 s after the reference: too short, skipped, the reference is kept, so the next
         // frame differences over 0.04 s: (0.04)/0.04 = 1 m/s.
         run_track(&mut e, &[(1.0, 0.0), (1.005, 0.5)], 0.0);
@@ -734,7 +840,7 @@ mod tests {
             })
             .collect();
         let fly = |gate: f64| {
-            let mut cfg = ControllerConfig::default();
+            let mut cfg = window();
             cfg.estimate.velocity_window_n = 12;
             cfg.estimate.change_gate_mps = gate;
             cfg.estimate.change_samples = 6;
@@ -755,7 +861,7 @@ mod tests {
 
     #[test]
     fn outlier_rejected_and_counted() {
-        let mut cfg = ControllerConfig::default();
+        let mut cfg = window();
         cfg.estimate.velocity_window_n = 12;
         let mut e = TargetEstimator::new(&cfg);
         let (t, x) = steady(&mut e, 1.0, 9, 1.0); // 8 samples at 1 m/s (>= n/2 = 7.5)
@@ -777,7 +883,7 @@ mod tests {
 
     #[test]
     fn consecutive_rejections_reset_the_window() {
-        let mut e = TargetEstimator::new(&ControllerConfig::default());
+        let mut e = TargetEstimator::new(&window());
         let (t, x) = steady(&mut e, 1.0, 9, 1.0);
         // The boat jumps to 7 m/s: rejected 4 times, the 5th rejection resets the window.
         for k in 1..=4 {
@@ -791,6 +897,60 @@ mod tests {
         assert_eq!(est.counters.velocity_rejected, 5);
         assert_eq!(est.counters.window_len, 1);
         assert!((e.window_mean().unwrap().x - 7.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_kalman_filter_adds_the_drones_velocity() {
+        // The default filter. The drone flies north at 2 m/s (its estimate, bias and all) and the
+        // target stays 1 m ahead: w, what the drone must fly to stay over it, is 2 m/s, from the
+        // first observation on; valid after `min_velocity_samples` once its σ has shrunk.
+        assert_eq!(ControllerConfig::default().estimate.filter, BoatFilterKind::Kalman);
+        let mut e = TargetEstimator::new(&ControllerConfig::default());
+        let frames: Vec<(f64, f64)> = (0..4).map(|i| (1.0 + i as f64 / 30.0, 1.0)).collect();
+        assert!(!run_track(&mut e, &frames, 2.0).velocity_valid);
+        let frames: Vec<(f64, f64)> = (4..12).map(|i| (1.0 + i as f64 / 30.0, 1.0)).collect();
+        let est = run_track(&mut e, &frames, 2.0);
+        assert!(est.velocity_valid);
+        close(est.boat_velocity_ned_mps.unwrap(), Vector3::new(2.0, 0.0, 0.0), 1e-9);
+        assert_eq!(est.counters.window_len, 12);
+    }
+
+    #[test]
+    fn the_kalman_filter_finds_a_boat_under_a_hovering_drone() {
+        // Boat 1.5 m/s north from 1 m ahead, drone still, 30 Hz for 1 s.
+        let mut e = TargetEstimator::new(&ControllerConfig::default());
+        let frames: Vec<(f64, f64)> = (0..31).map(|i| (1.0 + i as f64 / 30.0, 1.0 + 1.5 * i as f64 / 30.0)).collect();
+        let est = run_track(&mut e, &frames, 0.0);
+        assert!(est.velocity_valid);
+        let v = est.boat_velocity_ned_mps.unwrap();
+        assert!((v.x - 1.5).abs() < 0.02 && v.y.abs() < 1e-9 && v.z == 0.0, "{v:?}");
+        // The relative position is the filter's, predicted to the estimate's time.
+        let p = e.estimate(2.1).relative_ned_m.unwrap();
+        assert!((p.x - (2.5 + 1.5 * 0.1)).abs() < 0.01, "{p:?}");
+    }
+
+    #[test]
+    fn the_kalman_filter_gates_an_outlier_and_restarts_on_a_jump() {
+        let mut e = TargetEstimator::new(&ControllerConfig::default());
+        let (t, x) = steady(&mut e, 1.0, 32, 1.0);
+        // One frame 1 m off: rejected, not a fix (the estimate stays on the prediction).
+        let est = run_track(&mut e, &[(t + DT, x + DT + 1.0)], 0.0);
+        assert_eq!((est.counters.velocity_rejected, est.counters.consecutive_rejections), (1, 1));
+        assert!((est.relative_ned_m.unwrap().x - (x + DT)).abs() < 0.02, "{:?}", est.relative_ned_m);
+        assert!(est.target_age_s.unwrap() > DT);
+        // The next good frame is taken in again.
+        let est = run_track(&mut e, &[(t + 2.0 * DT, x + 2.0 * DT)], 0.0);
+        assert_eq!(est.counters.consecutive_rejections, 0);
+        // The target jumps 3 m (and stays): the 5th rejection in a row restarts the filter there,
+        // keeping its velocity.
+        for k in 3..=7 {
+            let tk = t + k as f64 * DT;
+            run_track(&mut e, &[(tk, tk + 3.0)], 0.0);
+        }
+        let est = e.estimate(t + 7.0 * DT);
+        assert_eq!((est.counters.window_resets, est.counters.velocity_rejected), (1, 6));
+        assert!((est.relative_ned_m.unwrap().x - (t + 7.0 * DT + 3.0)).abs() < 1e-9);
+        assert!((est.boat_velocity_ned_mps.map_or(1.0, |v| v.x) - 1.0).abs() < 0.05);
     }
 
     #[test]
@@ -834,7 +994,7 @@ mod tests {
 
     #[test]
     fn prediction_compensates_latency() {
-        let mut e = TargetEstimator::new(&ControllerConfig::default());
+        let mut e = TargetEstimator::new(&window());
         // Boat at 1 m/s north, drone still.
         let (t, x) = steady(&mut e, 1.0, 9, 1.0);
         let est = e.estimate(t + 0.1);

@@ -558,6 +558,17 @@ pub struct TelemetryConfig {
     /// 0.135 m/s (σ) in 1 s and 0.216 in 2 s, as PX4 SIH's did (0.138 and 0.224; floor: 0.13 in
     /// 1 s). Higher wanders faster.
     pub velocity_bias_frequency_radps: f64,
+    /// The velocity estimate's horizontal error per m/s of vertical speed (m/s per m/s, 0..2),
+    /// along a direction drawn per episode, on the vertical speed low-passed over
+    /// `velocity_bias_vertical_lag_s`; added to the wandering bias. Default 0.28: in PX4 SIH's
+    /// logs (24 flights of `px4-flights`) the horizontal velocity error followed the vertical speed
+    /// at (-0.17, +0.23) m/s per m/s (median per flight, `scripts/ekf-bias.py --vertical`), so a
+    /// 1.4 m/s descent moved it by ~0.4 m/s within a second, right over the deck — the error the
+    /// old world lacked (floor >= 0.25).
+    pub velocity_bias_vertical_coupling: f64,
+    /// ... the time constant of the low-pass on the vertical speed, s, 0..5. Default 0.5 (the
+    /// fit's best, 0.3–0.6 s).
+    pub velocity_bias_vertical_lag_s: f64,
     /// The mock autopilot's boot clock (`time_boot_ms` and every autopilot timestamp) runs at
     /// `(1 + this)` times real time, -0.05..0.05. Default -0.006: PX4 SIH's ran 0.4–0.8 % slow
     /// (AUTOPILOTS.md; floor |this| >= 0.004).
@@ -582,6 +593,8 @@ impl Default for TelemetryConfig {
             position_error_time_constant_s: 1.5,
             velocity_bias_sigma_mps: 0.23,
             velocity_bias_frequency_radps: 0.75,
+            velocity_bias_vertical_coupling: 0.28,
+            velocity_bias_vertical_lag_s: 0.5,
             boot_clock_rate_error: -0.006,
         }
     }
@@ -727,6 +740,8 @@ impl WorldConfig {
         check("telemetry.position_error_time_constant_s", t.position_error_time_constant_s, 0.05, 600.0)?;
         check("telemetry.velocity_bias_sigma_mps", t.velocity_bias_sigma_mps, 0.0, 2.0)?;
         check("telemetry.velocity_bias_frequency_radps", t.velocity_bias_frequency_radps, 0.01, 20.0)?;
+        check("telemetry.velocity_bias_vertical_coupling", t.velocity_bias_vertical_coupling, 0.0, 2.0)?;
+        check("telemetry.velocity_bias_vertical_lag_s", t.velocity_bias_vertical_lag_s, 0.0, 5.0)?;
         check("telemetry.boot_clock_rate_error", t.boot_clock_rate_error, -0.05, 0.05)?;
         check("camera.calibration_focal_error", c.calibration_focal_error, 0.0, 0.2)?;
         check("camera.calibration_principal_point_error_px", c.calibration_principal_point_error_px, 0.0, 50.0)?;
@@ -803,6 +818,7 @@ impl WorldConfig {
         easier(super::sensors::estimate_disagreement_rms(t, 1, 300.0) < 0.25, "telemetry.estimate_disagreement");
         let wander = super::sensors::bias_increment_sigma_mps(t.velocity_bias_sigma_mps, t.velocity_bias_frequency_radps, 1.0);
         easier(wander < 0.13, "telemetry.velocity_bias_wander");
+        easier(t.velocity_bias_vertical_coupling < 0.25, "telemetry.velocity_bias_vertical_coupling");
         easier(c.calibration_focal_error < 0.01, "camera.calibration_focal_error");
         easier(c.calibration_principal_point_error_px < 2.0, "camera.calibration_principal_point_error_px");
         easier(c.calibration_mount_error_deg < 1.0, "camera.calibration_mount_error_deg");
@@ -907,6 +923,7 @@ mod tests {
         // Version 2's slow bias (an Ornstein–Uhlenbeck τ 5 s, σ 0.17 changed 0.10 m/s in 1 s).
         assert_eq!(flags(&|c| c.telemetry.velocity_bias_frequency_radps = 0.3), vec!["telemetry.velocity_bias_wander"]);
         assert!(flags(&|c| c.telemetry.position_error_sigma_m = 0.3).is_empty());
+        assert_eq!(flags(&|c| c.telemetry.velocity_bias_vertical_coupling = 0.1), vec!["telemetry.velocity_bias_vertical_coupling"]);
         assert_eq!(flags(&|c| c.telemetry.attitude_bias_sigma_deg = 0.0), vec!["telemetry.attitude_bias_sigma_deg"]);
         assert_eq!(flags(&|c| c.telemetry.yaw_bias_sigma_deg = 1.0), vec!["telemetry.yaw_bias_sigma_deg"]);
         assert_eq!(flags(&|c| c.camera.calibration_focal_error = 0.0), vec!["camera.calibration_focal_error"]);

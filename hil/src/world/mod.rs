@@ -203,6 +203,8 @@ impl World {
             return;
         }
         let t1 = self.time_s + dt_s;
+        // The estimate's vertical coupling follows the speed the drone had over this step.
+        self.telemetry.follow_vertical_speed(self.drone.state().velocity_ned_mps.z, dt_s);
         self.wind.step(dt_s);
         let wind = self.wind.velocity_ned_mps();
         match self.phase {

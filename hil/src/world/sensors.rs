@@ -106,6 +106,11 @@ struct EstimateErrors {
     bias: [Gm2; 3],
     /// The attitude biases: roll, pitch, yaw, rad.
     attitude: [Gm2; 3],
+    /// The horizontal velocity error per m/s of (low-passed) vertical speed, NED north/east.
+    vertical_coupling: [f64; 2],
+    vertical_lag_s: f64,
+    /// The true vertical speed low-passed over `vertical_lag_s`, m/s (NED, down positive).
+    vertical_speed_mps: f64,
     /// Time the errors were last advanced to, s.
     time_s: f64,
     rng: ChaCha8Rng,
@@ -175,11 +180,35 @@ impl EstimateErrors {
         let (rp, rpw) = (cfg.attitude_bias_sigma_deg.to_radians(), cfg.attitude_bias_frequency_radps);
         let (y, yw) = (cfg.yaw_bias_sigma_deg.to_radians(), cfg.yaw_bias_frequency_radps);
         let attitude = [Gm2::new(rp, rpw, &mut rng), Gm2::new(rp, rpw, &mut rng), Gm2::new(y, yw, &mut rng)];
-        Self { pos_sigma, pos_tau: cfg.position_error_time_constant_s, position_m, bias, attitude, time_s: 0.0, rng }
+        let (s, c) = rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI).sin_cos();
+        let k = cfg.velocity_bias_vertical_coupling;
+        Self {
+            pos_sigma,
+            pos_tau: cfg.position_error_time_constant_s,
+            position_m,
+            bias,
+            attitude,
+            vertical_coupling: [k * c, k * s],
+            vertical_lag_s: cfg.velocity_bias_vertical_lag_s,
+            vertical_speed_mps: 0.0,
+            time_s: 0.0,
+            rng,
+        }
     }
 
     fn bias_mps(&self) -> Vector3<f64> {
-        Vector3::new(self.bias[0].x, self.bias[1].x, self.bias[2].x)
+        let [cn, ce] = self.vertical_coupling;
+        let vz = self.vertical_speed_mps;
+        Vector3::new(self.bias[0].x + cn * vz, self.bias[1].x + ce * vz, self.bias[2].x)
+    }
+
+    /// Low-passes the true vertical speed (first order, exact for the step).
+    fn follow_vertical_speed(&mut self, vz_mps: f64, dt_s: f64) {
+        if !(vz_mps.is_finite() && dt_s.is_finite() && dt_s > 0.0) {
+            return;
+        }
+        let a = if self.vertical_lag_s > 0.0 { 1.0 - (-dt_s / self.vertical_lag_s).exp() } else { 1.0 };
+        self.vertical_speed_mps += a * (vz_mps - self.vertical_speed_mps);
     }
 
     /// Advances both processes to `t_s` (no-op unless later than the last call), exactly for
@@ -220,6 +249,12 @@ impl Telemetry {
     pub fn position(&mut self, s: &DroneState, t_s: f64) -> Vector3<f64> {
         self.errors.advance(t_s);
         s.position_ned_m + self.errors.position_m
+    }
+
+    /// Follows the drone's true vertical speed (NED, m/s) over a physics step of `dt_s`: the
+    /// velocity estimate's vertical coupling (`telemetry.velocity_bias_vertical_coupling`).
+    pub fn follow_vertical_speed(&mut self, vz_mps: f64, dt_s: f64) {
+        self.errors.follow_vertical_speed(vz_mps, dt_s);
     }
 
     /// The velocity estimate's bias at `t_s` (the estimate minus the truth, without its white
@@ -499,5 +534,44 @@ mod tests {
         let sigma = (e2 / n as f64).sqrt();
         assert!((sigma - cfg.position_error_sigma_m).abs() < 0.1 * cfg.position_error_sigma_m, "sigma {sigma}");
         assert!((d_short / n as f64).sqrt() < 0.5 * sigma, "{}", (d_short / n as f64).sqrt());
+    }
+
+    #[test]
+    fn the_velocity_estimate_swings_with_the_vertical_speed_like_px4_sih() {
+        // Only the vertical coupling (no wander): a 1.4 m/s descent moves the horizontal bias by
+        // 0.28 * 1.4 m/s after the 0.5 s low-pass has settled, along a direction of the seed's,
+        // and it relaxes again once the drone stops; the vertical axis is untouched.
+        let cfg = TelemetryConfig { velocity_bias_sigma_mps: 0.0, ..TelemetryConfig::default() };
+        let k = cfg.velocity_bias_vertical_coupling;
+        let mut directions = Vec::new();
+        for seed in [1, 2] {
+            let mut t = Telemetry::new(&cfg, ChaCha8Rng::seed_from_u64(1), ChaCha8Rng::seed_from_u64(2), ChaCha8Rng::seed_from_u64(seed));
+            let dt = 0.005;
+            let mut time = 0.0;
+            let mut step = |t: &mut Telemetry, vz: f64, secs: f64| {
+                for _ in 0..(secs / dt).round() as usize {
+                    t.follow_vertical_speed(vz, dt);
+                    time += dt;
+                }
+                t.velocity_bias(time)
+            };
+            let half = step(&mut t, 1.4, 0.5);
+            let settled = step(&mut t, 1.4, 3.0);
+            let h = |b: Vector3<f64>| b.x.hypot(b.y);
+            assert!((h(half) - k * 1.4 * (1.0 - (-1.0f64).exp())).abs() < 1e-3, "{half:?}");
+            assert!((h(settled) - k * 1.4).abs() < 1e-3, "{settled:?}");
+            assert_eq!(settled.z, 0.0);
+            directions.push(settled.y.atan2(settled.x));
+            let stopped = step(&mut t, 0.0, 3.0);
+            assert!(h(stopped) < 0.01 * h(settled), "{stopped:?}");
+        }
+        assert!((directions[0] - directions[1]).abs() > 0.1, "the direction is drawn per seed: {directions:?}");
+        // Without the coupling the vertical speed does nothing.
+        let none = TelemetryConfig { velocity_bias_vertical_coupling: 0.0, ..cfg };
+        let mut t = Telemetry::new(&none, ChaCha8Rng::seed_from_u64(1), ChaCha8Rng::seed_from_u64(2), ChaCha8Rng::seed_from_u64(3));
+        for _ in 0..400 {
+            t.follow_vertical_speed(1.4, 0.005);
+        }
+        assert_eq!(t.velocity_bias(2.0), Vector3::zeros());
     }
 }
