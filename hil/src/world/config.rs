@@ -558,6 +558,14 @@ pub struct TelemetryConfig {
     /// 0.135 m/s (σ) in 1 s and 0.216 in 2 s, as PX4 SIH's did (0.138 and 0.224; floor: 0.13 in
     /// 1 s). Higher wanders faster.
     pub velocity_bias_frequency_radps: f64,
+    /// The velocity bias's fast part, an Ornstein–Uhlenbeck process per axis (the vertical gets
+    /// half) on top of the wandering one, which the drone flies as well: stationary σ, m/s,
+    /// 0..1. Default 0.03: PX4 SIH's velocity error changed by 0.030 / 0.054 m/s over 0.1 /
+    /// 0.25 s (`scripts/ekf-bias.py`), the wandering part alone 0.017 / 0.041; with τ 0.2 s this
+    /// adds 0.027 / 0.036 (the GPS fusions' jolts, which PX4's controller flies).
+    pub velocity_bias_fast_sigma_mps: f64,
+    /// ... its correlation time, s, 0.01..10. Default 0.2.
+    pub velocity_bias_fast_time_constant_s: f64,
     /// The velocity estimate's horizontal error per m/s of vertical speed (m/s per m/s, 0..2),
     /// along a direction drawn per episode, on the vertical speed low-passed over
     /// `velocity_bias_vertical_lag_s`; added to the wandering bias. Default 0.28: in PX4 SIH's
@@ -593,6 +601,8 @@ impl Default for TelemetryConfig {
             position_error_time_constant_s: 1.5,
             velocity_bias_sigma_mps: 0.23,
             velocity_bias_frequency_radps: 0.75,
+            velocity_bias_fast_sigma_mps: 0.03,
+            velocity_bias_fast_time_constant_s: 0.2,
             velocity_bias_vertical_coupling: 0.28,
             velocity_bias_vertical_lag_s: 0.5,
             boot_clock_rate_error: -0.006,
@@ -740,6 +750,8 @@ impl WorldConfig {
         check("telemetry.position_error_time_constant_s", t.position_error_time_constant_s, 0.05, 600.0)?;
         check("telemetry.velocity_bias_sigma_mps", t.velocity_bias_sigma_mps, 0.0, 2.0)?;
         check("telemetry.velocity_bias_frequency_radps", t.velocity_bias_frequency_radps, 0.01, 20.0)?;
+        check("telemetry.velocity_bias_fast_sigma_mps", t.velocity_bias_fast_sigma_mps, 0.0, 1.0)?;
+        check("telemetry.velocity_bias_fast_time_constant_s", t.velocity_bias_fast_time_constant_s, 0.01, 10.0)?;
         check("telemetry.velocity_bias_vertical_coupling", t.velocity_bias_vertical_coupling, 0.0, 2.0)?;
         check("telemetry.velocity_bias_vertical_lag_s", t.velocity_bias_vertical_lag_s, 0.0, 5.0)?;
         check("telemetry.boot_clock_rate_error", t.boot_clock_rate_error, -0.05, 0.05)?;
@@ -819,6 +831,7 @@ impl WorldConfig {
         let wander = super::sensors::bias_increment_sigma_mps(t.velocity_bias_sigma_mps, t.velocity_bias_frequency_radps, 1.0);
         easier(wander < 0.13, "telemetry.velocity_bias_wander");
         easier(t.velocity_bias_vertical_coupling < 0.25, "telemetry.velocity_bias_vertical_coupling");
+        easier(t.velocity_bias_fast_sigma_mps < 0.025, "telemetry.velocity_bias_fast_sigma_mps");
         easier(c.calibration_focal_error < 0.01, "camera.calibration_focal_error");
         easier(c.calibration_principal_point_error_px < 2.0, "camera.calibration_principal_point_error_px");
         easier(c.calibration_mount_error_deg < 1.0, "camera.calibration_mount_error_deg");

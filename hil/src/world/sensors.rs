@@ -106,6 +106,10 @@ struct EstimateErrors {
     bias: [Gm2; 3],
     /// The attitude biases: roll, pitch, yaw, rad.
     attitude: [Gm2; 3],
+    /// The velocity bias's fast part per NED axis (an Ornstein–Uhlenbeck process), m/s.
+    fast_mps: Vector3<f64>,
+    fast_sigma: Vector3<f64>,
+    fast_tau: f64,
     /// The horizontal velocity error per m/s of (low-passed) vertical speed, NED north/east.
     vertical_coupling: [f64; 2],
     vertical_lag_s: f64,
@@ -182,7 +186,13 @@ impl EstimateErrors {
         let attitude = [Gm2::new(rp, rpw, &mut rng), Gm2::new(rp, rpw, &mut rng), Gm2::new(y, yw, &mut rng)];
         let (s, c) = rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI).sin_cos();
         let k = cfg.velocity_bias_vertical_coupling;
+        let f = cfg.velocity_bias_fast_sigma_mps;
+        let fast_sigma = Vector3::new(f, f, 0.5 * f);
+        let fast_mps = fast_sigma.map(|x| x * rng.sample::<f64, _>(StandardNormal));
         Self {
+            fast_mps,
+            fast_sigma,
+            fast_tau: cfg.velocity_bias_fast_time_constant_s,
             pos_sigma,
             pos_tau: cfg.position_error_time_constant_s,
             position_m,
@@ -199,7 +209,8 @@ impl EstimateErrors {
     fn bias_mps(&self) -> Vector3<f64> {
         let [cn, ce] = self.vertical_coupling;
         let vz = self.vertical_speed_mps;
-        Vector3::new(self.bias[0].x + cn * vz, self.bias[1].x + ce * vz, self.bias[2].x)
+        let f = self.fast_mps;
+        Vector3::new(self.bias[0].x + cn * vz + f.x, self.bias[1].x + ce * vz + f.y, self.bias[2].x + f.z)
     }
 
     /// Low-passes the true vertical speed (first order, exact for the step).
@@ -222,11 +233,14 @@ impl EstimateErrors {
         self.time_s = t_s;
         let ap = (-dt / self.pos_tau).exp();
         let kp = (1.0 - ap * ap).sqrt();
+        let af = (-dt / self.fast_tau).exp();
+        let kf = (1.0 - af * af).sqrt();
         for i in 0..3 {
-            let n: [f64; 5] = std::array::from_fn(|_| self.rng.sample(StandardNormal));
+            let n: [f64; 6] = std::array::from_fn(|_| self.rng.sample(StandardNormal));
             self.position_m[i] = ap * self.position_m[i] + kp * self.pos_sigma[i] * n[0];
             self.bias[i].advance(dt, n[1], n[2]);
             self.attitude[i].advance(dt, n[3], n[4]);
+            self.fast_mps[i] = af * self.fast_mps[i] + kf * self.fast_sigma[i] * n[5];
         }
     }
 }
@@ -444,8 +458,9 @@ mod tests {
     #[test]
     fn velocity_bias_wanders_like_px4_sih() {
         // The simulated bias against the closed form, at the mock's 30 Hz and with uneven steps:
-        // stationary σ, and its change over 0.1 / 1 / 2 s (PX4 SIH: 0.029 / 0.138 / 0.224).
-        let cfg = TelemetryConfig::default();
+        // stationary σ, and its change over 0.1 / 1 / 2 s (PX4 SIH: 0.029 / 0.138 / 0.224). The
+        // wandering part alone here; the fast part below.
+        let cfg = TelemetryConfig { velocity_bias_fast_sigma_mps: 0.0, ..TelemetryConfig::default() };
         let (sigma, omega) = (cfg.velocity_bias_sigma_mps, cfg.velocity_bias_frequency_radps);
         for uneven in [false, true] {
             let mut t = Telemetry::new(&cfg, ChaCha8Rng::seed_from_u64(8), ChaCha8Rng::seed_from_u64(9), ChaCha8Rng::seed_from_u64(10));
@@ -477,6 +492,22 @@ mod tests {
         }
         let one_s = bias_increment_sigma_mps(sigma, omega, 1.0);
         assert!((0.13..0.16).contains(&one_s), "{one_s}");
+        // The fast part alone: an Ornstein–Uhlenbeck process, σ 0.03, changing by
+        // σ sqrt(2 (1 - e^(-lag/τ))) over a lag (0.027 m/s over 0.1 s with τ 0.2 s).
+        let d = TelemetryConfig::default();
+        let (f, tau) = (d.velocity_bias_fast_sigma_mps, d.velocity_bias_fast_time_constant_s);
+        let fast = TelemetryConfig { velocity_bias_sigma_mps: 0.0, ..d };
+        let mut t = Telemetry::new(&fast, ChaCha8Rng::seed_from_u64(8), ChaCha8Rng::seed_from_u64(9), ChaCha8Rng::seed_from_u64(12));
+        let xs: Vec<f64> = (0..60_000).map(|k| t.velocity_bias(k as f64 / 30.0).x).collect();
+        let rms = |v: &mut dyn Iterator<Item = f64>| {
+            let (s, n) = v.fold((0.0, 0), |(s, n), x| (s + x * x, n + 1));
+            (s / n as f64).sqrt()
+        };
+        let sd = rms(&mut xs.iter().copied());
+        assert!((sd - f).abs() < 0.1 * f, "fast σ {sd}");
+        let want = f * (2.0 * (1.0 - (-0.1f64 / tau).exp())).sqrt();
+        let got = rms(&mut xs.windows(4).map(|w| w[3] - w[0])); // 3 samples at 30 Hz: 0.1 s
+        assert!((got - want).abs() < 0.1 * want, "fast change over 0.1 s {got} against {want}");
     }
 
     #[test]
