@@ -168,9 +168,10 @@ pub struct DescentConfig {
     /// PX4's MPC_Z_VEL_MAX_DN, until PX4 SIH's logs showed its horizontal velocity estimate
     /// moving by 0.2–0.3 m/s per m/s of vertical speed: a fast descent swings the bias the drone
     /// flies right over the deck). With `alpha` 2.5 and the Kalman boat filter, against 1.5 and
-    /// 3.2 (`px4-sih`, 400 runs, seed 1): mean error 0.028 against 0.032 m, 90th percentile 0.053
-    /// against 0.061, max 0.082 against 0.133; `px4-flights` (with the floor's gusts) 0.064
-    /// against 0.072; at 7.2 s instead of 5.0 s of descent from 5 m (`descent`). High up the drone
+    /// 3.2 (400 runs, seed 1): `px4-sih` mean error 0.029 against 0.041 m, 90th percentile 0.062
+    /// against 0.075, max 0.109 against 0.144; `px4-flights` (with the floor's gusts) 0.072
+    /// against 0.081; at 7.2 s instead of 4.8 s of descent from 5 m (`descent`, where the error
+    /// is the same 0.074 m). High up the drone
     /// descends at `v_max + v_min` (then clamped to `limits.max_down_speed_mps`). Raising it
     /// shortens the descent and raises the touchdown speed unless `alpha` is lowered too.
     pub v_max_mps: f64,
@@ -269,9 +270,9 @@ pub struct EstimateConfig {
     /// (the boat's velocity plus the autopilot's velocity bias), m²/s³. Range 0.0001..=100,
     /// default 1.0 (σ 1 m/s of change in 1 s: PX4 SIH's bias moved 0.14 m/s in 1 s at rest and
     /// ~0.4 m/s within a second of a 1.4 m/s descent, and the filter must follow both). On
-    /// `px4-sih` (400 runs, seed 1, before `alpha` 2.5) 0.1 / 0.3 / 1 / 3 gave mean errors of
-    /// 0.037 / 0.033 / 0.031 / 0.032 m (the paper's window of 8: 0.056, of 4: 0.034), and
-    /// `px4-flights` 0.076 / 0.072 / 0.070 / 0.072. Raising it follows faster and noisier.
+    /// `px4-sih` (400 runs, seed 1) 0.1 / 0.3 / 1 / 3 gave mean errors of 0.035 / 0.030 / 0.029 /
+    /// 0.030 m (the paper's window of 8: 0.037), and `px4-flights` 0.076 / 0.073 / 0.072 / 0.074
+    /// (window: 0.074, 2 of 400 runs failed). Raising it follows faster and noisier.
     pub kalman_velocity_noise: f64,
     /// The observed relative position's σ near the target, m. Range 0.0001..=1, default 0.01.
     pub kalman_sigma_m: f64,

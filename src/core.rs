@@ -302,6 +302,7 @@ mod tests {
     fn paper_config() -> ControllerConfig {
         let mut c = ControllerConfig::default();
         c.gains = Gains::paper();
+        c.descent.v_max_mps = 1.5;
         c.descent.v_min_mps = 0.1;
         c.descent.alpha = 2.0;
         c.range.offset_m = 0.15;
@@ -500,7 +501,8 @@ mod tests {
         let o = run(&mut c, Tick::new(t_land + 0.05, Some(1.15), Some([0.0, 0.0, 1.0])));
         assert!((o.setpoint.velocity_level_mps[2] - TanhDescent { v_max_mps: 1.5, v_min_mps: 0.1, alpha: 2.0 }.next(1.0)).abs() < 1e-12);
         // The autopilot says landed: Touchdown, disarm requested; until the disarm the drone
-        // keeps riding the deck (the boat velocity: none here) and presses down at
+        // keeps riding the deck at the estimated boat velocity (the Kalman filter read this
+        // test's jumping target as motion; the heading is 0, so level is NED) and presses down at
         // `mission.touchdown_press_mps` (0.5), above the descent profile at the deck's height
         // (h = 0: v_min + v_max/2 (tanh(-3) + 1) = 0.104).
         let mut t = Tick::new(t_land + 0.1, Some(0.15), Some([0.0, 0.0, 0.15]));
@@ -511,7 +513,8 @@ mod tests {
         let [x, y, z] = o.setpoint.velocity_level_mps;
         assert!(TanhDescent { v_max_mps: 1.5, v_min_mps: 0.1, alpha: 2.0 }.next(0.0) < 0.5);
         assert!((z - 0.5).abs() < 1e-12, "{z}");
-        assert!(x.hypot(y) < 0.05, "{:?}", o.setpoint);
+        let boat = o.status.boat_velocity_ned_mps.map_or([0.0; 2], |v| [v[0], v[1]]);
+        assert!((x - boat[0]).hypot(y - boat[1]) < 1e-9, "{:?} against the boat's {boat:?}", o.setpoint);
         assert_eq!(o.status.last_transition.unwrap().reason, Reason::AutopilotLanded);
     }
 

@@ -570,9 +570,10 @@ pub struct TelemetryConfig {
     /// along a direction drawn per episode, on the vertical speed low-passed over
     /// `velocity_bias_vertical_lag_s`; added to the wandering bias. Default 0.28: in PX4 SIH's
     /// logs (24 flights of `px4-flights`) the horizontal velocity error followed the vertical speed
-    /// at (-0.17, +0.23) m/s per m/s (median per flight, `scripts/ekf-bias.py --vertical`), so a
-    /// 1.4 m/s descent moved it by ~0.4 m/s within a second, right over the deck — the error the
-    /// old world lacked (floor >= 0.25).
+    /// at (-0.17, +0.23) m/s per m/s (median per flight, `scripts/ekf-bias.py --vertical`; norm
+    /// 0.28; later campaigns 0.20 and 0.27, all 72 flights 0.23–0.28), so a 1.4 m/s descent moved
+    /// it by ~0.4 m/s within a second, right over the deck — the error the old world lacked
+    /// (floor >= 0.2).
     pub velocity_bias_vertical_coupling: f64,
     /// ... the time constant of the low-pass on the vertical speed, s, 0..5. Default 0.5 (the
     /// fit's best, 0.3–0.6 s).
@@ -830,7 +831,7 @@ impl WorldConfig {
         easier(super::sensors::estimate_disagreement_rms(t, 1, 300.0) < 0.25, "telemetry.estimate_disagreement");
         let wander = super::sensors::bias_increment_sigma_mps(t.velocity_bias_sigma_mps, t.velocity_bias_frequency_radps, 1.0);
         easier(wander < 0.13, "telemetry.velocity_bias_wander");
-        easier(t.velocity_bias_vertical_coupling < 0.25, "telemetry.velocity_bias_vertical_coupling");
+        easier(t.velocity_bias_vertical_coupling < 0.2, "telemetry.velocity_bias_vertical_coupling");
         easier(t.velocity_bias_fast_sigma_mps < 0.025, "telemetry.velocity_bias_fast_sigma_mps");
         easier(c.calibration_focal_error < 0.01, "camera.calibration_focal_error");
         easier(c.calibration_principal_point_error_px < 2.0, "camera.calibration_principal_point_error_px");

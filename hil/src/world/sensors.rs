@@ -6,9 +6,10 @@
 //! ground truth (`scripts/ekf-bias.py` on its flight logs): the position wanders off the truth
 //! (an Ornstein–Uhlenbeck error per axis, σ 0.03 m horizontally, τ 1.5 s); the velocity has
 //! white noise (0.03 m/s) on a wandering bias (σ 0.23 m/s, a second-order process that changes
-//! 0.135 m/s in 1 s); the attitude has white noise (0.2°) on wandering biases (roll and pitch
+//! 0.135 m/s in 1 s), a fast part (σ 0.03 m/s, τ 0.2 s) and a part that follows the vertical
+//! speed (0.28 m/s per m/s); the attitude has white noise (0.2°) on wandering biases (roll and pitch
 //! σ 1.2°, yaw σ 4.6°). Position and velocity then disagree: |Δpos/Δt − vel| rms over 0.5 s
-//! windows ([`estimate_disagreement_rms`]) 0.34–0.39 m/s (test
+//! windows ([`estimate_disagreement_rms`]) 0.37–0.38 m/s (test
 //! `estimates_disagree_like_px4_ekf2`). The error processes advance with the time of each
 //! sample (exact discretisation), so their statistics do not depend on the sample rate.
 
@@ -550,7 +551,7 @@ mod tests {
         let x = estimate_disagreement_rms(&slow, 1, 600.0);
         assert!((x - stats[0]).abs() < 0.03, "10 Hz: {x}");
         // Without the errors the estimates agree (the statistic sees only the white noise).
-        let exact = TelemetryConfig { position_error_sigma_m: 0.0, position_error_vertical_sigma_m: 0.0, velocity_bias_sigma_mps: 0.0, ..cfg };
+        let exact = TelemetryConfig { position_error_sigma_m: 0.0, position_error_vertical_sigma_m: 0.0, velocity_bias_sigma_mps: 0.0, velocity_bias_fast_sigma_mps: 0.0, ..cfg };
         assert!(estimate_disagreement_rms(&exact, 1, 100.0) < 0.02);
         // The wander is slow: over 0.1 s the position error moves little, over 10 s it decorrelates.
         let mut t = Telemetry::new(&cfg, ChaCha8Rng::seed_from_u64(5), ChaCha8Rng::seed_from_u64(6), ChaCha8Rng::seed_from_u64(7));
@@ -569,10 +570,10 @@ mod tests {
 
     #[test]
     fn the_velocity_estimate_swings_with_the_vertical_speed_like_px4_sih() {
-        // Only the vertical coupling (no wander): a 1.4 m/s descent moves the horizontal bias by
+        // Only the vertical coupling (no wander, no fast part): a 1.4 m/s descent moves the horizontal bias by
         // 0.28 * 1.4 m/s after the 0.5 s low-pass has settled, along a direction of the seed's,
         // and it relaxes again once the drone stops; the vertical axis is untouched.
-        let cfg = TelemetryConfig { velocity_bias_sigma_mps: 0.0, ..TelemetryConfig::default() };
+        let cfg = TelemetryConfig { velocity_bias_sigma_mps: 0.0, velocity_bias_fast_sigma_mps: 0.0, ..TelemetryConfig::default() };
         let k = cfg.velocity_bias_vertical_coupling;
         let mut directions = Vec::new();
         for seed in [1, 2] {
