@@ -88,9 +88,23 @@ fn tanh_descent_beats_autoland_from_five_metres() {
     // edge now and then.
     assert!(autoland.success_rate >= 0.75, "{:?}", autoland.failures);
     // Both start hovering over the target: compare from the mission start (ours includes the
-    // Align dwell before the descent).
+    // Align dwell before the descent). The default descent (v_max 1.0, alpha 2.5) is slower
+    // than the paper's profile on purpose: PX4's velocity estimate swings with the vertical
+    // speed, and descending slower landed closer on real PX4 (README). It stays within 30 % of
+    // AutoLand's time (8.9 against 7.25 s here) ...
     let (t_ours, t_auto) = (ours.flight_time_s.unwrap(), autoland.flight_time_s.unwrap());
-    assert!(t_ours < t_auto, "mission start to touchdown {t_ours:.2} s vs AutoLand {t_auto:.2} s");
+    assert!(t_ours < 1.3 * t_auto, "mission start to touchdown {t_ours:.2} s vs AutoLand {t_auto:.2} s");
+    // ... and the paper's faster profile (v_max 1.5, alpha 3.2) still beats AutoLand outright.
+    let mut fast = Suite::builtin("descent").unwrap();
+    for s in &mut fast.scenarios {
+        s.controller.descent.v_max_mps = 1.5;
+        s.controller.descent.alpha = 3.2;
+    }
+    let fast = evaluate(&fast, EvalOptions { seed: 4, runs: Some(12), ..Default::default() }, &constant_from_config).unwrap();
+    let fast = fast.iter().find(|r| r.pilot == Pilot::Controller).unwrap();
+    assert_eq!(fast.success_rate, 1.0, "{:?}", fast.failures);
+    let t_fast = fast.flight_time_s.unwrap();
+    assert!(t_fast < t_auto, "v_max 1.5, alpha 3.2: {t_fast:.2} s vs AutoLand {t_auto:.2} s");
     // Soft: the profile ends at v_min 0.15 m/s, and a board lost below the commit height drops
     // at `descent.blind_drop_mps` (0.5 m/s) — as the autopilot estimates it: the drone flies its
     // velocity estimate, whose vertical bias (half the horizontal σ) can add to the drop. Two σ
