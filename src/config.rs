@@ -291,15 +291,13 @@ pub struct EstimateConfig {
     /// Innovation gate, σ (2-D Mahalanobis, both horizontal axes). Range 1..=100, default 5;
     /// `max_consecutive_rejections` in a row restart the filter on the newest observation.
     pub kalman_gate_sigma: f64,
-    /// n, the number of per-frame velocity samples averaged (paper eq. 10). Range 1..=200,
-    /// default 8 (0.27 s at 30 fps). Raising it smooths the boat velocity and slows its response
-    /// to a real change of speed — and to the autopilot's velocity bias, which the window also
-    /// measures (the boat velocity it feeds forward is the boat's plus that bias, which is what
-    /// an autopilot flying its estimate needs). On the world whose bias wanders as PX4 SIH's,
-    /// 8 against 12 (with the speed-change gate): `px4-flights` mean error 0.079 against 0.083 m,
-    /// 90th percentile 0.145 against 0.160 (400 runs, seed 2), paper-table 0.087–0.089 against
-    /// 0.095–0.101 m (seeds 1, 2); 6 about the same (below 6, `change_samples` must come down
-    /// with it).
+    /// n, the number of per-frame velocity samples averaged (paper eq. 10; `filter = "window"`
+    /// only, as are the keys down to `change_samples`). Range 1..=200, default 8 (0.27 s at 30
+    /// fps). Raising it smooths the boat velocity and slows its response to a real change of
+    /// speed — and to the autopilot's velocity bias, which the window also measures (the boat
+    /// velocity it feeds forward is the boat's plus that bias, which is what an autopilot flying
+    /// its estimate needs). On the world whose bias wanders as PX4 SIH's, 8 beat 12 (session 5);
+    /// against the Kalman filter see `kalman_velocity_noise`.
     pub velocity_window_n: usize,
     /// Samples the window needs before the boat velocity counts as valid (and is fed forward).
     /// Range 1..=velocity_window_n, default 5. Raising it delays the first feed-forward but makes
@@ -331,7 +329,7 @@ pub struct EstimateConfig {
     /// to 2 m/s) is then matched in about 6 frames instead of a whole window, before the drone's
     /// tilt can take it out of the camera's view. Lowering it restarts on noise. With the window
     /// of 8 the window itself follows such a start in 0.27 s, and the gate (0.8, 4 samples)
-    /// restarted on the bias's wander: 3 % of `px4-flights` runs failed.
+    /// restarted on the bias's wander (session 5: runs failed on it).
     pub change_gate_mps: f64,
     /// The newest samples the speed-change test compares with the rest of the window. Range
     /// 1..velocity_window_n, default 6 (0.2 s at 30 fps). Fewer react sooner and noisier.
