@@ -41,8 +41,8 @@ fn demo_lands_on_the_boat_moving_at_1_mps() {
     assert_eq!(report["success"], true, "{report}");
     let error = report["landing_error_m"].as_f64().expect("landing_error_m");
     // Within the success radius (0.3 m): on the world whose drone flies PX4 SIH's biased
-    // velocity estimate the demo landed 0.025-0.085 m off in three runs and 0.217 m once in
-    // `make test`, the mock's `px4-flights` 1 m/s rows up to 0.26 m, real PX4 0.03-0.14 m.
+    // velocity estimate the demo landed 0.054-0.118 m off in six runs (README), the mock's
+    // `px4-flights` 1 m/s row (eval) up to 0.20 m, real PX4 under the bridge 0.007-0.094 m.
     assert!(error < 0.30, "landing error {error} m: {report}");
     let vz = report["touchdown_vz_mps"].as_f64().expect("touchdown_vz_mps");
     assert!(vz.abs() <= 1.0, "{report}");

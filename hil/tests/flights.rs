@@ -467,8 +467,8 @@ fn lands_after_a_full_take_off_when_the_boat_has_moved_on() {
     assert_eq!(summary["touchdown_success"], true, "{summary}");
     let error = td["error_m"].as_f64().unwrap();
     // Within the success radius: on the world whose drone flies PX4 SIH's biased velocity
-    // estimate the mock's landings scatter 2-26 cm (`px4-flights`, README), real PX4's under the
-    // bridge 3-14 cm.
+    // estimate the mock's landings scatter up to 20 cm (`px4-flights` in eval), real PX4's under
+    // the bridge 0.7-9.4 cm (README).
     assert!(error < 0.30, "landing error {error} m: {td}");
 }
 
