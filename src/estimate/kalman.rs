@@ -83,7 +83,7 @@ pub struct BoatFilter {
 pub enum Outcome {
     /// Taken in.
     Accepted,
-    /// Outside the gate: the state is only predicted.
+    /// Outside the gate (or out of order, or not finite): the state stays as it was.
     Rejected,
 }
 
@@ -103,15 +103,6 @@ impl BoatFilter {
         let d = if distance_m.is_finite() { distance_m.max(0.0) } else { 0.0 };
         let s = params.sigma_m + params.sigma_per_m * d;
         s * s
-    }
-
-    /// The state predicted to `time_s` (not before the newest observation) with the drone at
-    /// odometry `odometry_m`: (relative position, w).
-    pub fn predicted(&self, time_s: f64, odometry_m: Vector2<f64>) -> (Vector2<f64>, Vector2<f64>) {
-        let dt = (time_s - self.time_s).max(0.0);
-        let moved = odometry_m - self.odometry_m;
-        let p = Vector2::new(self.axes[0].p + self.axes[0].w * dt - moved.x, self.axes[1].p + self.axes[1].w * dt - moved.y);
-        (p, self.velocity())
     }
 
     /// `w`, the boat velocity to feed forward (NED horizontal, m/s).
@@ -185,8 +176,8 @@ mod tests {
         }
         assert!((f.velocity().x - 3.0).abs() < 1e-3, "{:?}", f.velocity());
         assert!(f.velocity().y.abs() < 1e-9);
-        let (p, _) = f.predicted(2.0, Vector2::zeros());
-        assert!((p.x - 7.0).abs() < 0.01, "{p:?}");
+        let p = f.position();
+        assert!((p.x - (1.0 + 3.0 * 59.0 / 30.0)).abs() < 0.01, "{p:?}");
     }
 
     #[test]
@@ -199,8 +190,7 @@ mod tests {
             f.observe(t, Vector2::new(0.0, 0.5), 3.0, Vector2::new(0.0, 2.0 * t));
         }
         assert!((f.velocity() - Vector2::new(0.0, 2.0)).norm() < 1e-6, "{:?}", f.velocity());
-        let (p, w) = f.predicted(1.5, Vector2::new(0.0, 3.0));
-        assert!((p - Vector2::new(0.0, 0.5)).norm() < 1e-3, "{p:?} {w:?}");
+        assert!((f.position() - Vector2::new(0.0, 0.5)).norm() < 1e-3, "{:?}", f.position());
     }
 
     #[test]

@@ -195,10 +195,6 @@ pub struct TargetEstimator {
     counters: EstimatorCounters,
 }
 
-fn horizontal(v: &Vector3<f64>) -> Vector2<f64> {
-    Vector2::new(v.x, v.y)
-}
-
 fn finite3(v: &Vector3<f64>) -> bool {
     v.iter().all(|x| x.is_finite())
 }
@@ -436,8 +432,8 @@ impl TargetEstimator {
             .velocity
             .latest()
             .filter(|v| v.time_s >= tc - self.cfg.telemetry_timeout_s)
-            .map_or(Vector2::zeros(), |v| horizontal(&v.value));
-        let (rel, odo, distance) = (horizontal(&rel_ned), horizontal(&odometry_m), rel_ned.norm());
+            .map_or(Vector2::zeros(), |v| v.value.xy());
+        let (rel, odo, distance) = (rel_ned.xy(), odometry_m.xy(), rel_ned.norm());
         let Some(filter) = self.kalman.as_mut() else {
             self.kalman = Some(BoatFilter::start(params, tc, rel, distance, odo, drone_velocity));
             return Some(rel_ned);

@@ -93,24 +93,21 @@ pub struct Telemetry {
 /// The slowly wandering errors of the position estimate, the velocity estimate's bias and the
 /// attitude estimate's biases.
 ///
-/// The position error is an Ornstein–Uhlenbeck process per axis. The velocity and attitude
+/// The position error and the velocity bias's fast part are Ornstein–Uhlenbeck processes per
+/// axis ([`Ou3`]). The velocity and attitude
 /// biases are critically damped second-order Gauss–Markov processes per axis ([`Gm2`]): smooth
 /// over a tenth of a second, wandering over seconds, which is how PX4 SIH's EKF2 errors moved
 /// against its ground truth (see [`bias_increment_sigma_mps`]).
 #[derive(Debug, Clone)]
 struct EstimateErrors {
-    /// Stationary σ per axis of the position error, m.
-    pos_sigma: Vector3<f64>,
-    pos_tau: f64,
-    position_m: Vector3<f64>,
+    /// The position error per NED axis, m.
+    position: Ou3,
     /// The velocity bias per NED axis, m/s.
     bias: [Gm2; 3],
     /// The attitude biases: roll, pitch, yaw, rad.
     attitude: [Gm2; 3],
-    /// The velocity bias's fast part per NED axis (an Ornstein–Uhlenbeck process), m/s.
-    fast_mps: Vector3<f64>,
-    fast_sigma: Vector3<f64>,
-    fast_tau: f64,
+    /// The velocity bias's fast part per NED axis, m/s.
+    fast: Ou3,
     /// The horizontal velocity error per m/s of (low-passed) vertical speed, NED north/east.
     vertical_coupling: [f64; 2],
     vertical_lag_s: f64,
@@ -119,6 +116,33 @@ struct EstimateErrors {
     /// Time the errors were last advanced to, s.
     time_s: f64,
     rng: ChaCha8Rng,
+}
+
+/// An Ornstein–Uhlenbeck process per NED axis (`x' = -x/τ + noise`) of stationary σ `sigma`
+/// per axis, advanced exactly for any step.
+#[derive(Debug, Clone, Copy)]
+struct Ou3 {
+    sigma: Vector3<f64>,
+    tau: f64,
+    x: Vector3<f64>,
+}
+
+impl Ou3 {
+    /// Drawn from the stationary distribution (the EKF has been running since boot).
+    fn new(sigma: Vector3<f64>, tau: f64, rng: &mut ChaCha8Rng) -> Self {
+        Self { sigma, tau, x: sigma.map(|s| s * rng.sample::<f64, _>(StandardNormal)) }
+    }
+
+    /// The decay and the noise gain of a step of `dt`: `x ← a x + k σ n`.
+    fn gains(&self, dt: f64) -> (f64, f64) {
+        let a = (-dt / self.tau).exp();
+        (a, (1.0 - a * a).sqrt())
+    }
+
+    /// Advances axis `i` with the step's `gains` and one standard normal draw.
+    fn advance_axis(&mut self, i: usize, (a, k): (f64, f64), n: f64) {
+        self.x[i] = a * self.x[i] + k * self.sigma[i] * n;
+    }
 }
 
 /// A critically damped second-order Gauss–Markov process (`x'' = -2ω x' - ω² x + q w`) of
@@ -178,9 +202,7 @@ impl EstimateErrors {
         let h = cfg.position_error_sigma_m;
         let b = cfg.velocity_bias_sigma_mps;
         let w = cfg.velocity_bias_frequency_radps;
-        let pos_sigma = Vector3::new(h, h, cfg.position_error_vertical_sigma_m);
-        // Start in the stationary distribution (the EKF has been running since boot).
-        let position_m = pos_sigma.map(|x| x * rng.sample::<f64, _>(StandardNormal));
+        let position = Ou3::new(Vector3::new(h, h, cfg.position_error_vertical_sigma_m), cfg.position_error_time_constant_s, &mut rng);
         let bias = [Gm2::new(b, w, &mut rng), Gm2::new(b, w, &mut rng), Gm2::new(0.5 * b, w, &mut rng)];
         let (rp, rpw) = (cfg.attitude_bias_sigma_deg.to_radians(), cfg.attitude_bias_frequency_radps);
         let (y, yw) = (cfg.yaw_bias_sigma_deg.to_radians(), cfg.yaw_bias_frequency_radps);
@@ -188,15 +210,10 @@ impl EstimateErrors {
         let (s, c) = rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI).sin_cos();
         let k = cfg.velocity_bias_vertical_coupling;
         let f = cfg.velocity_bias_fast_sigma_mps;
-        let fast_sigma = Vector3::new(f, f, 0.5 * f);
-        let fast_mps = fast_sigma.map(|x| x * rng.sample::<f64, _>(StandardNormal));
+        let fast = Ou3::new(Vector3::new(f, f, 0.5 * f), cfg.velocity_bias_fast_time_constant_s, &mut rng);
         Self {
-            fast_mps,
-            fast_sigma,
-            fast_tau: cfg.velocity_bias_fast_time_constant_s,
-            pos_sigma,
-            pos_tau: cfg.position_error_time_constant_s,
-            position_m,
+            position,
+            fast,
             bias,
             attitude,
             vertical_coupling: [k * c, k * s],
@@ -210,7 +227,7 @@ impl EstimateErrors {
     fn bias_mps(&self) -> Vector3<f64> {
         let [cn, ce] = self.vertical_coupling;
         let vz = self.vertical_speed_mps;
-        let f = self.fast_mps;
+        let f = self.fast.x;
         Vector3::new(self.bias[0].x + cn * vz + f.x, self.bias[1].x + ce * vz + f.y, self.bias[2].x + f.z)
     }
 
@@ -232,16 +249,13 @@ impl EstimateErrors {
             return;
         }
         self.time_s = t_s;
-        let ap = (-dt / self.pos_tau).exp();
-        let kp = (1.0 - ap * ap).sqrt();
-        let af = (-dt / self.fast_tau).exp();
-        let kf = (1.0 - af * af).sqrt();
+        let (gp, gf) = (self.position.gains(dt), self.fast.gains(dt));
         for i in 0..3 {
             let n: [f64; 6] = std::array::from_fn(|_| self.rng.sample(StandardNormal));
-            self.position_m[i] = ap * self.position_m[i] + kp * self.pos_sigma[i] * n[0];
+            self.position.advance_axis(i, gp, n[0]);
             self.bias[i].advance(dt, n[1], n[2]);
             self.attitude[i].advance(dt, n[3], n[4]);
-            self.fast_mps[i] = af * self.fast_mps[i] + kf * self.fast_sigma[i] * n[5];
+            self.fast.advance_axis(i, gf, n[5]);
         }
     }
 }
@@ -263,7 +277,7 @@ impl Telemetry {
     /// The position estimate at `t_s` for the true state `s`: truth + the wandering error.
     pub fn position(&mut self, s: &DroneState, t_s: f64) -> Vector3<f64> {
         self.errors.advance(t_s);
-        s.position_ned_m + self.errors.position_m
+        s.position_ned_m + self.errors.position.x
     }
 
     /// Follows the drone's true vertical speed (NED, m/s) over a physics step of `dt_s`: the
