@@ -400,11 +400,23 @@ pub struct MissionConfig {
     /// Explore: climb until this height above the deck (or water), m. Range 0.5..=50, default 6.
     /// Higher sees more but the small tag is unreadable and the large one near its limit.
     pub search_height_m: f64,
-    /// Explore: fly towards the predicted target while the last observation is younger than this
-    /// and the boat velocity is valid, s. Range 0..=reset_timeout, default 15 (a fast boat leaves the view
-    /// long before the drone matches its speed: at 8.9 m/s the drone needs 10 s to catch up). Raising it chases a
-    /// lost boat longer on dead reckoning.
+    /// Explore: fly towards the predicted target while the last observation is younger than this,
+    /// s (with the boat velocity fed forward once it is valid; before, towards where the target
+    /// was last seen). Range 0..=reset_timeout, default 15 (a fast boat leaves the view long
+    /// before the drone matches its speed: at 8.9 m/s the drone needs 10 s to catch up). Raising
+    /// it chases a lost boat longer on dead reckoning.
     pub predict_max_s: f64,
+    /// Explore: the chase's closing speed on top of the boat-velocity feed-forward is at most
+    /// this, m/s. Range 0.1..=30, default 5. Our addition: the PID alone (Kp 2) asked for the
+    /// 12 m/s limit on a boat 8 m ahead, arrived at 7 m/s, overflew the board, lost it within a
+    /// second of finding it and lost the boat (a flight test that failed in CI). Raising it closes
+    /// a gap sooner and arrives faster.
+    pub chase_speed_mps: f64,
+    /// Explore: ... and at most `sqrt(2 a d)` at d metres from the predicted target, so that the
+    /// drone can stop relative to the boat where the prediction puts it, m/s² (a). Range
+    /// 0.1..=20, default 1.0: a quarter of `limits.max_horizontal_accel_mps2`, for PX4's 0.5 s
+    /// velocity lag (at 2 m the closing speed is 2 m/s, which stops in 0.5 m plus 1 m of lag).
+    pub chase_decel_mps2: f64,
     /// Explore longer than this aborts the mission (target not found), s. Range 1..=3600,
     /// default 60.
     pub explore_timeout_s: f64,
@@ -478,6 +490,8 @@ impl Default for MissionConfig {
             search_climb_mps: 0.5,
             search_height_m: 6.0,
             predict_max_s: 15.0,
+            chase_speed_mps: 5.0,
+            chase_decel_mps2: 2.0,
             explore_timeout_s: 60.0,
             lost_timeout_s: 0.5,
             align_radius_min_m: 0.08,
@@ -802,6 +816,8 @@ impl ControllerConfig {
         range("mission.search_climb_mps", m.search_climb_mps, 0.0, 3.0)?;
         range("mission.search_height_m", m.search_height_m, 0.5, 50.0)?;
         range("mission.predict_max_s", m.predict_max_s, 0.0, 60.0)?;
+        range("mission.chase_speed_mps", m.chase_speed_mps, 0.1, 30.0)?;
+        range("mission.chase_decel_mps2", m.chase_decel_mps2, 0.1, 20.0)?;
         if m.predict_max_s > e.reset_timeout_s {
             return Err(bad("mission.predict_max_s", m.predict_max_s, "must not exceed estimate.reset_timeout_s"));
         }

@@ -395,6 +395,7 @@ mod tests {
                 now_s: self.now,
                 attitude: &self.att,
                 velocity_ned_mps: &self.vel,
+                position_ned_m: &[],
                 range_m: &self.range,
                 landed: self.landed,
                 observations: &self.obs,
@@ -709,7 +710,7 @@ mod tests {
                     1..=25 => Some(false),
                     _ => None,
                 };
-                let inputs = Inputs { now_s: t_in, attitude: &att, velocity_ned_mps: &vel, range_m: &range, landed, observations: &obs, command };
+                let inputs = Inputs { now_s: t_in, attitude: &att, velocity_ned_mps: &vel, position_ned_m: &[], range_m: &range, landed, observations: &obs, command };
                 let o = c.tick(&inputs);
                 check_output(&o, &limits, tick);
                 phases.insert(o.phase);
@@ -780,6 +781,7 @@ mod tests {
                     now_s: t,
                     attitude: &att_buf,
                     velocity_ned_mps: &vel_buf,
+                    position_ned_m: &[],
                     range_m: &range_buf,
                     landed: None,
                     observations: &ready,

@@ -119,6 +119,9 @@ pub struct Inputs<'a> {
     pub attitude: &'a [Timed<Attitude>],
     /// Drone velocity in NED, m/s (`LOCAL_POSITION_NED` vx, vy, vz).
     pub velocity_ned_mps: &'a [Timed<Vector3<f64>>],
+    /// Drone position estimate in NED, m (`LOCAL_POSITION_NED` x, y, z; the same message and
+    /// time as the velocity): anchors the odometry (`estimate.odometry_anchor_time_constant_s`).
+    pub position_ned_m: &'a [Timed<Vector3<f64>>],
     /// Range-sensor distances along the body z axis, metres (`DISTANCE_SENSOR`).
     pub range_m: &'a [Timed<f64>],
     /// The autopilot's landed flag (`EXTENDED_SYS_STATE` ON_GROUND), if known.

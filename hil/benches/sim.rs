@@ -85,6 +85,7 @@ fn micro(c: &mut Criterion) {
             now_s: t,
             attitude: &att,
             velocity_ned_mps: &vel,
+            position_ned_m: &[],
             range_m: &range,
             landed: None,
             observations: &obs,

@@ -229,13 +229,16 @@ pub fn run_episode_with(
     let mut camera_due = Every::new(cfg.camera.rate_hz, 0.0);
 
     let mut attitude_line: Delay<Timed<Attitude>> = Delay::new();
+    // LOCAL_POSITION_NED: velocity and position, one message, one time.
     let mut velocity_line: Delay<Timed<Vector3<f64>>> = Delay::new();
+    let mut position_line: Delay<Timed<Vector3<f64>>> = Delay::new();
     let mut range_line: Delay<Timed<f64>> = Delay::new();
     let mut target_line: Delay<TargetObservation> = Delay::new();
     let mut setpoint_line: Delay<(Vector3<f64>, f64)> = Delay::new();
 
     let mut attitudes = Vec::with_capacity(8);
     let mut velocities = Vec::with_capacity(8);
+    let mut positions = Vec::with_capacity(8);
     let mut ranges = Vec::with_capacity(4);
     let mut observations = Vec::with_capacity(4);
     let mut setpoints = Vec::with_capacity(4);
@@ -269,6 +272,7 @@ pub fn run_episode_with(
         }
         if velocity_due.due(t) {
             velocity_line.push(t + telemetry_latency, Timed::new(t, world.sample_velocity()));
+            position_line.push(t + telemetry_latency, Timed::new(t, world.sample_position()));
         }
         if range_due.due(t) {
             if let Some(r) = world.sample_range() {
@@ -351,10 +355,12 @@ pub fn run_episode_with(
                 Pilot::Controller => {
                     attitudes.clear();
                     velocities.clear();
+                    positions.clear();
                     ranges.clear();
                     observations.clear();
                     attitude_line.drain_into(t, &mut attitudes);
                     velocity_line.drain_into(t, &mut velocities);
+                    position_line.drain_into(t, &mut positions);
                     range_line.drain_into(t, &mut ranges);
                     target_line.drain_into(t, &mut observations);
                     let command = if !started && t >= start_s {
@@ -370,6 +376,7 @@ pub fn run_episode_with(
                         now_s: t,
                         attitude: &attitudes,
                         velocity_ned_mps: &velocities,
+                        position_ned_m: &positions,
                         range_m: &ranges,
                         landed: None,
                         observations: &observations,

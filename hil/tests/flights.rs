@@ -157,7 +157,8 @@ impl Drop for Mock {
 }
 
 /// `boatland run` with the demo's config (config/sitl-camera.toml pointed at the mock's frame
-/// stream, or config/sitl.toml for LANDING_TARGET); killed and its directory removed when dropped.
+/// stream, or config/sitl.toml for LANDING_TARGET); killed and its directory removed when dropped
+/// (kept when the test failed).
 struct Daemon {
     child: Child,
     dir: PathBuf,
@@ -240,7 +241,12 @@ impl Daemon {
 impl Drop for Daemon {
     fn drop(&mut self) {
         self.kill();
-        let _ = std::fs::remove_dir_all(&self.dir);
+        // A failed flight keeps its files (config, log, controller CSV, tlog) for the post-mortem.
+        if std::thread::panicking() {
+            eprintln!("the daemon's files kept in {}", self.dir.display());
+        } else {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
     }
 }
 

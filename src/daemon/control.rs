@@ -125,6 +125,7 @@ pub(crate) struct ControlLoop {
     // Samples of this tick.
     attitude: Vec<Timed<Attitude>>,
     velocity: Vec<Timed<nalgebra::Vector3<f64>>>,
+    position: Vec<Timed<nalgebra::Vector3<f64>>>,
     range: Vec<Timed<f64>>,
     observations: Vec<TargetObservation>,
     last_attitude: Option<Timed<Attitude>>,
@@ -161,6 +162,7 @@ impl ControlLoop {
             last_link: LinkStatus::Waiting,
             attitude: Vec::new(),
             velocity: Vec::new(),
+            position: Vec::new(),
             range: Vec::new(),
             observations: Vec::new(),
             last_attitude: None,
@@ -431,6 +433,7 @@ impl ControlLoop {
         // Gather this tick's samples.
         self.attitude.clear();
         self.velocity.clear();
+        self.position.clear();
         self.range.clear();
         self.observations.clear();
         let use_landing_target = ch.camera.is_none() || self.config.camera.landing_target;
@@ -441,6 +444,7 @@ impl ControlLoop {
                     self.attitude.push(a)
                 }
                 Sample::Velocity(v) => self.velocity.push(v),
+                Sample::Position(p) => self.position.push(p),
                 Sample::Range(r) => self.range.push(r),
                 // LANDING_TARGET: used without a camera, or with one when
                 // `camera.landing_target` says so.
@@ -461,6 +465,7 @@ impl ControlLoop {
             now_s,
             attitude: &self.attitude,
             velocity_ned_mps: &self.velocity,
+            position_ned_m: &self.position,
             range_m: &self.range,
             landed: landed_flag,
             observations: &self.observations,
@@ -632,6 +637,7 @@ impl ControlLoop {
             now_s: self.link.seconds(Instant::now()),
             attitude: &[],
             velocity_ned_mps: &[],
+            position_ned_m: &[],
             range_m: &[],
             landed: landed(&state),
             observations: &[],

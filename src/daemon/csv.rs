@@ -310,6 +310,7 @@ mod tests {
             now_s: 1.0,
             attitude: &[],
             velocity_ned_mps: &[],
+            position_ned_m: &[],
             range_m: &[],
             landed: None,
             observations: &[],

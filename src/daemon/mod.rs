@@ -94,6 +94,7 @@ pub struct MissionRequest {
 pub enum Sample {
     Attitude(Timed<Attitude>),
     Velocity(Timed<nalgebra::Vector3<f64>>),
+    Position(Timed<nalgebra::Vector3<f64>>),
     Range(Timed<f64>),
     /// A `LANDING_TARGET`, its capture time on the daemon's clock.
     Target(crate::types::TargetObservation),
@@ -148,7 +149,7 @@ async fn telemetry(link: LinkHandle, tx: mpsc::Sender<Sample>, shared: clock::Sh
     let mut state = link.state();
     let mut targets = link.landing_targets();
     let mut clock = clock::ClockSync::new();
-    let (mut att, mut vel, mut rng) = (None, None, None);
+    let (mut att, mut vel, mut pos, mut rng) = (None, None, None, None);
     loop {
         tokio::select! {
             r = state.changed() => if r.is_err() { return },
@@ -181,6 +182,11 @@ async fn telemetry(link: LinkHandle, tx: mpsc::Sender<Sample>, shared: clock::Sh
             vel = Some(v.received);
             let t = clock.capture_time(v.time_boot_ms, link.seconds(v.received));
             let _ = tx.try_send(Sample::Velocity(Timed::new(t, v.value)));
+        }
+        if let Some(p) = s.position_ned_m.filter(|p| Some(p.received) != pos) {
+            pos = Some(p.received);
+            let t = clock.capture_time(p.time_boot_ms, link.seconds(p.received));
+            let _ = tx.try_send(Sample::Position(Timed::new(t, p.value)));
         }
         if let Some(r) = s.range.filter(|r| Some(r.received) != rng) {
             rng = Some(r.received);

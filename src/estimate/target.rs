@@ -25,6 +25,17 @@
 //!      `max_consecutive_rejections` in a row the window restarts from the last sample.
 //! 5. Prediction to the tick's time (our addition, latency compensation): `r(now) = r(t_c) +
 //!    (v_boat - v_drone)·(now - t_c)`, with v_boat = 0 while the velocity is not valid.
+//!    Once the target is lost (older than `mission.lost_timeout_s`), the prediction moves over,
+//!    within another lost timeout, to the ground frame: a second Kalman filter on the same
+//!    observations takes the autopilot's *position* estimate as its odometry, so its `w` is the
+//!    boat's ground velocity, and `r(now) = r(t_c) + w_ground·(now - t_c) - (p(now) - p(t_c))`.
+//!    Assumption (named in ARCHITECTURE.md): over a blind chase of seconds the position estimate
+//!    is the better one. On PX4 SIH it is within ~3 cm of the truth, while the velocity estimate
+//!    is off by a bias of 0.23 m/s that follows the vertical speed (0.2-0.3 m/s per m/s): a boat
+//!    first seen in a climb was measured 0.55 m/s off in the velocity frame, and the prediction
+//!    integrated that for 10 s. In view, the velocity frame stays: it is the frame the drone
+//!    flies in, and over the 50-100 ms of latency both agree. Without position samples, or
+//!    before the ground filter's velocity is valid, the velocity frame is used throughout.
 //!
 //! Everything resets when no observation was accepted for `reset_timeout_s`.
 
@@ -41,6 +52,8 @@ use crate::types::{Attitude, Inputs, MarkerUse, TargetObservation, Timed};
 
 /// Drone velocities faster than this (m/s) are telemetry garbage and dropped.
 pub const MAX_PLAUSIBLE_SPEED_MPS: f64 = 100.0;
+/// Drone position estimates further than this from the autopilot's origin (m) are dropped.
+pub const MAX_PLAUSIBLE_POSITION_M: f64 = 1.0e6;
 /// Targets further than this from the camera (m) are detector garbage and dropped.
 pub const MAX_TARGET_DISTANCE_M: f64 = 200.0;
 /// Targets closer to the image plane than this (m, camera z) are behind or inside the lens.
@@ -131,6 +144,8 @@ struct Fix {
     rel_ned: Vector3<f64>,
     /// The drone's odometry at the capture time.
     odometry_m: Vector3<f64>,
+    /// The autopilot's position estimate at the capture time (NED, m), if known.
+    position_m: Option<Vector3<f64>>,
     marker: MarkerUse,
     board_yaw_ned: Option<f64>,
 }
@@ -182,6 +197,8 @@ pub struct TargetEstimator {
     mount_offset: Vector3<f64>,
     attitude: History<Attitude>,
     velocity: History<Vector3<f64>>,
+    /// The autopilot's position estimates (the ground-frame odometry).
+    position: History<Vector3<f64>>,
     odometry: Odometry,
     range: Option<RangeSample>,
     /// The last few range samples, oldest first, for the height at a frame's capture time.
@@ -191,6 +208,10 @@ pub struct TargetEstimator {
     window: VecDeque<Vector3<f64>>,
     /// The boat filter (`estimate.filter = "kalman"`), from the first observation on.
     kalman: Option<BoatFilter>,
+    /// The same filter on the position estimate as odometry: the boat's ground velocity, for
+    /// the prediction of a lost target (see the module doc, 5.).
+    ground: Option<BoatFilter>,
+    ground_rejections: u32,
     innovation: Option<Vector3<f64>>,
     counters: EstimatorCounters,
 }
@@ -211,6 +232,7 @@ impl TargetEstimator {
             mount_offset: config.mount.offset(),
             attitude: History::new(e.telemetry_history_len),
             velocity: History::new(e.telemetry_history_len),
+            position: History::new(e.telemetry_history_len),
             odometry: Odometry::default(),
             range: None,
             range_recent: VecDeque::with_capacity(RANGE_RECENT),
@@ -218,6 +240,8 @@ impl TargetEstimator {
             vel_ref: None,
             window: VecDeque::with_capacity(e.velocity_window_n),
             kalman: None,
+            ground: None,
+            ground_rejections: 0,
             innovation: None,
             counters: EstimatorCounters::default(),
         }
@@ -229,6 +253,8 @@ impl TargetEstimator {
         self.vel_ref = None;
         self.window.clear();
         self.kalman = None;
+        self.ground = None;
+        self.ground_rejections = 0;
         self.innovation = None;
         self.counters.consecutive_rejections = 0;
         self.counters.window_len = 0;
@@ -240,6 +266,7 @@ impl TargetEstimator {
         self.reset_target();
         self.attitude.clear();
         self.velocity.clear();
+        self.position.clear();
         self.odometry = Odometry::default();
         self.range = None;
         self.range_recent.clear();
@@ -282,6 +309,12 @@ impl TargetEstimator {
             if ok && self.velocity.push(*s) {
                 self.odometry.push(*s);
             } else {
+                self.counters.telemetry_dropped += 1;
+            }
+        }
+        for p in inputs.position_ned_m {
+            let ok = p.time_s <= horizon && finite3(&p.value) && p.value.norm() <= MAX_PLAUSIBLE_POSITION_M;
+            if !(ok && self.position.push(*p)) {
                 self.counters.telemetry_dropped += 1;
             }
         }
@@ -397,6 +430,8 @@ impl TargetEstimator {
             self.innovation = Some(rel_ned - pred);
         }
         let odometry_m = self.odometry.at(tc);
+        let position_m = self.position.at(tc, self.cfg.max_telemetry_gap_s);
+        let observed = rel_ned;
         let rel_ned = match self.cfg.filter {
             BoatFilterKind::Window => {
                 self.velocity_sample(tc, rel_ned);
@@ -407,7 +442,8 @@ impl TargetEstimator {
                 None => return,
             },
         };
-        self.fix = Some(Fix { time_s: tc, rel_ned, odometry_m, marker, board_yaw_ned: yaw_rel.map(|y| wrap_pi(y + att.yaw_rad)) });
+        self.ground_sample(tc, observed, position_m);
+        self.fix = Some(Fix { time_s: tc, rel_ned, odometry_m, position_m, marker, board_yaw_ned: yaw_rel.map(|y| wrap_pi(y + att.yaw_rad)) });
         self.counters.observations_accepted += 1;
     }
 
@@ -458,6 +494,55 @@ impl TargetEstimator {
                 Some(rel_ned)
             }
         }
+    }
+
+    /// The ground-frame filter takes in an observation the velocity-frame estimate accepted,
+    /// with the position estimate at its capture time as odometry (none: the filter stops).
+    /// It keeps its own gate: `max_consecutive_rejections` in a row restart it on the newest.
+    fn ground_sample(&mut self, tc: f64, rel_ned: Vector3<f64>, position_m: Option<Vector3<f64>>) {
+        let Some(pos) = position_m else {
+            self.ground = None;
+            return;
+        };
+        let params = self.kalman_params();
+        let (rel, odo, distance) = (rel_ned.xy(), pos.xy(), rel_ned.norm());
+        let restart = |w: Vector2<f64>| Some(BoatFilter::start(params, tc, rel, distance, odo, w));
+        match self.ground.as_mut() {
+            None => {
+                // Started at the velocity-frame estimate's `w`, with the initial σ.
+                let w = self.kalman.map_or(Vector2::zeros(), |f| f.velocity());
+                self.ground = restart(w);
+            }
+            Some(f) => match f.observe(tc, rel, distance, odo) {
+                Outcome::Accepted => self.ground_rejections = 0,
+                Outcome::Rejected => {
+                    self.ground_rejections += 1;
+                    if self.ground_rejections >= self.cfg.max_consecutive_rejections {
+                        let w = f.velocity();
+                        self.ground = restart(w);
+                        self.ground_rejections = 0;
+                    }
+                }
+            },
+        }
+    }
+
+    /// The boat's ground velocity (NED horizontal, m/s) when the ground-frame filter's is valid.
+    fn ground_velocity(&self) -> Option<Vector2<f64>> {
+        self.ground
+            .filter(|f| f.updates() >= self.cfg.min_velocity_samples.max(1) && f.velocity_sigma_mps() <= self.cfg.kalman_valid_velocity_sigma_mps)
+            .map(|f| f.velocity())
+    }
+
+    /// The position estimate at `t_s`, extrapolated past the newest sample with the newest
+    /// velocity (the 10-50 ms between a sample and the tick).
+    fn position_at(&self, t_s: f64) -> Option<Vector3<f64>> {
+        let last = self.position.latest()?;
+        if t_s <= last.time_s {
+            return self.position.at(t_s, self.cfg.max_telemetry_gap_s);
+        }
+        let v = self.velocity.latest().filter(|v| t_s - v.time_s < self.cfg.telemetry_timeout_s).map_or(Vector3::zeros(), |v| v.value);
+        (t_s - last.time_s < self.cfg.telemetry_timeout_s).then(|| last.value + v * (t_s - last.time_s))
     }
 
     /// The boat velocity (NED, m/s) the feed-forward and the prediction use, valid or not.
@@ -565,6 +650,13 @@ impl TargetEstimator {
         let v_boat = Vector3::new(v_boat.x, v_boat.y, 0.0);
         let drone_moved = self.odometry.at(fix.time_s + dt) - fix.odometry_m;
         let p = fix.rel_ned + v_boat * dt - drone_moved;
+        // Lost: over the next lost timeout, over to the ground frame (module doc, 5.).
+        let blend = ((dt - self.lost_timeout_s) / self.lost_timeout_s.max(1e-3)).clamp(0.0, 1.0);
+        let ground = match (blend > 0.0, self.ground_velocity(), fix.position_m, self.position_at(fix.time_s + dt)) {
+            (true, Some(w), Some(p0), Some(p1)) => Some(fix.rel_ned + Vector3::new(w.x, w.y, 0.0) * dt - (p1 - p0)),
+            _ => None,
+        };
+        let p = ground.map_or(p, |g| p + (g - p) * blend);
         finite3(&p).then_some(p)
     }
 
@@ -676,6 +768,7 @@ mod tests {
             now_s: f.now,
             attitude: f.att,
             velocity_ned_mps: f.vel,
+            position_ned_m: &[],
             range_m: f.range,
             landed: None,
             observations: f.obs,
@@ -776,6 +869,50 @@ mod tests {
             last = Some(feed(e, Feed { now: t + 0.001, att: &a, vel: &v, range: &[], obs: &[level(t, x, 0.0, 3.0)] }));
         }
         last.unwrap()
+    }
+
+    /// A boat at 1 m/s seen for 2 s from a hovering drone whose velocity estimate is 0.5 m/s off
+    /// sideways while it is seen (a climb's coupling, as on PX4 SIH) and exact afterwards, its
+    /// position estimate exact throughout; then 10 s blind. The predicted target minus the truth.
+    fn blind_prediction_error(with_positions: bool) -> Vector3<f64> {
+        let mut e = TargetEstimator::new(&ControllerConfig::default());
+        let truth = |t: f64| Vector3::new(2.0 + t, 0.0, 4.0);
+        let dt = 1.0 / 30.0;
+        let mut last = None;
+        for i in 0..=360 {
+            let t = i as f64 * dt;
+            let bias = if t < 2.0 { 0.5 } else { 0.0 };
+            let vel = [Timed::new(t, Vector3::new(0.0, bias, 0.0))];
+            let pos = [Timed::new(t, Vector3::zeros())];
+            let p = truth(t);
+            let obs: Vec<_> = if t < 2.0 { vec![level(t, p.x, p.y, p.z)] } else { vec![] };
+            let inputs = Inputs {
+                now_s: t + 0.001,
+                attitude: &[att(t, 0.0, 0.0, 0.0)],
+                velocity_ned_mps: &vel,
+                position_ned_m: if with_positions { &pos } else { &[] },
+                range_m: &[],
+                landed: None,
+                observations: &obs,
+                command: None,
+            };
+            e.update(&inputs);
+            last = Some((t + 0.001, e.estimate(t + 0.001)));
+        }
+        let (t, est) = last.unwrap();
+        assert!(!est.target_valid && est.target_age_s.unwrap() > 9.9);
+        est.relative_ned_m.unwrap() - truth(t)
+    }
+
+    #[test]
+    fn a_lost_target_is_predicted_in_the_ground_frame_of_the_position_estimate() {
+        // In the velocity frame the boat's w carries the 0.5 m/s bias of the view, and the
+        // prediction keeps it for 10 s after the bias has gone: 5 m off.
+        let air = blind_prediction_error(false);
+        assert!((air.y - 5.0).abs() < 0.3 && air.x.abs() < 0.3, "{air:?}");
+        // With the position estimate as the ground-frame odometry: on the boat.
+        let ground = blind_prediction_error(true);
+        assert!(ground.xy().norm() < 0.3, "{ground:?}");
     }
 
     #[test]

@@ -5,8 +5,11 @@
 //!   height tracking, at least `mission.touchdown_press_mps` (press down until the autopilot
 //!   disarms: PX4's land detector needs a commanded descent to see ground contact).
 //! - Explore: climb at `search_climb_mps` until `search_height_m` (no climb without a height),
-//!   and hold horizontally; but while the last observation is younger than `predict_max_s` and
-//!   the boat velocity is valid, fly towards the predicted target: feed-forward + PID.
+//!   and hold horizontally; but while the last observation is younger than `predict_max_s`, fly
+//!   towards the predicted target: feed-forward + PID, the PID's part (the closing speed) at
+//!   most `chase_speed_mps` and `sqrt(2 chase_decel_mps2 d)` at d metres from the target, so
+//!   that the drone arrives over it at the boat's speed. Before the boat velocity is valid the
+//!   prediction is where the target was last seen and there is no feed-forward.
 //! - Align: `ramp(PID(e)) + feed-forward` while t_align < beta (the paper's ramp on the PID's
 //!   output; the measured boat velocity is matched at once), pass-through after; v_z = 0 (constant height). While the ramp holds the command back
 //!   towards the error, the PID does not integrate on that axis (`control.ramp_holds_integrator`).
@@ -118,6 +121,18 @@ fn add(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
     [a[0] + b[0], a[1] + b[1]]
 }
 
+/// `v` scaled down to a norm of at most `max` (direction kept; a non-finite `v` is zero).
+fn clamp_norm(v: [f64; 2], max: f64) -> [f64; 2] {
+    let n = v[0].hypot(v[1]);
+    if !n.is_finite() {
+        [0.0; 2]
+    } else if n > max {
+        [v[0] * max / n, v[1] * max / n]
+    } else {
+        v
+    }
+}
+
 impl Guidance {
     /// Controllers configured from `cfg`, reset.
     pub fn new(cfg: &ControllerConfig) -> Self {
@@ -190,9 +205,13 @@ impl Guidance {
                 (ff, down.max(press))
             }
             Phase::Explore => {
-                let predicting = est.velocity_valid && est.target_age_s.is_some_and(|a| a < m.predict_max_s);
+                let predicting = est.target_age_s.is_some_and(|a| a < m.predict_max_s);
                 let horizontal = match err {
-                    Some(e) if predicting => add(ff, self.pid.next(e, inp.dt_s, &inp.gains)),
+                    Some(e) if predicting => {
+                        let d = e[0].hypot(e[1]);
+                        let closing = m.chase_speed_mps.min((2.0 * m.chase_decel_mps2 * d).sqrt());
+                        add(ff, clamp_norm(self.pid.next(e, inp.dt_s, &inp.gains), closing))
+                    }
                     _ => {
                         self.pid.reset();
                         [0.0; 2]
@@ -289,6 +308,51 @@ mod tests {
         assert_eq!(descent_time(&open, 0.25), None);
         let t = descent_time(&tracked, 0.25).expect("lands");
         assert!(t < 15.0, "{t}");
+    }
+
+    /// Explore's horizontal setpoint for one tick on a target predicted `e` metres away (level
+    /// frame), with the boat velocity `boat` when it is valid.
+    fn explore_setpoint(e: [f64; 2], boat: Option<[f64; 2]>) -> [f64; 2] {
+        use nalgebra::Vector3;
+        let cfg = ControllerConfig::default();
+        let mut g = Guidance::new(&cfg);
+        let mut est = crate::estimate::TargetEstimator::new(&cfg).estimate(0.0);
+        est.relative_level_m = Some(Vector3::new(e[0], e[1], 5.0));
+        est.target_age_s = Some(3.0);
+        est.velocity_valid = boat.is_some();
+        est.boat_velocity_level_mps = boat.map(|b| Vector3::new(b[0], b[1], 0.0));
+        est.height_m = Some(6.0);
+        let gains = Gains { kp: 2.0, ki: 1.0, kd: 0.6, beta_s: 2.15 };
+        let sp = g.setpoint(&GuidanceInput { phase: Phase::Explore, time_in_phase_s: 1.0, dt_s: 0.05, estimate: &est, gains });
+        [sp.velocity_level_mps[0], sp.velocity_level_mps[1]]
+    }
+
+    #[test]
+    fn the_chase_closes_at_a_speed_it_can_stop_from() {
+        let m = MissionConfig::default();
+        let closing = |e: [f64; 2], boat: [f64; 2]| {
+            let v = explore_setpoint(e, Some(boat));
+            (v[0] - boat[0]).hypot(v[1] - boat[1])
+        };
+        // 8 m behind a 1 m/s boat: the PID alone (Kp 2) asked for 16 m/s on top of the boat's
+        // speed; the closing speed is sqrt(2 a d), towards the target.
+        let c = closing([8.0, 0.0], [1.0, 0.0]);
+        assert!((c - (2.0 * m.chase_decel_mps2 * 8.0).sqrt().min(m.chase_speed_mps)).abs() < 1e-9, "{c}");
+        let v = explore_setpoint([0.0, -8.0], Some([1.0, 0.0]));
+        assert!(v[1] < 0.0 && (v[0] - 1.0).abs() < 1e-9, "{v:?}");
+        // Far away: at most chase_speed_mps.
+        assert!((closing([60.0, 0.0], [3.0, 0.0]) - m.chase_speed_mps).abs() < 1e-9);
+        // Close in, the PID's own output is below the bound: untouched (Kp 2 x 0.2 m + Kd).
+        let c = closing([0.2, 0.0], [1.0, 0.0]);
+        assert!(c < (2.0 * m.chase_decel_mps2 * 0.2).sqrt() && c > 0.3, "{c}");
+    }
+
+    #[test]
+    fn without_a_boat_velocity_the_chase_flies_to_where_the_target_was_seen() {
+        // A board seen for a moment in the climb, the boat velocity not valid yet: towards the
+        // last sighting, with no feed-forward (it used to hold and let the boat drive away).
+        let v = explore_setpoint([4.0, 3.0], None);
+        assert!(v[0] > 0.0 && v[1] > 0.0 && (v[0] / v[1] - 4.0 / 3.0).abs() < 1e-6, "{v:?}");
     }
 
     #[test]
