@@ -414,8 +414,12 @@ pub struct MissionConfig {
     pub chase_speed_mps: f64,
     /// Explore: ... and at most `sqrt(2 a d)` at d metres from the predicted target, so that the
     /// drone can stop relative to the boat where the prediction puts it, m/s² (a). Range
-    /// 0.1..=20, default 1.0: a quarter of `limits.max_horizontal_accel_mps2`, for PX4's 0.5 s
-    /// velocity lag (at 2 m the closing speed is 2 m/s, which stops in 0.5 m plus 1 m of lag).
+    /// 0.1..=20, default 2.0: half of `limits.max_horizontal_accel_mps2`, for PX4's 0.5 s
+    /// velocity lag (a first-order lag trails a deceleration a by a·τ, 1 m/s, and stops a·τ²,
+    /// 0.5 m, late). Lowering it arrives gentler and later: on `fast-boat` (seed 1, 5 runs) a
+    /// = 1 / 2 / 3 landed every run up to 3 / 4 / 5 m/s, no limit up to 5 m/s (the boat leaves
+    /// the view behind and the drone must close on it); the flight that overflew the board at 7
+    /// m/s landed 3 of 3 at load average 6 with 2.
     pub chase_decel_mps2: f64,
     /// Explore longer than this aborts the mission (target not found), s. Range 1..=3600,
     /// default 60.
