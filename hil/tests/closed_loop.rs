@@ -131,7 +131,8 @@ fn fast_boat_reports_the_highest_speed_landed() {
     // Falanga et al. 2017 landed on 4.2 m/s; the paper on 8.9 m/s. On the world whose attitude
     // estimate wanders as PX4 SIH's (yaw σ 4.6°), the boat's velocity, seen by a camera turned
     // into NED with the estimated yaw and added to a GPS-aided velocity, is off by about
-    // speed × yaw error (0.4 m/s at 5 m/s): 4 m/s here (3 runs, seed 5), 5 m/s at 5 runs, seed
-    // 1; 6-7 m/s while the yaw was exact.
+    // speed × yaw error (0.4 m/s at 5 m/s): 4 m/s here (3 runs, seed 5) and at 5 runs, seed 1
+    // (5 m/s before Explore's closing speed was limited to one it can stop from); 6-7 m/s
+    // while the yaw was exact.
     assert!(best >= 4.0, "highest boat speed landed {best} m/s");
 }
