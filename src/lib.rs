@@ -10,6 +10,7 @@
 //! - [`control`]: PID, ramp, tanh descent, gain schedules (pure).
 //! - [`estimate`]: camera → level frame, target and boat-velocity estimation (pure).
 //! - [`mission`]: the Explore / Align / Land phases and their rules (pure).
+//! - [`supervisor`]: the vehicle supervisor: the hold on the autopilot's velocity mode (OFFBOARD), take-over, hand-back, disarm (pure `step(event, now) -> actions`).
 //! - [`core`]: the controller core that ties the three together: `tick(inputs) -> output`.
 //! - [`daemon`]: the daemon: tasks, channels, control socket, logs, shutdown (the only module that spawns tasks).
 //! - [`vision`]: camera model, marker board, board pose (pure); AprilTag detection (libapriltag), frame sources (V4L2, the simulator's stream, replay), the capture/detect pipeline, calibration (OpenCV).
@@ -28,5 +29,6 @@ pub mod gains;
 pub mod geometry;
 pub mod link;
 pub mod mission;
+pub mod supervisor;
 pub mod types;
 pub mod vision;

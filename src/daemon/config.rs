@@ -263,6 +263,14 @@ pub struct MissionSection {
     /// After PX4 accepts OFFBOARD, wait this long for a heartbeat showing it, s, 0.5..=10.
     /// Default 2.5 (heartbeats come at 1 Hz).
     pub offboard_confirm_timeout_s: f64,
+    /// After touchdown, ask for a disarm at most this many times, 1..=20. Default 5 (PX4's own
+    /// auto-disarm, `COM_DISARM_LAND`, follows 2 s after its land detector in any case).
+    pub disarm_attempts: u32,
+    /// Between two disarm requests after a refusal, s, 0.2..=10. Default 1.
+    pub disarm_retry_s: f64,
+    /// Touchdown without the autopilot's ON_GROUND this long is reported in `last_error`, s,
+    /// 1..=60. Default 5 (PX4 SIH: ON_GROUND 0.4–0.9 s after contact when its conditions hold).
+    pub land_detector_patience_s: f64,
 }
 
 /// See [`MissionSection::takeoff_altitude`].
@@ -281,6 +289,9 @@ impl Default for MissionSection {
             takeoff_altitude: TakeoffAltitude::Amsl,
             offboard_min_stream_s: 1.2,
             offboard_confirm_timeout_s: 2.5,
+            disarm_attempts: 5,
+            disarm_retry_s: 1.0,
+            land_detector_patience_s: 5.0,
         }
     }
 }
@@ -407,6 +418,9 @@ impl DaemonConfig {
         range("mission.takeoff_alt_m", m.takeoff_alt_m, 0.5, 100.0)?;
         range("mission.offboard_min_stream_s", m.offboard_min_stream_s, 1.0, 10.0)?;
         range("mission.offboard_confirm_timeout_s", m.offboard_confirm_timeout_s, 0.5, 10.0)?;
+        range_int("mission.disarm_attempts", m.disarm_attempts as u64, 1, 20)?;
+        range("mission.disarm_retry_s", m.disarm_retry_s, 0.2, 10.0)?;
+        range("mission.land_detector_patience_s", m.land_detector_patience_s, 1.0, 60.0)?;
 
         let c = &self.camera;
         range_int("camera.width", c.width, 16, 8192)?;

@@ -14,7 +14,6 @@ use boatland_dialect::MavMessage;
 use super::command::{Command, CommandOutcome};
 use super::connection::{LinkError, LinkHandle};
 use super::frame::Frame;
-use super::px4::OffboardOutcome;
 use super::state::VehicleState;
 
 /// `MAV_CMD_BOATLAND_LANDING`'s id in the project dialect.
@@ -169,20 +168,6 @@ pub fn describe(outcome: &CommandOutcome) -> String {
         CommandOutcome::TimedOut { attempts, in_progress: true } => {
             format!("in progress, then no final answer ({attempts} attempts)")
         }
-    }
-}
-
-/// An OFFBOARD entry outcome in words.
-pub fn describe_offboard(outcome: &OffboardOutcome) -> String {
-    match outcome {
-        OffboardOutcome::Engaged => "engaged".into(),
-        OffboardOutcome::Refused { result, .. } => format!("refused ({})", result_name(*result)),
-        OffboardOutcome::CommandTimedOut { attempts } => format!("no answer after {attempts} attempts"),
-        OffboardOutcome::NotConfirmed { mode } => format!(
-            "accepted, but the heartbeat still shows {}",
-            mode.map(|m| m.name()).unwrap_or_else(|| "no PX4 mode".into())
-        ),
-        OffboardOutcome::StreamStopped => "the setpoint stream stopped before the switch".into(),
     }
 }
 
