@@ -10,7 +10,7 @@
 # PX4 SIH (`start_px4.sh --lidarlite`, PX4 built per ../shared/peers/PX4.md; PX4_DIR, default
 # ~/peers/px4), the bridge, the daemon from config/sitl-camera.toml or config/sitl.toml with only
 # the link address (the bridge's daemon side) and the /tmp/boatland paths (to the flight's
-# directory) changed, then `arm`, `takeoff --alt 4`, `land` through the CLI. A flight ends with
+# directory) changed, then `arm`, `takeoff --alt 4`, (the height at 3.8 m, 1 s of hover) `land` through the CLI. A flight ends with
 # the bridge's touchdown line and the daemon's disarm (or after FLIGHT_S, default 150 s).
 # With --mock: the same boats without wind against the mock (`boatland-sim demo --suite px4-sih
 # --scenario S-calm`), the demo's JSON report and its kept daemon logs per flight.
@@ -23,7 +23,7 @@
 set -euo pipefail
 
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
-BIN=$ROOT/target/release
+BIN=${BIN:-$ROOT/target/release}
 PX4_DIR=${PX4_DIR:-$HOME/peers/px4}
 START_PX4=${START_PX4:-$ROOT/../shared/peers/start_px4.sh}
 FLIGHT_S=${FLIGHT_S:-150}
@@ -72,6 +72,19 @@ wait_for() {
 	return 1
 }
 
+# Waits up to $3 s for the daemon's height (config $1) to reach $2 m: `takeoff` answers once the
+# climb has begun; the landing starts from the hover at the take-off height, as the mock's does.
+wait_height() {
+	local i h
+	for ((i = 0; i < $3 * 5; i++)); do
+		h=$("$BIN/boatland" status --json --config "$1" 2>/dev/null | sed -n 's/.*"height_m":\([0-9.]*\).*/\1/p')
+		[ -n "$h" ] && awk -v h="$h" -v m="$2" 'BEGIN { exit !(h >= m) }' && { sleep 1; return 0; }
+		sleep 0.2
+	done
+	echo "the take-off did not reach $2 m in $3 s" >&2
+	return 1
+}
+
 fly_mock() { # boat camera seed dir
 	local target=camera
 	[ "$2" = landing-target ] && target=landing-target
@@ -105,6 +118,7 @@ fly_px4() { # boat camera seed dir
 	{
 		"$BIN/boatland" arm --config "$cfg" &&
 		"$BIN/boatland" takeoff --alt 4 --config "$cfg" &&
+		wait_height "$cfg" 3.8 30 &&
 		"$BIN/boatland" land --config "$cfg"
 	} >"$dir/cli.out" 2>&1 || echo "a CLI command failed (see $dir/cli.out)" >&2
 	wait_for "$dir/bridge.out" "$FLIGHT_S" '"verdict"' || echo "no touchdown within ${FLIGHT_S} s" >&2
