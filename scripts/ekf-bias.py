@@ -15,6 +15,9 @@ With --vertical it also fits, per file, the horizontal velocity error against th
 speed low-passed over --lag seconds (b = a + c * lowpass(v_z), least squares per axis) and prints
 each file's c and the median (the world's `telemetry.velocity_bias_vertical_coupling` is its
 norm).
+It also prints the vertical velocity error (v_z est - v_z true): its rms up there, and its rms and
+per-file mean between 0.05 and 1 m up (the final descent; the world gives the vertical half the
+horizontal bias's sigma, `telemetry.velocity_bias_sigma_mps`).
 Needs numpy and pyulog (`pip install pyulog`); PX4 writes the logs under its run directory
 (log/DATE/*.ulg). Usage:
     scripts/ekf-bias.py RUN/px4/log/*/*.ulg [--sigma 0.23 --omega 0.75] [--vertical --lag 0.5]
@@ -51,6 +54,7 @@ def main():
     ap.add_argument("--lag", type=float, default=0.5, help="the vertical speed's low-pass, s")
     a = ap.parse_args()
     b2, inc, pos, dis, coupling = [], {lag: [] for lag in LAGS}, [], [], []
+    vz_air, vz_low, vz_low_mean = [], [], []
     for f in a.logs:
         u = ULog(f, ["vehicle_local_position", "vehicle_local_position_groundtruth"])
         d = {x.name: x.data for x in u.data_list}
@@ -67,6 +71,12 @@ def main():
             c = [np.linalg.lstsq(fit, (est[v][i] - gt[v])[air], rcond=None)[0][1] for v in ("vx", "vy")]
             coupling.append(c)
             print(f"{f}: {c[0]:+.2f} {c[1]:+.2f} m/s per m/s of vertical speed (north, east)")
+        bz = est["vz"][i] - gt["vz"]
+        vz_air += list(bz[air])
+        low = (gt["z"] > -1.0) & (gt["z"] < -0.05)
+        if low.sum() > 10:
+            vz_low += list(bz[low])
+            vz_low_mean.append(float(np.mean(bz[low])))
         for p, v in (("x", "vx"), ("y", "vy")):
             b = est[v][i] - gt[v]
             dp = est[p][i] - gt[p]
@@ -90,6 +100,11 @@ def main():
     print(f"  model s={a.sigma} w={a.omega} " + "  ".join(f"{model(a.sigma, a.omega, lag):7.3f}" for lag in LAGS))
     print(f"position error spread per axis: median {np.median(pos):.3f} m")
     print(f"|d(pos error)/dt - velocity error| over 0.5 s, rms per axis: {np.std(dis):.3f} m/s")
+    if vz_air:
+        print(f"vertical velocity error rms {math.sqrt(np.mean(np.square(vz_air))):.3f} m/s (0.5 m up and more)")
+    if vz_low:
+        m = ", ".join(f"{x:+.2f}" for x in vz_low_mean)
+        print(f"  0.05-1 m up: rms {math.sqrt(np.mean(np.square(vz_low))):.3f} m/s; mean per file (+ = down) {m}")
     if coupling:
         c = np.median(np.array(coupling), axis=0)
         print(f"vertical coupling (low-pass {a.lag} s), median of {len(coupling)} files: ({c[0]:+.2f}, {c[1]:+.2f}), norm {math.hypot(*c):.2f}")
