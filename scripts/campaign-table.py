@@ -8,11 +8,16 @@ Per flight directory (<boat>-<frames|landing-target>-s<seed>):
   PX4's ground truth; mock: the demo's report);
 - landed: the bridge's verdict `success` / the mock's touchdown_success with error <= 0.30 m;
 - tilt: the largest tilt of the daemon's attitude (roll, pitch in controller.csv) from the
-  mission start (the first row not `idle`) to the daemon's Touchdown;
+  mission start (the first row not `idle`) to the first contact: the first row with the
+  daemon's height at most 0.02 m, or unknown right after it was below 0.2 m (the range under
+  its minimum on the deck), or the daemon's Touchdown, whichever comes first (after contact the
+  SITL's still ground cannot carry the drone along with the bridge's moving deck: it drags and
+  tips, an artefact of the bridge);
 - time: the same span, s, on the daemon's clock (the same measure on both sides);
 - seen: the daemon's own horizontal error at its last valid target before Touchdown, m (what the
   daemon believed; error minus this is what the estimate did not see).
-Only the standard library: runs on any Python 3.
+After the table, per side: the mean time in Align, in Land above and below 0.6 m, and how many
+flights went back from Land to Align. Only the standard library: runs on any Python 3.
 """
 import csv
 import glob
@@ -34,6 +39,7 @@ def csv_figures(path):
     start = end = None
     tilt = 0.0
     seen = None
+    last_h = None
     with open(path) as f:
         for row in csv.DictReader(f):
             phase = row["phase"]
@@ -42,9 +48,12 @@ def csv_figures(path):
                 if phase in ("idle", ""):
                     continue
                 start = t
-            if phase == "touchdown":
+            h = float(row["height_m"]) if row["height_m"] else None
+            contact = (h is not None and h <= 0.02) or (h is None and last_h is not None and last_h < 0.2)
+            if phase == "touchdown" or (phase == "land" and contact):
                 end = t
                 break
+            last_h = h if h is not None else last_h
             if phase == "abort":
                 break
             try:
@@ -57,6 +66,39 @@ def csv_figures(path):
     if start is None or end is None:
         return (tilt if start is not None else None), None, seen
     return tilt, end - start, seen
+
+
+def phase_times(path):
+    """(Align s, Land above 0.6 m s, Land below s, Land -> Align back-edges) to the Touchdown."""
+    out = [0.0, 0.0, 0.0, 0]
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        prev = None
+        for row in csv.DictReader(f):
+            t = float(row["time_s"])
+            dt = 0.0 if prev is None else t - prev
+            prev = t
+            if row["phase"] == "touchdown":
+                break
+            if row["phase"] == "align":
+                out[0] += dt
+            elif row["phase"] == "land":
+                low = bool(row["height_m"]) and float(row["height_m"]) < 0.6
+                out[2 if low else 1] += dt
+            if "land>align" in row["transition"]:
+                out[3] += 1
+    return out
+
+
+def phases_line(name, paths):
+    ph = [p for p in (phase_times(x) for x in paths) if p]
+    if not ph:
+        return
+    m = [statistics.mean(p[i] for p in ph) for i in range(3)]
+    back = sum(1 for p in ph if p[3])
+    print(f"{name}: Align {m[0]:.1f} s, Land above 0.6 m {m[1]:.1f} s, below {m[2]:.1f} s (means); "
+          f"{back} of {len(ph)} flights went back from Land to Align")
 
 
 def px4_flight(d):
@@ -151,6 +193,10 @@ def main():
         line += (f" {fmt(cm)} | {ratio(cm['err'], cp['err'])}, {ratio(cm['time'], cp['time'])}, "
                  f"{ratio(cm['tilt'], cp['tilt'])} |")
     print(line)
+    print()
+    phases_line("PX4", sorted(glob.glob(os.path.join(px4, "*", "bl", "logs", "controller.csv"))))
+    if mock:
+        phases_line("mock", sorted(glob.glob(os.path.join(mock, "*", "keep", "logs", "controller.csv"))))
     for name, f in all_p + all_m:
         if not f["landed"] or f["error"] is None or f["error"] >= 0.10 or (f["tilt"] or 0) > 30:
             print(f"note: {name}: {f['why']}, error {f['error']}, tilt {f['tilt']}", file=sys.stderr)

@@ -297,6 +297,7 @@ impl Supervisor {
                     self.stop(&mut out);
                     out.push(Action::Error("the setpoint stream stopped (link I/O error): landing mission stopped".into()));
                     out.push(Action::Core(MissionCommand::Abort));
+                    out.push(Action::AnswerLand(Err("land: the setpoint stream stopped (link I/O error)".into())));
                 }
             }
             Event::Core(core) => self.on_core(&core, now, &mut out),

@@ -68,6 +68,8 @@ pub(crate) struct ControlLoop {
     pending_abort: Vec<Reply>,
     /// A command for the core that came after its tick (for the next).
     queued: Option<MissionCommand>,
+    /// The stream asked for could not start (told to the supervisor next tick).
+    stream_failed: bool,
     last_error: Option<String>,
     ticks: u64,
     ticks_late: u64,
@@ -134,6 +136,7 @@ impl ControlLoop {
             pending_start: None,
             pending_abort: Vec::new(),
             queued: None,
+            stream_failed: false,
             last_error: None,
             ticks: 0,
             ticks_late: 0,
@@ -189,8 +192,11 @@ impl ControlLoop {
                 Action::StartStream => match self.link.stream_setpoints(Setpoint::default(), self.config.link.setpoint_rate_hz) {
                     Ok(s) => self.stream = Some(Arc::new(s)),
                     // Cannot happen once the link is up (the stream only needs the link's
-                    // sender); the supervisor learns of it as a stopped stream next tick.
-                    Err(e) => self.fail(format!("the setpoint stream could not start: {e}")),
+                    // sender); the supervisor learns of it as a stopped stream.
+                    Err(e) => {
+                        self.fail(format!("the setpoint stream could not start: {e}"));
+                        self.stream_failed = true;
+                    }
                 },
                 Action::Stream(sp) => {
                     if let Some(s) = &self.stream {
@@ -273,7 +279,7 @@ impl ControlLoop {
         let seen = vehicle(&state);
         let actions = self.supervisor.step(Event::Vehicle { vehicle: &seen, phase: self.core.phase() }, now_s);
         self.apply(actions, None, &mut command);
-        if self.stream.as_ref().is_some_and(|s| !s.is_running()) {
+        if std::mem::take(&mut self.stream_failed) || self.stream.as_ref().is_some_and(|s| !s.is_running()) {
             let actions = self.supervisor.step(Event::StreamStopped, now_s);
             self.apply(actions, None, &mut command);
         }

@@ -62,6 +62,14 @@ use crate::link::companion::{self, AckResult, CompanionRequest};
 use crate::link::{Link, LinkError, LinkEvent, LinkHandle, VehicleState};
 use crate::types::{Attitude, MissionCommand, Timed};
 
+/// At shutdown, how long the control loop may take to hand the vehicle back to Hold: its one
+/// `DO_SET_MODE` is bounded by `link.command_ack_timeout_s x (command_retries + 1) + 0.5 s`
+/// (4.5 s by default; a config allowing longer is cut here, and PX4's offboard-loss failsafe
+/// acts), and systemd's `TimeoutStopSec` (20 s in the shipped unit) must not cut it first.
+const HAND_BACK_TIMEOUT: Duration = Duration::from_secs(15);
+/// At shutdown, how long the socket task and the CSV writer may take to finish (a flush).
+const TASK_STOP_TIMEOUT: Duration = Duration::from_secs(2);
+
 pub use config::{DaemonConfig, Resolved};
 pub use status::DaemonStatus;
 
@@ -274,7 +282,7 @@ async fn gcs(link: LinkHandle, mission: mpsc::Sender<MissionRequest>, amsl: watc
         }
         let link = link.clone();
         tokio::spawn(async move {
-            let result = match tokio::time::timeout(Duration::from_secs(30), rx).await {
+            let result = match tokio::time::timeout(socket::MISSION_REPLY_TIMEOUT, rx).await {
                 Ok(Ok(Ok(_))) => AckResult::Accepted,
                 Ok(Ok(Err(why))) => {
                     tracing::warn!("ground station command refused: {why}");
@@ -378,12 +386,12 @@ pub async fn run(resolved: Resolved, shutdown: impl Future<Output = ()>) -> Resu
     shutdown_tx.send_replace(true);
     // The control loop hands the vehicle back (bounded by the command timeouts).
     if !control_task.is_finished() {
-        let _ = tokio::time::timeout(Duration::from_secs(15), &mut control_task).await;
+        let _ = tokio::time::timeout(HAND_BACK_TIMEOUT, &mut control_task).await;
     }
-    let _ = tokio::time::timeout(Duration::from_secs(2), socket_task).await;
+    let _ = tokio::time::timeout(TASK_STOP_TIMEOUT, socket_task).await;
     if let Some(t) = csv_task {
         // Its sender lived in the control loop, which has ended: the writer flushes and returns.
-        let _ = tokio::time::timeout(Duration::from_secs(2), t).await;
+        let _ = tokio::time::timeout(TASK_STOP_TIMEOUT, t).await;
     }
     tasks.shutdown().await;
     if let Some(p) = pipeline {

@@ -40,9 +40,9 @@ use super::{DaemonError, MissionRequest};
 /// Longest request line accepted, bytes.
 pub const MAX_LINE: usize = 4096;
 
-/// How long a `land` or `abort` may wait for the control loop (OFFBOARD entry with retries takes
-/// up to about 8 s).
-const MISSION_REPLY_TIMEOUT: Duration = Duration::from_secs(30);
+/// How long a `land` or `abort` (from the socket or the ground station) may wait for the control
+/// loop's answer (OFFBOARD entry with retries takes up to about 8 s).
+pub(crate) const MISSION_REPLY_TIMEOUT: Duration = Duration::from_secs(30);
 
 /// Binds the socket: creates the parent directory, replaces a stale socket file, refuses a live
 /// one, sets mode 0660.

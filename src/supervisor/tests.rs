@@ -314,6 +314,11 @@ fn a_stopped_stream_aborts_the_mission() {
     assert_eq!(error(&a), Some("the setpoint stream stopped (link I/O error): landing mission stopped"));
     assert!(a.contains(&Action::Core(MissionCommand::Abort)));
     assert!(k.sup.step(Event::StreamStopped, 3.1).is_empty(), "no stream, nothing stopped");
+    // While entering, the waiting `land` hears why.
+    let mut k = Kit::new();
+    k.asked();
+    let a = k.sup.step(Event::StreamStopped, 1.3);
+    assert!(a.contains(&Action::AnswerLand(Err("land: the setpoint stream stopped (link I/O error)".into()))));
 }
 
 #[test]
