@@ -119,6 +119,11 @@ async fn ground_station_starts_and_aborts_the_landing() {
     fake.wait_for("ACCEPTED", |s| s.acks.iter().any(|a| a.0 == LANDING && a.1 == MavResult::MAV_RESULT_ACCEPTED)).await;
     d.wait_status("engaged", |s| s["offboard"] == "engaged" && s["phase"] == "explore");
     fake.with(|s| s.acks.clear());
+    // An abort from a system not in link.gcs_system_ids: ignored unanswered, counted.
+    fake.send_as(42, 190, landing(0.0, 191));
+    let s = d.wait_status("counted", |s| s["link"]["untrusted_commands"] == 1);
+    assert_eq!(s["offboard"], "engaged", "an untrusted abort stopped the mission");
+    assert!(fake.with(|s| s.acks.is_empty()), "an untrusted command was answered");
     fake.send_as_gcs(landing(0.0, 0)); // broadcast to component 0 is ours for this command
     fake.wait_for("ACCEPTED", |s| s.acks.iter().any(|a| a.0 == LANDING && a.1 == MavResult::MAV_RESULT_ACCEPTED)).await;
     d.wait_status("aborted", |s| s["phase"] == "abort" && s["offboard"] == "off" && s["mode"] == "AUTO.LOITER");

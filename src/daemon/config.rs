@@ -139,6 +139,12 @@ pub struct LinkSection {
     /// With signing, accept unsigned frames too. Default false (a signed link that accepts
     /// unsigned frames protects nothing).
     pub allow_unsigned: bool,
+    /// The ground stations whose `MAV_CMD_BOATLAND_LANDING` the daemon obeys: their MAVLink
+    /// system ids, each 1..=255. Default `[255]` (QGroundControl's, MAVProxy's and pymavlink's
+    /// own id; MAVSDK's ground station is 245). A command from any other system is ignored
+    /// unanswered and counted (`status.link.untrusted_commands`): one from system 255 of
+    /// another program still passes, which only signing stops.
+    pub gcs_system_ids: Vec<u8>,
     /// Directory for one `.tlog` per daemon run (`boatland-YYYYMMDD-HHMMSS.tlog`, readable by
     /// `mavlogdump.py`). Default none (no tlog). Created if missing.
     pub tlog_dir: Option<PathBuf>,
@@ -180,6 +186,7 @@ impl Default for LinkSection {
             component_id: 191,
             autopilot_system_id: 1,
             autopilot_component_id: 1,
+            gcs_system_ids: vec![255],
             signing_key_file: None,
             allow_unsigned: false,
             tlog_dir: None,
@@ -388,6 +395,9 @@ impl DaemonConfig {
             if v == 0 {
                 return Err(bad(key, v, "must be within 1..=255 (0 is the broadcast id)"));
             }
+        }
+        if let Some(&z) = l.gcs_system_ids.iter().find(|&&z| z == 0) {
+            return Err(bad("link.gcs_system_ids", z, "must be within 1..=255 (0 is the broadcast id)"));
         }
         if (l.system_id, l.component_id) == (l.autopilot_system_id, l.autopilot_component_id) {
             return Err(bad("link.component_id", l.component_id, "must differ from the autopilot's (system, component)"));

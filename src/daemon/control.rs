@@ -385,6 +385,8 @@ impl ControlLoop {
                 crc_errors: stats.crc_errors,
                 unknown_messages: stats.unknown_messages,
                 foreign_datagrams: stats.foreign_datagrams,
+                landing_target_untrusted: stats.landing_target_untrusted,
+                untrusted_commands: stats.untrusted_commands,
                 clock_skew_ppm: ch.clock.get().map(|m| m.skew * 1e6),
             },
             armed: state.armed,

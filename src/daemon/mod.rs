@@ -246,8 +246,9 @@ async fn monitor(link: LinkHandle) {
 
 /// Answers commands addressed to us (a ground station's `MAV_CMD_BOATLAND_LANDING`), and keeps
 /// the autopilot's latest altitude AMSL for `takeoff`.
-async fn gcs(link: LinkHandle, mission: mpsc::Sender<MissionRequest>, amsl: watch::Sender<Option<f64>>) {
+async fn gcs(link: LinkHandle, mission: mpsc::Sender<MissionRequest>, amsl: watch::Sender<Option<f64>>, trusted: Vec<u8>) {
     let mut frames = link.frames();
+    let mut last_warned: Option<Instant> = None;
     let (us_sys, us_comp) = (link.config().system_id, link.config().component_id);
     let autopilot = (link.config().target_system, link.config().target_component);
     loop {
@@ -261,6 +262,20 @@ async fn gcs(link: LinkHandle, mission: mpsc::Sender<MissionRequest>, amsl: watc
             continue;
         }
         let Some(cmd) = companion::incoming_command(&frame, us_sys, us_comp) else { continue };
+        if !trusted.contains(&cmd.from_system) {
+            // Not answered: an ack would tell a forger what we are.
+            link.count_untrusted_command();
+            if last_warned.is_none_or(|t| t.elapsed() >= Duration::from_secs(5)) {
+                tracing::warn!(
+                    "ignored command {} from system {}/{}: not in link.gcs_system_ids {trusted:?} (further ones counted in status, logged every 5 s)",
+                    cmd.command_id,
+                    cmd.from_system,
+                    cmd.from_component
+                );
+                last_warned = Some(Instant::now());
+            }
+            continue;
+        }
         let command = match cmd.request {
             CompanionRequest::StartLanding => MissionCommand::Start,
             CompanionRequest::AbortLanding => MissionCommand::Abort,
@@ -346,7 +361,7 @@ pub async fn run(resolved: Resolved, shutdown: impl Future<Output = ()>) -> Resu
     let boot_offset = clock::SharedClock::new();
     tasks.spawn(telemetry(handle.clone(), samples_tx, boot_offset.clone()));
     tasks.spawn(monitor(handle.clone()));
-    tasks.spawn(gcs(handle.clone(), mission_tx.clone(), amsl_tx));
+    tasks.spawn(gcs(handle.clone(), mission_tx.clone(), amsl_tx, config.link.gcs_system_ids.clone()));
     let shared = socket::Shared { link: handle.clone(), config: Arc::clone(&config), status: status_rx, mission: mission_tx, amsl_m: amsl_rx };
     let socket_task = tokio::spawn(socket::serve(listener, config.socket.path.clone(), shared, shutdown_rx.clone()));
 

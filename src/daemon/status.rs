@@ -26,9 +26,13 @@ pub struct LinkReport {
     pub crc_errors: u64,
     /// Whole frames of messages outside our dialect (PX4 streams ids 8, 380, 411, 436), skipped.
     pub unknown_messages: u64,
-    /// Datagrams a `udpout` link dropped because they came from another address than the one
-    /// it sends to.
+    /// Datagrams dropped because they came from another address than the autopilot's (the one
+    /// a `udpout` link sends to, or the one a `udpin` link pinned while its autopilot is heard).
     pub foreign_datagrams: u64,
+    /// `LANDING_TARGET`s from another system than the autopilot's, ignored.
+    pub landing_target_untrusted: u64,
+    /// Commands to us from a system not in `link.gcs_system_ids`, ignored.
+    pub untrusted_commands: u64,
     /// How much faster the daemon's clock runs than the autopilot's boot clock, ppm, as fitted
     /// (`clock::ClockSync`; PX4 SIH: about +4,000 to +12,000 on an idle machine, i.e. its clock
     /// 0.4-1.2 % slow, and far more on a busy one).

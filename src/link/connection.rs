@@ -32,7 +32,7 @@ use super::command::{self, Command, CommandConfig, CommandOutcome};
 use super::frame::{Decoder, Encoder, Frame, LinkStats, LinkStatsSnapshot, SigningKey};
 use super::landing_target;
 use super::setpoint::{setpoint_message, SetpointError, SetpointFrame};
-use super::state::{LinkEvent, StateTracker, VehicleState};
+use super::state::{LinkEvent, LinkStatus, StateTracker, VehicleState};
 use super::tlog::TlogWriter;
 use super::transport::{self, Chunk, Reader, Writer};
 
@@ -359,6 +359,11 @@ impl LinkHandle {
         self.inner.stats.snapshot()
     }
 
+    /// Counts a command addressed to us from an untrusted system.
+    pub fn count_untrusted_command(&self) {
+        LinkStats::add(&self.inner.stats.untrusted_commands, 1);
+    }
+
     /// Sends one velocity setpoint now (see [`super::setpoint`] for the frame).
     ///
     /// # Errors
@@ -507,7 +512,16 @@ async fn receive_task(
                 match chunk? {
                     Chunk::Datagram(n, from) => {
                         decoder.push_datagram(&buf[..n], &mut frames);
-                        if frames.iter().any(|f| tracker.is_autopilot(&f.header)) {
+                        // A `udpin` link pins the address its autopilot speaks from: while that
+                        // autopilot is heard, a datagram from elsewhere is not its, whatever ids
+                        // its frames claim (a forged HEARTBEAT from another port: issue 12). After
+                        // a link loss the next autopilot frame may come from a new address (a
+                        // restarted SITL).
+                        let heard = tracker.state().link == LinkStatus::Up;
+                        if reader.learns_peer() && heard && reader.peer().is_some_and(|p| p != from) {
+                            LinkStats::add(&inner.stats.foreign_datagrams, 1);
+                            frames.clear();
+                        } else if frames.iter().any(|f| tracker.is_autopilot(&f.header)) {
                             reader.set_peer(from);
                         }
                     }
@@ -566,6 +580,11 @@ fn on_frame(link: &LinkHandle, tracker: &mut StateTracker, history: &mut landing
     match &frame.message {
         MavMessage::COMMAND_ACK(ack) => {
             let _ = inner.acks_tx.send((frame.header, ack.clone()));
+        }
+        // Only the vehicle's own system may say where the deck is: the autopilot, or a detector
+        // component on the same vehicle (MAVLink gives a vehicle's components one system id).
+        MavMessage::LANDING_TARGET(_) if frame.header.system_id != tracker.target_system() as u32 => {
+            LinkStats::add(&inner.stats.landing_target_untrusted, 1);
         }
         MavMessage::LANDING_TARGET(lt) => match {
             let unix = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());

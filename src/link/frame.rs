@@ -75,8 +75,15 @@ pub struct LinkStats {
     pub udp_transient_errors: AtomicU64,
     /// Datagrams dropped unread because they came from another address than a `udpout`
     /// link's autopilot (a forged HEARTBEAT from another port once made the daemon leave
-    /// OFFBOARD: issue 12).
+    /// OFFBOARD: issue 12), or from another address than the one a `udpin` link has pinned
+    /// while its autopilot is heard.
     pub foreign_datagrams: AtomicU64,
+    /// `LANDING_TARGET` messages from another system than the autopilot's, ignored (one from
+    /// system 99 once steered the drone 185 m from the boat: issue 12).
+    pub landing_target_untrusted: AtomicU64,
+    /// Commands addressed to us from a system the config does not trust (counted by the
+    /// daemon's ground-station task).
+    pub untrusted_commands: AtomicU64,
 }
 
 /// A plain copy of [`LinkStats`] at one instant.
@@ -99,6 +106,8 @@ pub struct LinkStatsSnapshot {
     pub tx_no_peer: u64,
     pub udp_transient_errors: u64,
     pub foreign_datagrams: u64,
+    pub landing_target_untrusted: u64,
+    pub untrusted_commands: u64,
 }
 
 impl LinkStats {
@@ -127,6 +136,8 @@ impl LinkStats {
             tx_no_peer: r(&self.tx_no_peer),
             udp_transient_errors: r(&self.udp_transient_errors),
             foreign_datagrams: r(&self.foreign_datagrams),
+            landing_target_untrusted: r(&self.landing_target_untrusted),
+            untrusted_commands: r(&self.untrusted_commands),
         }
     }
 }

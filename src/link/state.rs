@@ -228,6 +228,11 @@ impl StateTracker {
         &self.state
     }
 
+    /// The autopilot's system id.
+    pub fn target_system(&self) -> u8 {
+        self.target_system
+    }
+
     /// Whether a frame's sender is the autopilot we track.
     pub fn is_autopilot(&self, header: &MavHeader) -> bool {
         header.system_id == self.target_system as u32 && header.component_id == self.target_component

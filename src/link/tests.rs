@@ -663,3 +663,49 @@ async fn a_udpout_link_ignores_datagrams_from_other_addresses() {
     assert!(stats.rx_frames > rx_before);
     assert_eq!(h.state().borrow().px4_mode, Some(Px4Mode::OFFBOARD));
 }
+
+#[tokio::test]
+async fn a_udpin_link_pins_its_autopilot_and_trusts_targets_from_its_system_only() {
+    let link = Link::connect(config("udpin:127.0.0.1:0".parse().unwrap())).await.unwrap();
+    let h = link.handle();
+    let mut targets = h.landing_targets();
+    let port = link.local_addr().expect("a udp link's local address").port();
+    let autopilot = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let forger = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let (mut ap, mut fg) = (Encoder::new(1, 1, None), Encoder::new(1, 1, None));
+    autopilot.send_to(&ap.encode(&px4_heartbeat(true, Px4Mode::OFFBOARD)), ("127.0.0.1", port)).await.unwrap();
+    wait_state(&h, |s| s.px4_mode == Some(Px4Mode::OFFBOARD)).await;
+
+    // The autopilot's ids from another address, while the autopilot is heard: dropped.
+    for _ in 0..5 {
+        forger.send_to(&fg.encode(&px4_heartbeat(true, Px4Mode::HOLD)), ("127.0.0.1", port)).await.unwrap();
+    }
+    let t0 = Instant::now();
+    while h.stats().foreign_datagrams < 5 {
+        assert!(t0.elapsed() < BOUND, "forged datagrams not counted: {:?}", h.stats());
+        autopilot.send_to(&ap.encode(&px4_heartbeat(true, Px4Mode::OFFBOARD)), ("127.0.0.1", port)).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    assert_eq!(h.state().borrow().px4_mode, Some(Px4Mode::OFFBOARD), "a forged heartbeat changed the mode");
+
+    // LANDING_TARGET from another system, even through the autopilot's address: ignored; from
+    // the autopilot's system (a detector component of the vehicle): taken.
+    let target = |x: f32| {
+        MavMessage::LANDING_TARGET(LANDING_TARGET_DATA {
+            frame: MavFrame::MAV_FRAME_BODY_FRD,
+            x,
+            z: 2.0,
+            position_valid: MavBool::MAV_BOOL_TRUE,
+            ..Default::default()
+        })
+    };
+    autopilot.send_to(&ap.encode(&attitude(100, 0.0)), ("127.0.0.1", port)).await.unwrap();
+    wait_state(&h, |s| s.attitude.is_some()).await;
+    let mut stranger = Encoder::new(99, 1, None);
+    autopilot.send_to(&stranger.encode(&target(9.0)), ("127.0.0.1", port)).await.unwrap();
+    let mut detector = Encoder::new(1, 100, None);
+    autopilot.send_to(&detector.encode(&target(0.5)), ("127.0.0.1", port)).await.unwrap();
+    let obs = timeout(BOUND, targets.recv()).await.unwrap().unwrap();
+    assert!((obs.position_level_m.x - 0.5).abs() < 1e-6, "the first observation is the vehicle's own: {obs:?}");
+    assert_eq!(h.stats().landing_target_untrusted, 1);
+}

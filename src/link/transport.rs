@@ -157,6 +157,19 @@ impl Reader {
     /// On a `udpin` link, replies go to `from` from now on. The receive task calls this for
     /// datagrams that carried a frame of the autopilot, so that another sender on the same port
     /// (an external detector sending LANDING_TARGET) cannot steal our replies.
+    /// Whether this is a `udpin` link that learns its peer.
+    pub(crate) fn learns_peer(&self) -> bool {
+        matches!(self, Reader::Udp { learn_peer: true, .. })
+    }
+
+    /// The peer a UDP link answers, if known.
+    pub(crate) fn peer(&self) -> Option<SocketAddr> {
+        match self {
+            Reader::Udp { peer, .. } => *peer.lock().expect("peer lock"),
+            _ => None,
+        }
+    }
+
     pub(crate) fn set_peer(&self, from: SocketAddr) {
         if let Reader::Udp { peer, learn_peer: true, .. } = self {
             *peer.lock().expect("peer lock") = Some(from);

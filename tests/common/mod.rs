@@ -46,7 +46,7 @@ pub struct FakeState {
 pub struct FakeAutopilot {
     pub addr: SocketAddr,
     pub state: Arc<Mutex<FakeState>>,
-    gcs_tx: tokio::sync::mpsc::UnboundedSender<MavMessage>,
+    gcs_tx: tokio::sync::mpsc::UnboundedSender<(u8, u8, MavMessage)>,
     task: tokio::task::JoinHandle<()>,
 }
 
@@ -84,7 +84,13 @@ impl FakeAutopilot {
 
     /// Sends `msg` as a ground station (system 255, component 190) on the same link.
     pub fn send_as_gcs(&self, msg: MavMessage) {
-        self.gcs_tx.send(msg).unwrap();
+        self.send_as(255, 190, msg);
+    }
+
+    /// Sends `msg` from system `sys`, component `comp` on the same link (a stranger on the
+    /// autopilot's routing).
+    pub fn send_as(&self, sys: u8, comp: u8, msg: MavMessage) {
+        self.gcs_tx.send((sys, comp, msg)).unwrap();
     }
 
     pub fn with<R>(&self, f: impl FnOnce(&mut FakeState) -> R) -> R {
@@ -101,9 +107,9 @@ impl FakeAutopilot {
     }
 }
 
-async fn run(sock: UdpSocket, state: Arc<Mutex<FakeState>>, mut gcs_rx: tokio::sync::mpsc::UnboundedReceiver<MavMessage>) {
+async fn run(sock: UdpSocket, state: Arc<Mutex<FakeState>>, mut gcs_rx: tokio::sync::mpsc::UnboundedReceiver<(u8, u8, MavMessage)>) {
     let mut enc = Encoder::new(1, 1, None);
-    let mut gcs = Encoder::new(255, 190, None);
+    let mut gcs: std::collections::HashMap<(u8, u8), Encoder> = std::collections::HashMap::new();
     let mut dec = Decoder::new(Arc::new(LinkStats::default()), None);
     let mut peer: Option<SocketAddr> = None;
     let boot = Instant::now();
@@ -112,7 +118,7 @@ async fn run(sock: UdpSocket, state: Arc<Mutex<FakeState>>, mut gcs_rx: tokio::s
     let mut n: u64 = 0;
     loop {
         let mut out: Vec<MavMessage> = Vec::new();
-        let mut out_gcs: Vec<MavMessage> = Vec::new();
+        let mut out_gcs: Vec<(u8, u8, MavMessage)> = Vec::new();
         tokio::select! {
             r = sock.recv_from(&mut buf) => {
                 let Ok((len, from)) = r else { continue };
@@ -162,8 +168,9 @@ async fn run(sock: UdpSocket, state: Arc<Mutex<FakeState>>, mut gcs_rx: tokio::s
             for m in out {
                 let _ = sock.send_to(&enc.encode(&m), p).await;
             }
-            for m in out_gcs {
-                let _ = sock.send_to(&gcs.encode(&m), p).await;
+            for (sys, comp, m) in out_gcs {
+                let enc = gcs.entry((sys, comp)).or_insert_with(|| Encoder::new(sys, comp, None));
+                let _ = sock.send_to(&enc.encode(&m), p).await;
             }
         }
     }
