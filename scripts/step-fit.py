@@ -24,8 +24,8 @@ one (ARCHITECTURE.md); and the phase and gain margins of the horizontal loop wit
 fit as the plant, computed by scripts/loop-margin.py's `margins` (its zoh, Le and Lv defaults),
 for the gains logged in the files and for loop-margin.py's default gains. Files before any
 --label form the group "all". Standard library only:
-    scripts/step-fit.py --label px4 /tmp/px4t/c1/*/bl/logs/controller.csv \\
-                        --label mock /tmp/px4t/c2/*/logs/controller.csv [--k 0 1 2]
+    scripts/step-fit.py --label px4 /tmp/camp/px4/*/bl/logs/controller.csv \\
+                        --label mock /tmp/camp/mock/*/keep/logs/controller.csv [--k 0 1 2]
 """
 import argparse
 import bisect
