@@ -16,8 +16,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::control::schedule::{ConstantSchedule, GainSchedule, Gains};
 use crate::gains::GainsFile;
-use crate::vision::board::BoardLayout;
-use crate::vision::camera::{CameraModel, CameraMount};
+use crate::model::board::BoardLayout;
+use crate::model::camera::{CameraModel, CameraMount};
 
 /// Everything the controller core needs, in one file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

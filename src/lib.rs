@@ -13,11 +13,15 @@
 //! - [`supervisor`]: the vehicle supervisor: the hold on the autopilot's velocity mode (OFFBOARD), take-over, hand-back, disarm (pure `step(event, now) -> actions`).
 //! - [`core`]: the controller core that ties the three together: `tick(inputs) -> output`.
 //! - [`daemon`]: the daemon: tasks, channels, control socket, logs, shutdown (the only module that spawns tasks).
-//! - [`vision`]: camera model, marker board, board pose (pure); AprilTag detection (libapriltag), frame sources (V4L2, the simulator's stream, replay), the capture/detect pipeline, calibration (OpenCV).
+//! - [`model`]: the camera model and the marker board layout (pure; the controller's config names them).
+//! - [`vision`]: board pose (pure); AprilTag detection (libapriltag), frame sources (V4L2, the simulator's stream, replay), the capture/detect pipeline, calibration (OpenCV).
 //! - [`gains`]: the trained gains file (neural-network schedule + provenance), TOML.
 //!
-//! Everything in this crate so far is pure: no I/O, no clock, no threads. Time arrives with the
-//! inputs. The simulator in `hil/` and the tests drive the same code the daemon will.
+//! Pure (no I/O, no clock, no threads, no tokio; checked by `tests/layering.rs`): `control`,
+//! `estimate`, `mission`, `core`, `clock`, `supervisor`, `model`, `geometry`, `types`. Time
+//! arrives with their inputs; the simulator in `hil/` and the tests drive the same code the
+//! daemon does. Not pure: `config` and `gains` read their files, `vision` runs threads and C
+//! libraries, `link` and `daemon` are tokio.
 
 pub mod clock;
 pub mod config;
@@ -29,6 +33,7 @@ pub mod gains;
 pub mod geometry;
 pub mod link;
 pub mod mission;
+pub mod model;
 pub mod supervisor;
 pub mod types;
 pub mod vision;

@@ -14,7 +14,7 @@
 
 use std::path::{Path, PathBuf};
 
-use super::camera::CameraModel;
+use crate::model::camera::CameraModel;
 use super::frame::GrayImage;
 
 /// What went wrong with a calibration file or a calibration run.

@@ -11,9 +11,10 @@
 //! - [`pipeline`]: capture and detection threads, latest-wins, board poses with capture times.
 //! - [`synth`]: synthetic views (board, chessboard) for tests and benchmarks.
 
-pub mod board;
+/// The camera and board models live in [`crate::model`] (pure, shared with the controller's
+/// config); re-exported here where the pipeline and its users have always found them.
+pub use crate::model::{board, camera};
 pub mod calib;
-pub mod camera;
 pub mod detect;
 pub mod frame;
 pub mod pipeline;

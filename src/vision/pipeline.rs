@@ -25,8 +25,8 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-use super::board::BoardLayout;
-use super::camera::CameraModel;
+use crate::model::board::BoardLayout;
+use crate::model::camera::CameraModel;
 use super::detect::{Detector, DetectorConfig};
 use super::frame::Frame;
 use super::pose::{estimate_board_pose, BoardPose, PoseOptions};

@@ -4,8 +4,8 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::board::BoardLayout;
-use super::camera::CameraModel;
+use crate::model::board::BoardLayout;
+use crate::model::camera::CameraModel;
 use super::detect::LibraryTagPose;
 use super::pose::TagCorners;
 

@@ -15,8 +15,8 @@
 
 use nalgebra::{Matrix3, Matrix6, SMatrix, SVector, Vector2, Vector3, Vector6};
 
-use super::board::BoardLayout;
-use super::camera::CameraModel;
+use crate::model::board::BoardLayout;
+use crate::model::camera::CameraModel;
 use crate::geometry::{exp_so3, skew};
 use crate::types::BoardObservation;
 
