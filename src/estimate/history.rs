@@ -123,6 +123,19 @@ impl<T: Interpolate> History<T> {
     }
 }
 
+impl<T: Interpolate> History<T> {
+    /// The value at `t_s` when the samples cover it (interpolated, whatever the gap between the
+    /// two around it), or the nearest sample when `t_s` lies outside them by at most `edge_s`;
+    /// `None` otherwise.
+    pub fn covering(&self, t_s: f64, edge_s: f64) -> Option<T> {
+        let (first, last) = (self.oldest()?, self.latest()?);
+        if !t_s.is_finite() || t_s < first.time_s - edge_s || t_s > last.time_s + edge_s {
+            return None;
+        }
+        self.at(t_s, f64::INFINITY)
+    }
+}
+
 impl History<Vector3<f64>> {
     /// The time average over `[t0_s, t1_s]` of the curve through the samples: linear between
     /// samples (trapezoid rule), held at the first and last sample's value outside the history.
@@ -165,6 +178,20 @@ mod tests {
             h.push(Timed::new(t, v));
         }
         h
+    }
+
+    #[test]
+    fn covering_interpolates_across_any_gap_inside_and_reaches_only_the_edge_outside() {
+        let x = h(&[(1.0, 10.0), (3.0, 30.0)]);
+        assert_eq!(x.covering(2.0, 0.005), Some(20.0), "1 s from both samples: still inside");
+        assert_eq!(x.covering(0.996, 0.005), Some(10.0));
+        assert_eq!(x.covering(3.004, 0.005), Some(30.0));
+        assert_eq!(x.covering(0.99, 0.005), None);
+        assert_eq!(x.covering(3.01, 0.005), None);
+        assert_eq!(x.covering(f64::NAN, 0.005), None);
+        assert_eq!(History::<f64>::new(4).covering(1.0, 1.0), None);
+        // `at` with the same bound refuses the middle of the gap.
+        assert_eq!(x.at(2.0, 0.005), None);
     }
 
     #[test]

@@ -36,13 +36,12 @@
 //! sawtooth from one tick to the next, which the PID's derivative turned into ±3 m/s setpoint
 //! swings in the last decimetres.
 
-use std::collections::VecDeque;
-
 use boatland_dialect::boatland::{MavBool, MavFrame, LANDING_TARGET_DATA};
 use nalgebra::Vector3;
 
+use crate::estimate::history::{History, Interpolate};
 use crate::geometry::{rot_level_body, rot_z};
-use crate::types::Attitude;
+use crate::types::{Attitude, Timed};
 
 use super::state::VehicleState;
 
@@ -96,69 +95,62 @@ impl CaptureStamp {
 }
 
 /// The drone's position and attitude over the last [`PoseHistory::SPAN_S`], on the autopilot's
-/// clock (`time_boot_ms`), for converting a target at its capture time.
-#[derive(Debug, Clone, Default)]
+/// clock (`time_boot_ms`), for converting a target at its capture time: two
+/// [`estimate::History`](crate::estimate::history::History) buffers (yaw interpolated the short
+/// way), emptied when the autopilot's clock goes back (a reboot).
+#[derive(Debug, Clone)]
 pub struct PoseHistory {
-    position: VecDeque<(f64, Vector3<f64>)>,
-    attitude: VecDeque<(f64, Attitude)>,
+    position: History<Vector3<f64>>,
+    attitude: History<Attitude>,
+}
+
+impl Default for PoseHistory {
+    fn default() -> Self {
+        Self { position: History::new(Self::CAPACITY), attitude: History::new(Self::CAPACITY) }
+    }
 }
 
 impl PoseHistory {
-    /// How far back samples are kept, s (a capture is ≤ 0.2 s old at its arrival).
+    /// How far back samples are used, s (a capture is ≤ 0.2 s old at its arrival).
     pub const SPAN_S: f64 = 1.0;
     /// A capture time this far outside the samples is not interpolated, s.
     pub const EDGE_S: f64 = 0.005;
+    /// Samples kept per history: [`Self::SPAN_S`] at up to 256 Hz.
+    const CAPACITY: usize = 256;
 
-    fn push<T>(q: &mut VecDeque<(f64, T)>, t: f64, v: T) {
-        if q.back().is_some_and(|(last, _)| t + 1.0 < *last) {
-            q.clear(); // the autopilot rebooted
+    fn push<T: Interpolate>(h: &mut History<T>, time_boot_ms: u32, v: T) {
+        let t = time_boot_ms as f64 / 1000.0;
+        if h.latest().is_some_and(|last| t + 1.0 < last.time_s) {
+            h.clear(); // the autopilot rebooted
         }
-        if q.back().is_some_and(|(last, _)| t <= *last) {
-            return; // reordered or repeated: the history stays in order
+        // Reordered or repeated samples are refused: the history stays in order.
+        h.push(Timed { time_s: t, value: v });
+    }
+
+    fn lookup<T: Interpolate>(h: &History<T>, t: f64) -> Option<T> {
+        let newest = h.latest()?.time_s;
+        if t < newest - Self::SPAN_S - Self::EDGE_S {
+            return None;
         }
-        q.push_back((t, v));
-        while q.front().is_some_and(|(first, _)| *first < t - Self::SPAN_S) {
-            q.pop_front();
-        }
+        h.covering(t, Self::EDGE_S)
     }
 
     pub fn push_position(&mut self, time_boot_ms: u32, p: Vector3<f64>) {
-        Self::push(&mut self.position, time_boot_ms as f64 / 1000.0, p);
+        Self::push(&mut self.position, time_boot_ms, p);
     }
 
     pub fn push_attitude(&mut self, time_boot_ms: u32, a: Attitude) {
-        Self::push(&mut self.attitude, time_boot_ms as f64 / 1000.0, a);
-    }
-
-    /// The two samples around `t` and the weight of the second; `None` outside the history.
-    fn around<T: Copy>(q: &VecDeque<(f64, T)>, t: f64) -> Option<(T, T, f64)> {
-        let (first, last) = (q.front()?, q.back()?);
-        if t < first.0 - Self::EDGE_S || t > last.0 + Self::EDGE_S {
-            return None;
-        }
-        let i = q.partition_point(|(ts, _)| *ts < t);
-        if i == 0 {
-            return Some((first.1, first.1, 0.0));
-        }
-        if i == q.len() {
-            return Some((last.1, last.1, 0.0));
-        }
-        let ((ta, a), (tb, b)) = (q[i - 1], q[i]);
-        Some((a, b, if tb > ta { (t - ta) / (tb - ta) } else { 0.0 }))
+        Self::push(&mut self.attitude, time_boot_ms, a);
     }
 
     /// The position at `t_boot_s`, linearly interpolated.
     pub fn position_at(&self, t_boot_s: f64) -> Option<Vector3<f64>> {
-        Self::around(&self.position, t_boot_s).map(|(a, b, w)| a + (b - a) * w)
+        Self::lookup(&self.position, t_boot_s)
     }
 
     /// Roll, pitch and yaw at `t_boot_s`, interpolated (yaw across ±π the short way).
     pub fn attitude_at(&self, t_boot_s: f64) -> Option<Attitude> {
-        Self::around(&self.attitude, t_boot_s).map(|(a, b, w)| {
-            let lerp = |x: f64, y: f64| x + (y - x) * w;
-            let dyaw = (b.yaw_rad - a.yaw_rad + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-            Attitude { roll_rad: lerp(a.roll_rad, b.roll_rad), pitch_rad: lerp(a.pitch_rad, b.pitch_rad), yaw_rad: a.yaw_rad + dyaw * w, ..b }
-        })
+        Self::lookup(&self.attitude, t_boot_s)
     }
 }
 
