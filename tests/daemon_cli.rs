@@ -89,6 +89,7 @@ async fn socket_errors_get_replies_and_the_daemon_goes_on() {
         ("{\"cmd\":\"arm\",\"force\":true}", "unknown key \"force\""),
         ("{\"cmd\":\"takeoff\",\"alt_m\":\"high\"}", "must be a number"),
         ("{\"cmd\":\"takeoff\",\"alt_m\":1000}", "must be within 0.5..=100"),
+        ("{\"cmd\":\"status\",\"cmd\":\"arm\"}", "key \"cmd\" given twice"),
     ] {
         let r = c.send(line);
         assert_eq!(r["ok"], false, "{line}: {r}");
@@ -185,4 +186,38 @@ async fn sd_notify_ready_once_the_autopilot_is_heard_then_watchdog_pings() {
         }
         assert!(t0.elapsed() < common::BOUND, "no READY=1");
     }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn idle_clients_are_closed_and_cannot_lock_out_abort() {
+    let fake = FakeAutopilot::start().await;
+    let d = Daemon::start_socket("idle", &format!("udpout:{}", fake.addr), "max_clients = 2\nidle_timeout_s = 1.0");
+    let socket = d.socket.clone();
+    tokio::task::spawn_blocking(move || {
+        use std::io::{BufRead, BufReader, Write};
+        // Two clients that say nothing fill the limit.
+        let idle: Vec<_> = (0..2).map(|_| std::os::unix::net::UnixStream::connect(&socket).unwrap()).collect();
+        std::thread::sleep(std::time::Duration::from_millis(200));
+        // A third is refused for anything but abort; abort is served.
+        let r = Conn::open(&socket).send("{\"cmd\":\"status\"}");
+        assert_eq!(r["ok"], false, "{r}");
+        assert!(r["error"].as_str().unwrap().starts_with("too many clients connected"), "{r}");
+        let r = Conn::open(&socket).send("{\"cmd\":\"abort\"}");
+        assert_eq!(r["ok"], true, "abort locked out: {r}");
+        // The idle ones are told and closed after idle_timeout_s.
+        for s in idle {
+            s.set_read_timeout(Some(std::time::Duration::from_secs(10))).unwrap();
+            let mut line = String::new();
+            BufReader::new(&s).read_line(&mut line).unwrap();
+            assert!(line.contains("idle_timeout_s"), "{line}");
+            let mut rest = String::new();
+            assert_eq!(BufReader::new(&s).read_line(&mut rest).unwrap(), 0, "still open: {rest}");
+            let _ = (&s).write_all(b"");
+        }
+        // Room again: a normal request is served.
+        let r = Conn::open(&socket).send("{\"cmd\":\"status\"}");
+        assert_eq!(r["ok"], true, "{r}");
+    })
+    .await
+    .unwrap();
 }

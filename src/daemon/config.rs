@@ -212,11 +212,14 @@ pub struct SocketSection {
     pub path: PathBuf,
     /// Most connections served at once, 1..=1024. Default 16; more are closed at once.
     pub max_clients: usize,
+    /// A connection that sends no request for this long is closed, s, 1..=86400. Default 60
+    /// (`status --watch` asks twice a second; idle clients once locked every command out).
+    pub idle_timeout_s: f64,
 }
 
 impl Default for SocketSection {
     fn default() -> Self {
-        Self { path: PathBuf::from("/run/boatland/boatland.sock"), max_clients: 16 }
+        Self { path: PathBuf::from("/run/boatland/boatland.sock"), max_clients: 16, idle_timeout_s: 60.0 }
     }
 }
 
@@ -413,6 +416,7 @@ impl DaemonConfig {
             return Err(bad("socket.path", "\"\"", "must not be empty"));
         }
         range_int("socket.max_clients", self.socket.max_clients as u64, 1, 1024)?;
+        range("socket.idle_timeout_s", self.socket.idle_timeout_s, 1.0, 86_400.0)?;
 
         let g = &self.logs;
         if !["error", "warn", "info", "debug", "trace"].contains(&g.level.as_str()) {

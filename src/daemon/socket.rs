@@ -17,7 +17,10 @@
 //! command or key, or a line longer than [`MAX_LINE`] bytes get an error reply and the
 //! connection goes on (an over-long line is skipped up to its newline).
 //!
-//! One task per connection, at most `socket.max_clients` at once; they end on shutdown.
+//! One task per connection, at most `socket.max_clients` at once; they end on shutdown, or after
+//! `socket.idle_timeout_s` without a request. Beyond the limit a connection's first request is
+//! still read: `abort` is served, anything else refused. A key given twice in a request is an
+//! error.
 
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
@@ -36,6 +39,9 @@ use crate::types::MissionCommand;
 use super::config::{DaemonConfig, TakeoffAltitude};
 use super::status::DaemonStatus;
 use super::{DaemonError, MissionRequest};
+
+/// How long a connection over `socket.max_clients` may take to send its one request.
+const OVER_LIMIT_WAIT: Duration = Duration::from_secs(2);
 
 /// Longest request line accepted, bytes.
 pub const MAX_LINE: usize = 4096;
@@ -87,7 +93,7 @@ pub(crate) async fn serve(listener: UnixListener, path: PathBuf, shared: Shared,
         tokio::select! {
             _ = super::stopped(&mut stop) => break,
             accepted = listener.accept() => match accepted {
-                Ok((mut stream, _)) => match Arc::clone(&limit).try_acquire_owned() {
+                Ok((stream, _)) => match Arc::clone(&limit).try_acquire_owned() {
                     Ok(permit) => {
                         let shared = shared.clone();
                         let shutdown = shutdown.clone();
@@ -97,8 +103,10 @@ pub(crate) async fn serve(listener: UnixListener, path: PathBuf, shared: Shared,
                         });
                     }
                     Err(_) => {
-                        let line = reply_err("too many clients connected; try again");
-                        let _ = stream.write_all(line.as_bytes()).await;
+                        // Over the limit, one request is still read: `abort` is always served
+                        // (idle clients once locked it out: issue 12), anything else refused.
+                        let shared = shared.clone();
+                        connections.spawn(async move { over_the_limit(stream, &shared).await });
                     }
                 },
                 Err(e) => {
@@ -138,13 +146,31 @@ async fn read_line(reader: &mut BufReader<tokio::net::unix::OwnedReadHalf>) -> s
     Ok(Some(Ok(String::from_utf8_lossy(&buf).trim().to_string())))
 }
 
+/// A connection beyond `socket.max_clients`: its first request, if it comes within
+/// [`OVER_LIMIT_WAIT`], is answered when it is `abort` and refused otherwise; then it is closed.
+async fn over_the_limit(stream: UnixStream, shared: &Shared) {
+    let (read, mut write) = stream.into_split();
+    let mut reader = BufReader::new(read);
+    let reply = match tokio::time::timeout(OVER_LIMIT_WAIT, read_line(&mut reader)).await {
+        Ok(Ok(Some(Ok(l)))) if parse(&l) == Ok(Request::Abort) => handle(&l, shared).await,
+        _ => reply_err(&format!("too many clients connected (socket.max_clients {}); only abort is served; try again", shared.config.socket.max_clients)),
+    };
+    let _ = write.write_all(reply.as_bytes()).await;
+}
+
 async fn connection(stream: UnixStream, shared: Shared, mut shutdown: watch::Receiver<bool>) {
     let (read, mut write) = stream.into_split();
     let mut reader = BufReader::new(read);
+    let idle = Duration::from_secs_f64(shared.config.socket.idle_timeout_s);
     loop {
         let line = tokio::select! {
             _ = super::stopped(&mut shutdown) => return,
             line = read_line(&mut reader) => line,
+            _ = tokio::time::sleep(idle) => {
+                let bye = reply_err(&format!("no request for {} s (socket.idle_timeout_s): closing", shared.config.socket.idle_timeout_s));
+                let _ = write.write_all(bye.as_bytes()).await;
+                return;
+            }
         };
         let reply = match line {
             Ok(None) | Err(_) => return,
@@ -192,11 +218,43 @@ pub enum Request {
 
 /// Parses one request line.
 ///
+/// A JSON object whose keys are all different (serde_json's `Map` keeps the last of two).
+struct UniqueKeys(Map<String, Value>);
+
+impl<'de> serde::Deserialize<'de> for UniqueKeys {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = UniqueKeys;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a JSON object")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, mut a: A) -> Result<UniqueKeys, A::Error> {
+                let mut m = Map::new();
+                while let Some((k, v)) = a.next_entry::<String, Value>()? {
+                    if m.contains_key(&k) {
+                        return Err(serde::de::Error::custom(format!("key {k:?} given twice")));
+                    }
+                    m.insert(k, v);
+                }
+                Ok(UniqueKeys(m))
+            }
+        }
+        d.deserialize_map(V)
+    }
+}
+
 /// # Errors
-/// The reply's error text: malformed JSON, not an object, no `cmd`, an unknown command or key.
+/// The reply's error text: malformed JSON, not an object, a key given twice, no `cmd`, an
+/// unknown command or key.
 pub fn parse(line: &str) -> Result<Request, String> {
     let v: Value = serde_json::from_str(line).map_err(|e| format!("malformed request (expected one JSON object per line): {e}"))?;
-    let Value::Object(obj) = v else { return Err("malformed request: expected a JSON object like {\"cmd\":\"status\"}".into()) };
+    if !v.is_object() {
+        return Err("malformed request: expected a JSON object like {\"cmd\":\"status\"}".into());
+    }
+    // A key given twice is refused, not settled by the last one: `{"cmd":"status","cmd":"arm"}`
+    // once armed the vehicle (issue 12).
+    let UniqueKeys(obj) = serde_json::from_str(line).map_err(|e| format!("malformed request: {e}"))?;
     let cmd = match obj.get("cmd") {
         Some(Value::String(s)) => s.as_str(),
         Some(_) => return Err("\"cmd\" must be a string".into()),
@@ -398,5 +456,8 @@ mod tests {
         assert!(parse(r#"{"cmd":"arm","force":true}"#).unwrap_err().starts_with("unknown key \"force\""));
         assert!(parse(r#"{"cmd":"takeoff","alt_m":"high"}"#).unwrap_err().contains("must be a number"));
         assert!(parse(r#"{}"#).unwrap_err().starts_with("missing \"cmd\""));
+        let e = parse(r#"{"cmd":"status","cmd":"arm"}"#).unwrap_err();
+        assert!(e.contains("key \"cmd\" given twice"), "{e}");
+        assert!(parse(r#"{"cmd":"takeoff","alt_m":3,"alt_m":40}"#).unwrap_err().contains("given twice"));
     }
 }

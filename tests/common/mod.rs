@@ -272,12 +272,21 @@ impl Daemon {
 
     /// [`Daemon::start`] with environment variables for the process.
     pub fn start_env(tag: &str, address: &str, extra: &str, env: &[(&str, &std::ffi::OsStr)]) -> Self {
+        Self::start_full(tag, address, "", extra, env)
+    }
+
+    /// [`Daemon::start`] with keys for the `[socket]` table too.
+    pub fn start_socket(tag: &str, address: &str, socket_keys: &str) -> Self {
+        Self::start_full(tag, address, socket_keys, "", &[])
+    }
+
+    fn start_full(tag: &str, address: &str, socket_keys: &str, extra: &str, env: &[(&str, &std::ffi::OsStr)]) -> Self {
         let dir = temp_dir(tag);
         let socket = dir.join("boatland.sock");
         let config = dir.join("boatland.toml");
         let text = format!(
             "[link]\naddress = \"{address}\"\ntlog_dir = \"{d}/tlog\"\nlink_loss_timeout_s = 1.0\ncommand_ack_timeout_s = 0.3\n\n\
-             [socket]\npath = \"{s}\"\n\n[logs]\ndir = \"{d}/logs\"\nlevel = \"debug\"\n\n\
+             [socket]\npath = \"{s}\"\n{socket_keys}\n\n[logs]\ndir = \"{d}/logs\"\nlevel = \"debug\"\n\n\
              [mission]\ntakeoff_altitude = \"relative\"\n{extra}\n",
             d = dir.display(),
             s = socket.display()
