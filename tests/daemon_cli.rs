@@ -78,7 +78,7 @@ async fn socket_errors_get_replies_and_the_daemon_goes_on() {
     let d = Daemon::start("proto", &format!("udpout:{}", fake.addr), "");
     let meta = std::fs::metadata(&d.socket).unwrap();
     use std::os::unix::fs::PermissionsExt;
-    assert_eq!(meta.permissions().mode() & 0o777, 0o660);
+    assert_eq!(meta.permissions().mode() & 0o777, 0o600, "owner only without socket.group");
     let mut c = Conn::open(&d.socket);
     for (line, error) in [
         ("hello", "malformed request"),
@@ -220,4 +220,39 @@ async fn idle_clients_are_closed_and_cannot_lock_out_abort() {
     })
     .await
     .unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_socket_is_shared_only_with_its_group_and_never_in_a_stranger_s_directory() {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    let fake = FakeAutopilot::start().await;
+    // With a group: mode 0660, that group.
+    let gid = std::fs::metadata("/proc/self").unwrap().gid();
+    let d = Daemon::start_socket("group", &format!("udpout:{}", fake.addr), &format!("group = \"{gid}\""));
+    let meta = std::fs::metadata(&d.socket).unwrap();
+    assert_eq!((meta.permissions().mode() & 0o777, meta.gid()), (0o660, gid));
+    drop(d);
+
+    // A directory another user owns (or anyone may write): refused with the reason.
+    let dir = temp_dir("stranger");
+    let shared = dir.join("shared");
+    std::fs::create_dir_all(&shared).unwrap();
+    std::fs::set_permissions(&shared, std::fs::Permissions::from_mode(0o777)).unwrap();
+    let cfg = dir.join("b.toml");
+    std::fs::write(&cfg, format!("[link]\naddress = \"udpout:{}\"\n[socket]\npath = \"{}/b.sock\"\n[logs]\ncsv = false\n", fake.addr, shared.display())).unwrap();
+    let out = Command::new(bin()).args(["run", "--config"]).arg(&cfg).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("is writable by others"), "{err}");
+    // A symbolic link for the directory: refused.
+    let real = dir.join("real");
+    std::fs::create_dir_all(&real).unwrap();
+    let link = dir.join("link");
+    let _ = std::fs::remove_file(&link);
+    std::os::unix::fs::symlink(&real, &link).unwrap();
+    std::fs::write(&cfg, format!("[link]\naddress = \"udpout:{}\"\n[socket]\npath = \"{}/b.sock\"\n[logs]\ncsv = false\n", fake.addr, link.display())).unwrap();
+    let out = Command::new(bin()).args(["run", "--config"]).arg(&cfg).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("is a symbolic link"), "{err}");
+    assert!(!real.join("b.sock").exists());
 }

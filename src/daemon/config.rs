@@ -205,12 +205,16 @@ impl Default for LinkSection {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SocketSection {
-    /// Path of the Unix socket, created with mode 0660 (owner and group may command the drone);
-    /// its parent directory is created if missing. Default `/run/boatland/boatland.sock`
-    /// (systemd's `RuntimeDirectory=boatland`). A stale socket file left by a crash is replaced;
-    /// a live one (another daemon) is an error.
+    /// Path of the Unix socket, created with mode 0600 (only the daemon's user may command the
+    /// drone), or 0660 with `group`; its parent directory is created if missing, and must be the
+    /// daemon user's own and no symbolic link (else another local user could swap the socket).
+    /// Default `/run/boatland/boatland.sock` (systemd's `RuntimeDirectory=boatland`). A stale
+    /// socket file left by a crash is replaced; a live one (another daemon) is an error.
     pub path: PathBuf,
-    /// Most connections served at once, 1..=1024. Default 16; more are closed at once.
+    /// The group whose members may use the socket too (mode 0660, the socket's group set to it):
+    /// a name from /etc/group or a numeric id. Default none (owner only).
+    pub group: Option<String>,
+    /// Most connections served at once, 1..=1024. Default 16; past it only `abort` is served.
     pub max_clients: usize,
     /// A connection that sends no request for this long is closed, s, 1..=86400. Default 60
     /// (`status --watch` asks twice a second; idle clients once locked every command out).
@@ -219,7 +223,7 @@ pub struct SocketSection {
 
 impl Default for SocketSection {
     fn default() -> Self {
-        Self { path: PathBuf::from("/run/boatland/boatland.sock"), max_clients: 16, idle_timeout_s: 60.0 }
+        Self { path: PathBuf::from("/run/boatland/boatland.sock"), group: None, max_clients: 16, idle_timeout_s: 60.0 }
     }
 }
 

@@ -335,7 +335,7 @@ pub async fn run(resolved: Resolved, shutdown: impl Future<Output = ()>) -> Resu
     let mut link = Link::connect(link_cfg).await?;
     let handle = link.handle();
     tracing::info!("link: {} (config {})", config.link.address, resolved.source_name);
-    let listener = socket::bind(&config.socket.path)?;
+    let listener = socket::bind(&config.socket.path, config.socket.group.as_deref())?;
     tracing::info!("control socket: {}", config.socket.path.display());
 
     let core = Controller::new(config.controller.clone(), config.controller.schedule(resolved.gains.as_deref()));

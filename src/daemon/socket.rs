@@ -50,17 +50,61 @@ pub const MAX_LINE: usize = 4096;
 /// loop's answer (OFFBOARD entry with retries takes up to about 8 s).
 pub(crate) const MISSION_REPLY_TIMEOUT: Duration = Duration::from_secs(30);
 
-/// Binds the socket: creates the parent directory, replaces a stale socket file, refuses a live
-/// one, sets mode 0660.
+/// The group id of `group`: a number, or a name looked up in `/etc/group`.
+fn group_id(group: &str) -> Result<u32, String> {
+    if let Ok(gid) = group.parse::<u32>() {
+        return Ok(gid);
+    }
+    let text = std::fs::read_to_string("/etc/group").map_err(|e| format!("cannot read /etc/group: {e}"))?;
+    text.lines()
+        .filter_map(|l| {
+            let mut f = l.split(':');
+            let name = f.next()?;
+            let gid = f.nth(1)?.parse::<u32>().ok()?;
+            (name == group).then_some(gid)
+        })
+        .next()
+        .ok_or_else(|| format!("no group {group:?} in /etc/group"))
+}
+
+/// The daemon's effective user id (the owner of `/proc/self`).
+fn own_uid() -> std::io::Result<u32> {
+    use std::os::unix::fs::MetadataExt;
+    Ok(std::fs::metadata("/proc/self")?.uid())
+}
+
+/// Binds the socket: creates the parent directory (it must then be the daemon user's own and
+/// not a symbolic link), replaces a stale socket file, refuses a live one or a symbolic link,
+/// sets mode 0600, or 0660 and the group with `group`.
 ///
 /// # Errors
 /// [`DaemonError::Socket`] naming the path.
-pub fn bind(path: &Path) -> Result<UnixListener, DaemonError> {
+pub fn bind(path: &Path, group: Option<&str>) -> Result<UnixListener, DaemonError> {
+    use std::os::unix::fs::MetadataExt;
     let err = |what: &str, e: std::io::Error| DaemonError::Socket { path: path.to_path_buf(), what: what.to_string(), source: e };
+    let denied = |what: String| err(&what, std::io::Error::new(std::io::ErrorKind::PermissionDenied, "refused"));
     if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|e| err("cannot create its directory", e))?;
+        let meta = std::fs::symlink_metadata(parent).map_err(|e| err("cannot read its directory", e))?;
+        if meta.file_type().is_symlink() {
+            return Err(denied(format!("its directory {} is a symbolic link", parent.display())));
+        }
+        let uid = own_uid().map_err(|e| err("cannot read the daemon's user id", e))?;
+        if meta.uid() != uid {
+            return Err(denied(format!(
+                "its directory {} belongs to uid {}, not to the daemon's user (uid {uid}): another user could replace the socket",
+                parent.display(),
+                meta.uid()
+            )));
+        }
+        if meta.mode() & 0o022 != 0 && meta.mode() & 0o1000 == 0 {
+            return Err(denied(format!("its directory {} is writable by others (mode {:o})", parent.display(), meta.mode() & 0o7777)));
+        }
     }
-    if path.exists() {
+    if let Ok(meta) = std::fs::symlink_metadata(path) {
+        if meta.file_type().is_symlink() {
+            return Err(denied("the socket path is a symbolic link".into()));
+        }
         if std::os::unix::net::UnixStream::connect(path).is_ok() {
             return Err(err(
                 "another daemon is listening there",
@@ -69,8 +113,13 @@ pub fn bind(path: &Path) -> Result<UnixListener, DaemonError> {
         }
         std::fs::remove_file(path).map_err(|e| err("cannot remove the stale socket", e))?;
     }
+    let gid = group.map(group_id).transpose().map_err(|e| denied(format!("socket.group: {e}")))?;
     let listener = UnixListener::bind(path).map_err(|e| err("cannot bind", e))?;
-    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o660)).map_err(|e| err("cannot set mode 0660", e))?;
+    let mode = if gid.is_some() { 0o660 } else { 0o600 };
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(mode)).map_err(|e| err(&format!("cannot set mode {mode:o}"), e))?;
+    if let Some(gid) = gid {
+        std::os::unix::fs::chown(path, None, Some(gid)).map_err(|e| err(&format!("cannot give it to group {gid}"), e))?;
+    }
     Ok(listener)
 }
 
