@@ -255,4 +255,14 @@ async fn the_socket_is_shared_only_with_its_group_and_never_in_a_stranger_s_dire
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("is a symbolic link"), "{err}");
     assert!(!real.join("b.sock").exists());
+    // Another user's directory (as root, the test can make one: nobody's).
+    if std::fs::metadata("/proc/self").unwrap().uid() == 0 {
+        let theirs = dir.join("theirs");
+        std::fs::create_dir_all(&theirs).unwrap();
+        std::os::unix::fs::chown(&theirs, Some(65534), None).unwrap();
+        std::fs::write(&cfg, format!("[link]\naddress = \"udpout:{}\"\n[socket]\npath = \"{}/b.sock\"\n[logs]\ncsv = false\n", fake.addr, theirs.display())).unwrap();
+        let out = Command::new(bin()).args(["run", "--config"]).arg(&cfg).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains("belongs to uid 65534"), "{err}");
+    }
 }
