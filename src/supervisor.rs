@@ -16,7 +16,8 @@
 //! - Touchdown (the core's phase): a disarm is sent once the autopilot's land detector agrees
 //!   (PX4 refuses one before it reports ON_GROUND), at most `disarm_attempts` times,
 //!   `disarm_retry_s` apart; after `land_detector_patience_s` without ON_GROUND the status says
-//!   why. The stream stops when the vehicle is disarmed (PX4's own auto-disarm counts too).
+//!   why. The stream stops when the vehicle is disarmed (PX4's own auto-disarm counts too);
+//!   once disarmed, the touchdown is over: an arm after it (a second flight) is never disarmed.
 //!
 //! Times are seconds on the daemon's monotonic clock. Every limit is inclusive: a timeout fires
 //! at exactly its limit (the tests step one microsecond before and at each).
@@ -231,6 +232,9 @@ struct Disarm {
     /// Since when the core's rule fired without the autopilot's ON_GROUND.
     awaiting_land_detector: Option<f64>,
     reported: bool,
+    /// The vehicle has been seen disarmed in this touchdown: the landing is over, and a later
+    /// arm (a second flight) is the pilot's, never disarmed by us.
+    done: bool,
 }
 
 /// The pure vehicle supervisor (see the module doc).
@@ -547,7 +551,11 @@ impl Supervisor {
                     self.cfg.land_detector_patience_s
                 )));
             }
+            if self.vehicle.armed == Some(false) {
+                self.disarm.done = true;
+            }
             if core.disarm_request
+                && !self.disarm.done
                 && agreed
                 && due
                 && self.vehicle.armed == Some(true)

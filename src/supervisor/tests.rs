@@ -404,3 +404,27 @@ fn shutdown_asks_for_hold_only_while_the_vehicle_flies_our_stream() {
     assert_eq!(a, vec![Action::StopStream, Action::AnswerAborts(Ok("landing mission stopped (daemon shutting down)".into()))]);
     assert_eq!(k.sup.offboard(), Offboard::Off);
 }
+
+#[test]
+fn after_the_touchdown_s_disarm_a_new_arm_is_left_alone() {
+    let mut k = Kit::new();
+    k.engaged();
+    k.vehicle.landed = Some(true);
+    k.tick(10.0);
+    let token = sent(&k.core(10.0, Phase::Touchdown, true, true), Request::Disarm).unwrap();
+    k.sup.step(Event::Done { token, outcome: Outcome::Accepted }, 10.2);
+    k.vehicle.armed = Some(false);
+    k.tick(10.3);
+    k.core(10.3, Phase::Touchdown, false, true);
+    // The pilot arms again for a second flight; the core still says Touchdown until a new `land`.
+    k.vehicle.armed = Some(true);
+    for t in [11.0, 12.5, 20.0] {
+        k.tick(t);
+        assert_eq!(sent(&k.core(t, Phase::Touchdown, false, true), Request::Disarm), None, "disarmed the new flight at {t} s");
+    }
+    // A new landing starts over.
+    k.core(21.0, Phase::Explore, true, false);
+    k.vehicle.armed = Some(true);
+    k.tick(30.0);
+    assert!(sent(&k.core(30.0, Phase::Touchdown, true, true), Request::Disarm).is_some());
+}
