@@ -98,3 +98,27 @@ async fn stream_frames_become_board_poses_in_the_status() {
     let st = d.terminate();
     assert!(st.success(), "{st:?}: {}", d.log());
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_dead_camera_stops_the_mission_with_its_reason() {
+    let stop = Arc::new(AtomicBool::new(false));
+    let addr = serve(Arc::clone(&stop));
+    let fake = FakeAutopilot::start().await;
+    let extra = format!("\n[camera]\nsource = \"stream\"\nstream_address = \"{addr}\"\ndead_timeout_s = 1.0\n");
+    let d = Arc::new(Daemon::start("camdead", &format!("udpout:{}", fake.addr), &extra));
+    d.wait_status("camera poses", |s| s["camera"]["poses"].as_u64().unwrap_or(0) >= 5 && s["link"]["status"] == "up");
+    assert_eq!(d.cli(&["arm"]).0, 0);
+    assert_eq!(d.cli(&["takeoff"]).0, 0);
+    d.wait_status("in air", |s| s["landed_state"] == "in_air");
+    let d2 = Arc::clone(&d);
+    let (code, out, err) = tokio::task::spawn_blocking(move || d2.cli(&["land"])).await.unwrap();
+    assert_eq!(code, 0, "{out}{err}");
+    let s = d.wait_status("flying on the camera", |s| s["offboard"] == "engaged");
+    assert!(s["last_error"].is_null(), "{s}");
+    // The stream dies: the mission stops with the reason, and the vehicle is handed to Hold.
+    stop.store(true, Ordering::Relaxed);
+    let s = d.wait_status("aborted", |s| s["phase"] == "abort" && s["offboard"] == "off");
+    let why = s["last_error"].as_str().unwrap_or_default();
+    assert!(why.starts_with("camera: no frame for") && why.contains("camera.dead_timeout_s"), "{s}");
+    assert_eq!(s["mode"], "AUTO.LOITER", "{s}");
+}

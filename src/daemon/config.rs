@@ -92,6 +92,10 @@ pub struct CameraSection {
     /// Default false (two sources of one target would fight); with `source = "none"` it is
     /// always used.
     pub landing_target: bool,
+    /// No frame from the source for this long while the mission flies on the camera alone
+    /// (`landing_target` false) stops the mission, s, 0.5..=60. Default 2 (60 frames at 30 fps; a
+    /// cut stream once gave 60 s of blind climbing Explore: issue 12).
+    pub dead_timeout_s: f64,
     /// libapriltag's settings.
     pub detector: crate::vision::detect::DetectorConfig,
 }
@@ -111,6 +115,7 @@ impl Default for CameraSection {
             calibration_file: None,
             max_reprojection_px: 3.0,
             landing_target: false,
+            dead_timeout_s: 2.0,
             detector: Default::default(),
         }
     }
@@ -446,6 +451,7 @@ impl DaemonConfig {
         range_int("camera.fps", c.fps, 1, 240)?;
         range("camera.replay_rate_hz", c.replay_rate_hz, 0.0, 1000.0)?;
         range("camera.max_reprojection_px", c.max_reprojection_px, 0.1, 20.0)?;
+        range("camera.dead_timeout_s", c.dead_timeout_s, 0.5, 60.0)?;
         if let Err((field, problem)) = c.detector.validate() {
             let value = problem.split(' ').next().unwrap_or("").to_string();
             let problem = problem.split_once(' ').map(|x| x.1).unwrap_or("").to_string();

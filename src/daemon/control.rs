@@ -70,6 +70,8 @@ pub(crate) struct ControlLoop {
     queued: Option<MissionCommand>,
     /// The stream asked for could not start (told to the supervisor next tick).
     stream_failed: bool,
+    /// The camera's frame count and when it last grew (daemon seconds), for its dead timeout.
+    camera_frames: (u64, f64),
     last_error: Option<String>,
     ticks: u64,
     ticks_late: u64,
@@ -137,6 +139,7 @@ impl ControlLoop {
             pending_abort: Vec::new(),
             queued: None,
             stream_failed: false,
+            camera_frames: (0, 0.0),
             last_error: None,
             ticks: 0,
             ticks_late: 0,
@@ -282,6 +285,20 @@ impl ControlLoop {
         if std::mem::take(&mut self.stream_failed) || self.stream.as_ref().is_some_and(|s| !s.is_running()) {
             let actions = self.supervisor.step(Event::StreamStopped, now_s);
             self.apply(actions, None, &mut command);
+        }
+
+        // A dead camera stops a mission that flies on it alone (`camera.dead_timeout_s`).
+        if let Some(h) = &ch.camera_health {
+            let frames = h.lock().unwrap_or_else(|e| e.into_inner()).frames;
+            if frames != self.camera_frames.0 {
+                self.camera_frames = (frames, now_s);
+            }
+            let dead_s = now_s - self.camera_frames.1;
+            let limit = self.config.camera.dead_timeout_s;
+            if !self.config.camera.landing_target && self.core.phase().is_flying() && dead_s >= limit && command.is_none() {
+                self.fail(format!("camera: no frame for {dead_s:.1} s (camera.dead_timeout_s {limit} s): landing mission stopped"));
+                command = Some(MissionCommand::Abort);
+            }
         }
 
         // At most one mission request a tick, and none when the core already has a command.
