@@ -424,6 +424,12 @@ pub struct MissionConfig {
     /// Explore longer than this aborts the mission (target not found), s. Range 1..=3600,
     /// default 60.
     pub explore_timeout_s: f64,
+    /// Explore and Align together, since the mission started or last left Land, longer than this
+    /// abort it (`search_timeout`), s. Range 1..=3600, default 120: each brief Align restarts
+    /// Explore's own timeout, and with 300 ms of link latency the two alternated for 70–120 s
+    /// 30 m behind the boat without ever aborting (issue 12). Longer than any built-in suite's
+    /// episode (60 s), so the simulator's figures do not depend on it.
+    pub search_timeout_s: f64,
     /// Align: target age at which the target counts as lost (→ Explore), s. Also the estimator's
     /// "target valid" limit. Range 0.05..=10, default 0.5 (15 frames at 30 fps). Raising it rides
     /// out longer occlusions on the prediction.
@@ -497,6 +503,7 @@ impl Default for MissionConfig {
             chase_speed_mps: 5.0,
             chase_decel_mps2: 2.0,
             explore_timeout_s: 60.0,
+            search_timeout_s: 120.0,
             lost_timeout_s: 0.5,
             align_radius_min_m: 0.08,
             align_radius_per_m: 0.05,
@@ -826,6 +833,7 @@ impl ControllerConfig {
             return Err(bad("mission.predict_max_s", m.predict_max_s, "must not exceed estimate.reset_timeout_s"));
         }
         range("mission.explore_timeout_s", m.explore_timeout_s, 1.0, 3600.0)?;
+        range("mission.search_timeout_s", m.search_timeout_s, 1.0, 3600.0)?;
         range("mission.lost_timeout_s", m.lost_timeout_s, 0.05, 10.0)?;
         range("mission.align_radius_min_m", m.align_radius_min_m, 0.01, 5.0)?;
         range("mission.align_radius_per_m", m.align_radius_per_m, 0.0, 1.0)?;

@@ -19,6 +19,8 @@
 //! Explore (no target: climb to `search_height_m` and hold, or chase the prediction):
 //! - [`Reason::TargetFound`]: target valid (age < `lost_timeout_s`) → Align.
 //! - [`Reason::ExploreTimeout`]: `explore_timeout_s` in Explore → Abort (target not found).
+//! - [`Reason::SearchTimeout`]: Explore and Align together for `search_timeout_s` since the start
+//!   or the last Land → Abort (a target seen on and off, never landed on).
 //!
 //! Align (ramp + PID at constant height):
 //! - [`Reason::TargetLost`]: target age >= `lost_timeout_s` (or no target) → Explore.
@@ -93,6 +95,8 @@ pub enum Reason {
     TargetFound,
     /// Explore did not find the target within `explore_timeout_s`.
     ExploreTimeout,
+    /// Explore and Align together lasted `search_timeout_s` since the start or the last Land.
+    SearchTimeout,
     /// Align lost the target for `lost_timeout_s`.
     TargetLost,
     /// Align held the error inside the alignment radius for `align_dwell_s`.
@@ -162,6 +166,8 @@ pub struct Mission {
     /// The height when it first fell below `touchdown_height_m` (cleared when it rises above).
     low_since_height_m: Option<(f64, f64)>,
     last: Option<Transition>,
+    /// Since when the mission has been searching (Explore or Align) without reaching Land.
+    searching_since_s: Option<f64>,
 }
 
 /// Keeps `since` while `cond` holds (starting it now if needed), clears it otherwise; true when
@@ -178,7 +184,7 @@ fn dwell(since: &mut Option<f64>, cond: bool, now: f64, dwell_s: f64) -> bool {
 impl Mission {
     /// A mission in Idle.
     pub fn new(cfg: MissionConfig) -> Self {
-        Self { cfg, phase: Phase::Idle, entered_s: 0.0, aligned_since_s: None, diverged_since_s: None, still_since_s: None, committed: false, low_since_height_m: None, last: None }
+        Self { cfg, phase: Phase::Idle, entered_s: 0.0, aligned_since_s: None, diverged_since_s: None, still_since_s: None, committed: false, low_since_height_m: None, last: None, searching_since_s: None }
     }
 
     /// The current phase.
@@ -227,6 +233,11 @@ impl Mission {
         }
         if s.time_went_backwards && matches!(self.phase, Phase::Align | Phase::Land | Phase::Explore) {
             return Some((Phase::Explore, Reason::TimeWentBackwards));
+        }
+        if matches!(self.phase, Phase::Explore | Phase::Align)
+            && self.searching_since_s.is_some_and(|t0| now - t0 >= c.search_timeout_s)
+        {
+            return Some((Phase::Abort, Reason::SearchTimeout));
         }
         let h = s.height_m.filter(|h| h.is_finite());
         let radius = c.align_radius_m(h);
@@ -289,6 +300,12 @@ impl Mission {
     /// Exit of the old phase and entry of the new one: the timers of the rules restart.
     fn enter(&mut self, to: Phase, reason: Reason, now_s: f64) -> Transition {
         let t = Transition { time_s: now_s, from: self.phase, to, reason };
+        // The search clock runs from the start, or from leaving Land, until Land.
+        match to {
+            Phase::Explore | Phase::Align if !matches!(self.phase, Phase::Explore | Phase::Align) => self.searching_since_s = Some(now_s),
+            Phase::Explore | Phase::Align => {}
+            _ => self.searching_since_s = None,
+        }
         self.phase = to;
         self.entered_s = now_s;
         self.aligned_since_s = None;
@@ -349,6 +366,35 @@ mod tests {
         assert_eq!(m.step(&Situation { target_age_s: None, ..sit(69.999_999) }), None);
         let t = m.step(&Situation { target_age_s: None, ..sit(70.0) }).unwrap();
         assert_eq!((t.from, t.to, t.reason), (Phase::Explore, Phase::Abort, Reason::ExploreTimeout));
+    }
+
+    #[test]
+    fn explore_and_align_together_are_bounded_by_the_search_timeout() {
+        // Align and Explore alternate (each brief Align restarts Explore's own clock): the search
+        // clock, started at 10 s, aborts at 10 + 120 s, not before.
+        let mut m = started(Phase::Explore, 10.0);
+        let mut t = 10.0;
+        let mut found = true;
+        while t + 5.0 <= 125.0 {
+            t += 5.0;
+            let age = if found { Some(0.05) } else { None };
+            assert!(m.step(&Situation { target_age_s: age, horizontal_error_m: Some(5.0), ..sit(t) }).is_some(), "{t}");
+            found = !found;
+        }
+        if m.phase() == Phase::Align {
+            m.step(&Situation { target_age_s: None, ..sit(127.0) });
+        }
+        assert_eq!(m.phase(), Phase::Explore);
+        assert_eq!(m.step(&Situation { target_age_s: None, ..sit(130.0 - 1e-6) }), None);
+        let tr = m.step(&Situation { target_age_s: None, ..sit(130.0) }).unwrap();
+        assert_eq!((tr.from, tr.to, tr.reason), (Phase::Explore, Phase::Abort, Reason::SearchTimeout));
+        // Reaching Land restarts it: leaving Land at 200 s, the search may last until 320 s.
+        let mut m = started(Phase::Land, 190.0);
+        m.enter(Phase::Align, Reason::ErrorGrew, 200.0);
+        m.aligned_since_s = None;
+        assert_eq!(m.step(&Situation { horizontal_error_m: Some(5.0), ..sit(319.9) }), None);
+        let tr = m.step(&Situation { horizontal_error_m: Some(5.0), ..sit(320.0) }).unwrap();
+        assert_eq!(tr.reason, Reason::SearchTimeout);
     }
 
     #[test]
