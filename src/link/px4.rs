@@ -13,7 +13,8 @@
 
 use std::time::Duration;
 
-use boatland_dialect::boatland::{MavCmd, MavResult};
+use boatland_dialect::boatland::{MavAutopilot, MavCmd, MavModeFlag, MavResult, MavState, MavType, HEARTBEAT_DATA};
+use boatland_dialect::MavMessage;
 use tokio::sync::watch;
 use tokio::time::Instant;
 
@@ -34,6 +35,28 @@ pub fn set_mode(mode: Px4Mode) -> Command {
 pub fn arm(arm: bool, force: bool) -> Command {
     let p2 = if force { FORCE_ARM_MAGIC } else { 0.0 };
     Command::new(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [if arm { 1.0 } else { 0.0 }, p2, 0.0, 0.0, 0.0, 0.0, 0.0])
+}
+
+/// HEARTBEAT as PX4 sends it (a quadrotor): custom mode enabled and stabilised, guided and auto
+/// flags in its auto and offboard modes, `SAFETY_ARMED` and `MAV_STATE_ACTIVE` when armed. The
+/// mock autopilot sends it, the tests' fake autopilots too; the daemon reads the mode and the
+/// armed flag ([`super::state`]).
+pub fn heartbeat(armed: bool, mode: Px4Mode) -> MavMessage {
+    let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED;
+    if armed {
+        base |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+    }
+    if mode.main == Px4Mode::MAIN_AUTO || mode.is_offboard() {
+        base |= MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED | MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED;
+    }
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: mode.custom_mode(),
+        mavtype: MavType::MAV_TYPE_QUADROTOR,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+        base_mode: base,
+        system_status: if armed { MavState::MAV_STATE_ACTIVE } else { MavState::MAV_STATE_STANDBY },
+        mavlink_version: 3,
+    })
 }
 
 /// Timing of the OFFBOARD entry.

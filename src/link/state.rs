@@ -354,18 +354,7 @@ mod tests {
     }
 
     fn hb(armed: bool, mode: Px4Mode) -> MavMessage {
-        let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
-        if armed {
-            base |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
-        }
-        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-            custom_mode: mode.custom_mode(),
-            mavtype: MavType::MAV_TYPE_QUADROTOR,
-            autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
-            base_mode: base,
-            system_status: MavState::MAV_STATE_STANDBY,
-            mavlink_version: 3,
-        })
+        crate::link::px4::heartbeat(armed, mode)
     }
 
     fn att(t: u32) -> MavMessage {

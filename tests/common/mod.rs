@@ -57,18 +57,7 @@ impl Drop for FakeAutopilot {
 }
 
 fn heartbeat(s: &FakeState) -> MavMessage {
-    let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
-    if s.armed {
-        base |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
-    }
-    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: s.mode.unwrap_or(Px4Mode::HOLD).custom_mode(),
-        mavtype: MavType::MAV_TYPE_QUADROTOR,
-        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
-        base_mode: base,
-        system_status: MavState::MAV_STATE_STANDBY,
-        mavlink_version: 3,
-    })
+    boatland::link::px4::heartbeat(s.armed, s.mode.unwrap_or(Px4Mode::HOLD))
 }
 
 impl FakeAutopilot {

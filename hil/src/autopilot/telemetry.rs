@@ -8,7 +8,7 @@
 //! clock (the caller applies its rate error).
 
 use boatland::link::dialect::*;
-use boatland::link::{MavMessage, Px4Mode};
+use boatland::link::MavMessage;
 use boatland::types::Attitude;
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
@@ -46,24 +46,8 @@ pub fn us(t_s: f64) -> u64 {
     (t_s * 1e6).max(0.0) as u64
 }
 
-/// HEARTBEAT as PX4 sends it.
-pub fn heartbeat(armed: bool, mode: Px4Mode) -> MavMessage {
-    let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED;
-    if armed {
-        base |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
-    }
-    if mode.main == Px4Mode::MAIN_AUTO || mode.is_offboard() {
-        base |= MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED | MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED;
-    }
-    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: mode.custom_mode(),
-        mavtype: MavType::MAV_TYPE_QUADROTOR,
-        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
-        base_mode: base,
-        system_status: if armed { MavState::MAV_STATE_ACTIVE } else { MavState::MAV_STATE_STANDBY },
-        mavlink_version: 3,
-    })
-}
+/// HEARTBEAT as PX4 sends it (the library's, which the tests' fake autopilots send too).
+pub use boatland::link::px4::heartbeat;
 
 /// SYS_STATUS: the sensors a Pixhawk 4 with GPS and LiDAR-Lite has, all healthy; the pre-arm
 /// bit healthy when `ready`; `errors_comm` = frames the mock's decoder rejected (saturating).
@@ -472,6 +456,7 @@ pub fn landing_target_in(frame: MavFrame, time_usec: u64, p_cam: &Vector3<f64>, 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use boatland::link::Px4Mode;
 
     #[test]
     fn heartbeat_encodes_px4_modes() {
