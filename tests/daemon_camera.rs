@@ -58,10 +58,7 @@ fn serve(stop: Arc<AtomicBool>) -> std::net::SocketAddr {
 
 /// CPU seconds (user + system) of a process so far, from /proc.
 fn cpu_s(pid: u32) -> f64 {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-    let fields: Vec<&str> = stat.rsplit(')').next().unwrap_or("").split_whitespace().collect();
-    let ticks = |i: usize| fields.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
-    (ticks(11) + ticks(12)) / 100.0 // utime, stime (fields 14, 15), at USER_HZ = 100
+    boatland::daemon::procfs::cpu_seconds(Some(pid)).unwrap_or(0.0)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]

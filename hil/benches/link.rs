@@ -15,11 +15,7 @@ use boatland::types::Setpoint;
 
 /// utime + stime of a process, seconds (Linux /proc).
 fn cpu_seconds(pid: u32) -> Option<f64> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    let after = stat.rsplit_once(')')?.1;
-    let fields: Vec<&str> = after.split_whitespace().collect();
-    let ticks: f64 = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
-    Some(ticks / 100.0) // USER_HZ is 100 on Linux
+    boatland::daemon::procfs::cpu_seconds(Some(pid))
 }
 
 fn percentile(sorted: &[f64], q: f64) -> f64 {

@@ -171,18 +171,8 @@ pub struct DemoReport {
 
 /// CPU seconds (utime + stime) and peak RSS (VmHWM, MB) of a live process (Linux).
 fn process_usage(pid: u32) -> (Option<f64>, Option<f64>) {
-    let cpu = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok().and_then(|stat| {
-        let rest = &stat[stat.rfind(')')? + 2..];
-        let f: Vec<&str> = rest.split_whitespace().collect();
-        let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
-        Some(ticks / 100.0) // USER_HZ: 100 on Linux
-    });
-    let rss = std::fs::read_to_string(format!("/proc/{pid}/status")).ok().and_then(|st| {
-        let line = st.lines().find(|l| l.starts_with("VmHWM:"))?;
-        let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
-        Some(kb / 1024.0)
-    });
-    (cpu, rss)
+    use boatland::daemon::procfs;
+    (procfs::cpu_seconds(Some(pid)), procfs::peak_rss_mb(Some(pid)))
 }
 
 impl DemoReport {

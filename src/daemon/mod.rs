@@ -44,6 +44,7 @@ pub mod config;
 pub mod control;
 pub mod csv;
 pub mod logging;
+pub mod procfs;
 pub mod socket;
 pub mod status;
 

@@ -917,12 +917,7 @@ impl Mock {
     }
 }
 
-/// User + system CPU seconds of this process (Linux `/proc/self/stat`, 100 ticks/s).
+/// User + system CPU seconds of this process (Linux `/proc/self/stat`).
 fn cpu_seconds() -> Option<f64> {
-    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
-    let rest = &stat[stat.rfind(')')? + 2..];
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let utime: f64 = f.get(11)?.parse().ok()?;
-    let stime: f64 = f.get(12)?.parse().ok()?;
-    Some((utime + stime) / 100.0)
+    boatland::daemon::procfs::cpu_seconds(None)
 }
