@@ -13,7 +13,9 @@
 //! Every wait is bounded and waits for a behaviour (a datagram, a line), never a fixed time;
 //! every process is killed when its guard drops.
 
-use std::io::{BufRead, BufReader, Read};
+mod autopilot_common;
+
+use std::io::Read;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -44,15 +46,7 @@ impl Proc {
     /// With the stderr `cmd` already has.
     fn spawn_with(cmd: &mut Command) -> Proc {
         let mut child = cmd.stdin(Stdio::null()).stdout(Stdio::piped()).spawn().expect("spawning");
-        let stdout = child.stdout.take().unwrap();
-        let (tx, lines) = mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                if tx.send(line).is_err() {
-                    break;
-                }
-            }
-        });
+        let lines = autopilot_common::stdout_lines(&mut child);
         Proc { child, lines, seen: Vec::new() }
     }
 

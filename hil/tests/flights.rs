@@ -25,7 +25,8 @@
 //! ~12 %): three camera flights at once already ask for about 1.4 of the 2 cores, five would
 //! ask for more than the machine has and make those timings depend on the load.
 
-use std::io::{BufRead, BufReader};
+mod autopilot_common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
@@ -93,15 +94,7 @@ impl Mock {
             .stderr(Stdio::inherit())
             .spawn()
             .expect("spawning boatland-sim autopilot");
-        let stdout = child.stdout.take().unwrap();
-        let (tx, lines) = mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                if tx.send(line).is_err() {
-                    break;
-                }
-            }
-        });
+        let lines = autopilot_common::stdout_lines(&mut child);
         let mut first = lines.recv_timeout(BOUND).expect("the mock prints `listening ADDRESS`");
         let mut frames = None;
         if target == Target::Camera {

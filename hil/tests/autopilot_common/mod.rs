@@ -1,4 +1,5 @@
-//! Shared by the `autopilot_*` tests: the mock as a real process, a link to it, bounded waits.
+//! Shared by the hil tests: the mock as a real process, a link to it, a child's stdout as lines,
+//! bounded waits.
 #![allow(dead_code)]
 
 use std::io::{BufRead, BufReader};
@@ -8,6 +9,21 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 use boatland::link::{Link, LinkConfig, LinkHandle, VehicleState};
+
+/// A child's stdout (piped), line by line on a channel, read by a thread of its own until the
+/// pipe closes or the receiver is dropped.
+pub fn stdout_lines(child: &mut Child) -> mpsc::Receiver<String> {
+    let stdout = child.stdout.take().expect("the child's stdout is piped");
+    let (tx, lines) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    lines
+}
 
 /// The mock autopilot process; killed when dropped.
 pub struct MockProcess {
@@ -30,15 +46,7 @@ impl MockProcess {
             .stderr(Stdio::inherit())
             .spawn()
             .expect("spawning boatland-sim autopilot");
-        let stdout = child.stdout.take().unwrap();
-        let (tx, lines) = mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                if tx.send(line).is_err() {
-                    break;
-                }
-            }
-        });
+        let lines = stdout_lines(&mut child);
         let first = lines.recv_timeout(Duration::from_secs(20)).expect("the mock prints `listening ADDRESS`");
         let addr = first
             .strip_prefix("listening ")
