@@ -9,8 +9,7 @@
 //! Exit status: 0 done; 1 refused or failed (the daemon's or the autopilot's reason is printed);
 //! 2 bad usage or bad config; 3 the daemon is not running or did not answer in time.
 
-use std::io::{BufRead, BufReader, Write};
-use std::os::unix::net::UnixStream;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
@@ -289,13 +288,9 @@ fn socket_path(c: &ClientArgs) -> Result<PathBuf, Failure> {
     Ok(DaemonConfig::embedded().socket.path)
 }
 
-/// A connection to the daemon.
-struct Client {
-    path: PathBuf,
-    timeout: Duration,
-    reader: BufReader<UnixStream>,
-    writer: UnixStream,
-}
+/// A connection to the daemon (the library's client, its errors as the CLI's exit codes: 3 for
+/// the socket, 1 for an unreadable reply).
+struct Client(daemon::client::Client);
 
 impl Client {
     fn connect(c: &ClientArgs) -> Result<Self, Failure> {
@@ -303,37 +298,17 @@ impl Client {
         if !(c.timeout.is_finite() && c.timeout > 0.0) {
             return Err(fail(2, format!("--timeout {}: must be a positive number of seconds", c.timeout)));
         }
-        let timeout = Duration::from_secs_f64(c.timeout);
-        let stream = UnixStream::connect(&path).map_err(|e| {
-            let p = path.display();
-            match e.kind() {
-                std::io::ErrorKind::NotFound => fail(3, format!("the daemon is not running: no control socket at {p} (start it with `boatland run` or `systemctl start boatland`)")),
-                std::io::ErrorKind::ConnectionRefused => fail(3, format!("the daemon is not running: nobody listens on {p} (a stale socket)")),
-                std::io::ErrorKind::PermissionDenied => fail(3, format!("permission denied on {p} (the socket is mode 0660: join the daemon's group)")),
-                _ => fail(3, format!("cannot connect to the daemon at {p}: {e}")),
-            }
-        })?;
-        stream.set_read_timeout(Some(timeout)).ok();
-        stream.set_write_timeout(Some(timeout)).ok();
-        let writer = stream.try_clone().map_err(|e| fail(3, format!("control socket: {e}")))?;
-        Ok(Self { path, timeout, reader: BufReader::new(stream), writer })
+        daemon::client::Client::connect(&path, Duration::from_secs_f64(c.timeout)).map(Self).map_err(failure)
     }
 
     fn request(&mut self, req: &Value) -> Result<Value, Failure> {
-        let p = self.path.display().to_string();
-        let mut line = req.to_string();
-        line.push('\n');
-        self.writer.write_all(line.as_bytes()).map_err(|e| fail(3, format!("sending to the daemon at {p}: {e}")))?;
-        let mut reply = String::new();
-        match self.reader.read_line(&mut reply) {
-            Ok(0) => Err(fail(3, format!("the daemon closed the connection ({p})"))),
-            Ok(_) => serde_json::from_str(&reply).map_err(|e| fail(1, format!("unreadable reply from the daemon: {e}"))),
-            Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {
-                Err(fail(3, format!("timeout: no reply from the daemon within {:.0} s ({p})", self.timeout.as_secs_f64())))
-            }
-            Err(e) => Err(fail(3, format!("reading from the daemon at {p}: {e}"))),
-        }
+        self.0.request(req).map_err(failure)
     }
+}
+
+fn failure(e: daemon::client::ClientError) -> Failure {
+    let code = if matches!(e, daemon::client::ClientError::BadReply(_)) { 1 } else { 3 };
+    fail(code, e.to_string())
 }
 
 fn check_ok(reply: &Value) -> Result<(), Failure> {

@@ -43,7 +43,6 @@
 //! killed on every exit path (a guard's `Drop`), the temporary directory removed.
 
 use std::io::{BufRead, BufReader, Read, Write};
-use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::{mpsc, Arc, Mutex};
@@ -335,25 +334,15 @@ impl Guard {
 }
 
 /// One connection to the daemon's control socket.
-struct Conn {
-    r: BufReader<UnixStream>,
-    w: UnixStream,
-}
+struct Conn(boatland::daemon::client::Client);
 
 impl Conn {
     fn open(path: &Path, timeout: Duration) -> anyhow::Result<Self> {
-        let s = UnixStream::connect(path).with_context(|| format!("connecting to {}", path.display()))?;
-        s.set_read_timeout(Some(timeout))?;
-        s.set_write_timeout(Some(timeout))?;
-        Ok(Self { w: s.try_clone()?, r: BufReader::new(s) })
+        Ok(Self(boatland::daemon::client::Client::connect(path, timeout)?))
     }
 
     fn request(&mut self, line: &str) -> anyhow::Result<serde_json::Value> {
-        self.w.write_all(line.as_bytes())?;
-        self.w.write_all(b"\n")?;
-        let mut reply = String::new();
-        self.r.read_line(&mut reply).with_context(|| format!("no reply to {line}"))?;
-        serde_json::from_str(&reply).with_context(|| format!("reply to {line} is not JSON: {reply:?}"))
+        self.0.request_line(line).with_context(|| format!("request {line}"))
     }
 
     /// A request that must succeed.

@@ -40,6 +40,7 @@
 //! - [`logging`]: tracing on a terminal or the journal.
 
 pub mod camera;
+pub mod client;
 pub mod config;
 pub mod control;
 pub mod csv;

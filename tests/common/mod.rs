@@ -5,9 +5,7 @@
 
 #![allow(dead_code)]
 
-use std::io::{BufRead, BufReader, Write};
 use std::net::SocketAddr;
-use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
@@ -349,24 +347,15 @@ pub fn cli(socket: &Path, args: &[&str]) -> (i32, String, String) {
 }
 
 /// A raw connection to the control socket.
-pub struct Conn {
-    r: BufReader<UnixStream>,
-    w: UnixStream,
-}
+pub struct Conn(boatland::daemon::client::Client);
 
 impl Conn {
     pub fn open(path: &Path) -> Self {
-        let s = UnixStream::connect(path).unwrap();
-        s.set_read_timeout(Some(BOUND)).unwrap();
-        Self { w: s.try_clone().unwrap(), r: BufReader::new(s) }
+        Self(boatland::daemon::client::Client::connect(path, BOUND).expect("connecting to the daemon"))
     }
 
     /// Sends one line (a newline is added) and reads one reply line.
     pub fn send(&mut self, line: &str) -> serde_json::Value {
-        self.w.write_all(line.as_bytes()).unwrap();
-        self.w.write_all(b"\n").unwrap();
-        let mut reply = String::new();
-        self.r.read_line(&mut reply).expect("a reply line in time");
-        serde_json::from_str(&reply).unwrap_or_else(|e| panic!("reply is not JSON ({e}): {reply:?}"))
+        self.0.request_line(line).expect("a reply line in time")
     }
 }
