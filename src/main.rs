@@ -332,18 +332,19 @@ fn status(c: &ClientArgs, json: bool, watch: bool) -> Result<(), Failure> {
     loop {
         let reply = client.request(&serde_json::json!({"cmd": "status"}))?;
         check_ok(&reply)?;
-        if json {
-            println!("{reply}");
-        } else {
-            print_status(&reply["status"]);
+        let text = if json { format!("{reply}\n") } else { status_text(&reply["status"]) };
+        // A reader that has gone (`status --watch | head -1`) ends the watch quietly.
+        let mut out = std::io::stdout().lock();
+        if out.write_all(text.as_bytes()).and_then(|_| out.flush()).is_err() {
+            return Ok(());
         }
+        drop(out);
         if !watch {
             return Ok(());
         }
-        std::io::stdout().flush().ok();
         std::thread::sleep(Duration::from_millis(500));
-        if !json {
-            println!();
+        if !json && std::io::stdout().write_all(b"\n").is_err() {
+            return Ok(());
         }
     }
 }
@@ -352,10 +353,13 @@ fn num(v: &Value, digits: usize) -> String {
     v.as_f64().map(|x| format!("{x:.digits$}")).unwrap_or_else(|| "-".into())
 }
 
-fn print_status(s: &Value) {
+/// The status as the text `boatland status` prints.
+fn status_text(s: &Value) -> String {
+    use std::fmt::Write as _;
+    let mut o = String::new();
     let l = &s["link"];
-    println!("phase     {} ({} s)   offboard {}", s["phase"].as_str().unwrap_or("?"), num(&s["time_in_phase_s"], 1), s["offboard"].as_str().unwrap_or("?"));
-    println!(
+    let _ = writeln!(o, "phase     {} ({} s)   offboard {}", s["phase"].as_str().unwrap_or("?"), num(&s["time_in_phase_s"], 1), s["offboard"].as_str().unwrap_or("?"));
+    let _ = writeln!(o, 
         "link      {} {}  heartbeat {} s ago  boots {}  rx {} tx {} frames",
         l["status"].as_str().unwrap_or("?"),
         l["address"].as_str().unwrap_or(""),
@@ -369,10 +373,10 @@ fn print_status(s: &Value) {
         Some(false) => "disarmed",
         None => "-",
     };
-    println!("vehicle   {armed}  mode {}  {}", s["mode"].as_str().unwrap_or("-"), s["landed_state"].as_str().unwrap_or("-"));
-    println!("height    {} m ({})", num(&s["height_m"], 2), s["height_source"].as_str().unwrap_or("-"));
-    match s["target_level_m"].as_array() {
-        Some(t) if t.len() == 3 => println!(
+    let _ = writeln!(o, "vehicle   {armed}  mode {}  {}", s["mode"].as_str().unwrap_or("-"), s["landed_state"].as_str().unwrap_or("-"));
+    let _ = writeln!(o, "height    {} m ({})", num(&s["height_m"], 2), s["height_source"].as_str().unwrap_or("-"));
+    let _ = match s["target_level_m"].as_array() {
+        Some(t) if t.len() == 3 => writeln!(o, 
             "target    x {} y {} z {} m  {}  age {} s  error {} m  marker {}",
             num(&t[0], 2),
             num(&t[1], 2),
@@ -382,14 +386,14 @@ fn print_status(s: &Value) {
             num(&s["horizontal_error_m"], 3),
             s["marker"].as_str().unwrap_or("-")
         ),
-        _ => println!("target    none"),
-    }
-    println!("boat      {} m/s", num(&s["boat_speed_mps"], 2));
+        _ => writeln!(o, "target    none"),
+    };
+    let _ = writeln!(o, "boat      {} m/s", num(&s["boat_speed_mps"], 2));
     let g = &s["gains"];
-    println!("gains     kp {} ki {} kd {} beta {} s", num(&g["kp"], 3), num(&g["ki"], 3), num(&g["kd"], 3), num(&g["beta_s"], 2));
+    let _ = writeln!(o, "gains     kp {} ki {} kd {} beta {} s", num(&g["kp"], 3), num(&g["ki"], 3), num(&g["kd"], 3), num(&g["beta_s"], 2));
     let c = &s["camera"];
     if c.is_object() {
-        println!(
+        let _ = writeln!(o, 
             "camera    {} {}  {} frames/s  {} poses/s  reprojection {} px  tags {}  skipped {}  rejected {}  errors {}",
             c["state"].as_str().unwrap_or("?"),
             c["source"].as_str().unwrap_or(""),
@@ -402,10 +406,11 @@ fn print_status(s: &Value) {
             c["source_errors"]
         );
         if let Some(e) = c["last_error"].as_str() {
-            println!("          last camera error: {e}");
+            let _ = writeln!(o, "          last camera error: {e}");
         }
     }
     if let Some(e) = s["last_error"].as_str() {
-        println!("error     {e}");
+        let _ = writeln!(o, "error     {e}");
     }
+    o
 }

@@ -266,3 +266,31 @@ async fn the_socket_is_shared_only_with_its_group_and_never_in_a_stranger_s_dire
         assert!(!out.status.success() && err.contains("belongs to uid 65534"), "{err}");
     }
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn status_watch_ends_quietly_when_its_reader_goes() {
+    use std::io::{BufRead, BufReader};
+    let fake = FakeAutopilot::start().await;
+    let d = Daemon::start("watch", &format!("udpout:{}", fake.addr), "");
+    for json in [true, false] {
+        let mut args = vec!["status", "--watch"];
+        if json {
+            args.push("--json");
+        }
+        let mut child = Command::new(bin())
+            .args(&args)
+            .arg("--socket")
+            .arg(&d.socket)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        // Like `| head -1`: one line, then the pipe closes.
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+        assert!(!line.is_empty());
+        let out = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success() && !err.contains("panicked"), "json {json}: {:?} {err}", out.status);
+    }
+}
