@@ -191,13 +191,26 @@ async fn sd_notify_ready_once_the_autopilot_is_heard_then_watchdog_pings() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn idle_clients_are_closed_and_cannot_lock_out_abort() {
     let fake = FakeAutopilot::start().await;
-    let d = Daemon::start_socket("idle", &format!("udpout:{}", fake.addr), "max_clients = 2\nidle_timeout_s = 1.0");
+    let d = Daemon::start_socket("idle", &format!("udpout:{}", fake.addr), "max_clients = 2\nidle_timeout_s = 3.0");
     let socket = d.socket.clone();
     tokio::task::spawn_blocking(move || {
         use std::io::{BufRead, BufReader, Write};
-        // Two clients that say nothing fill the limit.
-        let idle: Vec<_> = (0..2).map(|_| std::os::unix::net::UnixStream::connect(&socket).unwrap()).collect();
-        std::thread::sleep(std::time::Duration::from_millis(200));
+        // Two clients fill the limit: each is served once (so it holds a place; a place still
+        // held by a closing connection is retried), then says nothing.
+        let mut idle = Vec::new();
+        let t0 = std::time::Instant::now();
+        while idle.len() < 2 {
+            assert!(t0.elapsed() < std::time::Duration::from_secs(20), "no place for an idle client");
+            let mut s = std::os::unix::net::UnixStream::connect(&socket).unwrap();
+            s.write_all(b"{\"cmd\":\"status\"}\n").unwrap();
+            let mut line = String::new();
+            BufReader::new(&s).read_line(&mut line).unwrap();
+            if line.contains("\"ok\":true") {
+                idle.push(s);
+            } else {
+                std::thread::sleep(std::time::Duration::from_millis(50));
+            }
+        }
         // A third is refused for anything but abort; abort is served.
         let r = Conn::open(&socket).send("{\"cmd\":\"status\"}");
         assert_eq!(r["ok"], false, "{r}");

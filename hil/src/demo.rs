@@ -569,7 +569,8 @@ fn fly(
         }
         Ok(())
     };
-    while !socket.exists() {
+    // The file appears at bind(2), a moment before listen(2): wait until it answers.
+    while !(socket.exists() && std::os::unix::net::UnixStream::connect(socket).is_ok()) {
         alive(guard)?;
         if Instant::now() > deadline.min(Instant::now() + Duration::from_secs(10)) {
             bail!("the daemon did not create its socket {}", socket.display());
