@@ -275,15 +275,6 @@ impl Supervisor {
         self.offboard
     }
 
-    pub fn flavour(&self) -> Flavour {
-        self.flavour
-    }
-
-    /// Disarm requests sent in this touchdown.
-    pub fn disarm_attempts(&self) -> u32 {
-        self.disarm.attempts
-    }
-
     /// One event at `now` (s, the daemon's monotonic clock); the actions to carry out, in order.
     pub fn step(&mut self, event: Event<'_>, now: f64) -> Vec<Action> {
         let mut out = Vec::new();
@@ -313,9 +304,7 @@ impl Supervisor {
     /// stream and the link is up). The stream keeps hovering meanwhile; [`Self::stopped`] ends it.
     pub fn shutting_down(&mut self) -> (bool, Vec<Action>) {
         let mut out = vec![Action::AnswerLand(Err("land: the daemon is shutting down".into()))];
-        if let Some(Entry::Asked { token }) = self.entry.take() {
-            out.push(Action::Cancel { token });
-        }
+        self.cancel_entry(&mut out);
         let hold = self.offboard != Offboard::Off && self.vehicle.link == LinkState::Up;
         if hold {
             out.push(Action::Stream(Setpoint::default()));
@@ -337,11 +326,16 @@ impl Supervisor {
         t
     }
 
-    /// Stops the stream and forgets the entry (its request cancelled).
-    fn stop(&mut self, out: &mut Vec<Action>) {
+    /// Forgets the entry; a mode request still out is cancelled.
+    fn cancel_entry(&mut self, out: &mut Vec<Action>) {
         if let Some(Entry::Asked { token }) = self.entry.take() {
             out.push(Action::Cancel { token });
         }
+    }
+
+    /// Stops the stream and forgets the entry (its request cancelled).
+    fn stop(&mut self, out: &mut Vec<Action>) {
+        self.cancel_entry(out);
         self.hold = None;
         if self.offboard != Offboard::Off {
             out.push(Action::StopStream);
@@ -362,10 +356,7 @@ impl Supervisor {
 
     /// Keeps hovering and asks for Hold; the stream stops when the answer comes.
     fn begin_leaving(&mut self, out: &mut Vec<Action>) {
-        if let Some(Entry::Asked { token }) = self.entry.take() {
-            out.push(Action::Cancel { token });
-        }
-        self.entry = None;
+        self.cancel_entry(out);
         out.push(Action::Stream(Setpoint::default()));
         self.offboard = Offboard::Leaving;
         let token = self.token();

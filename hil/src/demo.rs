@@ -569,8 +569,7 @@ fn fly(
         }
         Ok(())
     };
-    // The file appears at bind(2), a moment before listen(2): wait until it answers.
-    while !(socket.exists() && std::os::unix::net::UnixStream::connect(socket).is_ok()) {
+    while !boatland::daemon::client::listening(socket) {
         alive(guard)?;
         if Instant::now() > deadline.min(Instant::now() + Duration::from_secs(10)) {
             bail!("the daemon did not create its socket {}", socket.display());

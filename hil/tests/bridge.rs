@@ -537,8 +537,7 @@ fn the_daemon_lands_through_the_bridge_on_the_mock() {
         }
     };
     let t0 = Instant::now();
-    // The file appears at bind(2), a moment before listen(2): wait until it answers.
-    while !(socket.exists() && std::os::unix::net::UnixStream::connect(&socket).is_ok()) {
+    while !boatland::daemon::client::listening(&socket) {
         assert!(t0.elapsed() < BOUND, "the daemon made no socket");
         std::thread::sleep(Duration::from_millis(20));
     }

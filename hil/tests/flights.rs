@@ -178,8 +178,7 @@ impl Daemon {
             .expect("spawning boatland run");
         let d = Daemon { child, socket: dir.join("boatland.sock"), dir };
         let t0 = Instant::now();
-        // The file appears at bind(2), a moment before listen(2): wait until it answers.
-        while !(d.socket.exists() && std::os::unix::net::UnixStream::connect(&d.socket).is_ok()) {
+        while !boatland::daemon::client::listening(&d.socket) {
             assert!(t0.elapsed() < BOUND, "the daemon did not create its socket: {}", d.log());
             std::thread::sleep(Duration::from_millis(20));
         }

@@ -9,6 +9,13 @@ use std::time::Duration;
 
 use serde_json::Value;
 
+/// Whether a daemon answers on the socket at `path`. Its file appears at bind(2), a moment
+/// before listen(2): a connect in between is refused as from a stale socket, so waiting for the
+/// file alone is not enough (seen once under load).
+pub fn listening(path: &Path) -> bool {
+    UnixStream::connect(path).is_ok()
+}
+
 /// Why a request did not get a reply.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum ClientError {

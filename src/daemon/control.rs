@@ -113,6 +113,15 @@ fn vehicle(state: &VehicleState) -> supervisor::Vehicle {
     }
 }
 
+/// The supervisor's request as PX4's command.
+fn px4_command(request: Request) -> crate::link::Command {
+    match request {
+        Request::VelocityMode => px4::set_mode(Px4Mode::OFFBOARD),
+        Request::Hold => px4::set_mode(Px4Mode::HOLD),
+        Request::Disarm => px4::arm(false, false),
+    }
+}
+
 /// A command's answer in the supervisor's words.
 fn outcome(r: Result<CommandOutcome, LinkError>) -> Outcome {
     match r {
@@ -212,11 +221,7 @@ impl ControlLoop {
                     }
                 }
                 Action::Send { token, request } => {
-                    let command = match request {
-                        Request::VelocityMode => px4::set_mode(Px4Mode::OFFBOARD),
-                        Request::Hold => px4::set_mode(Px4Mode::HOLD),
-                        Request::Disarm => px4::arm(false, false),
-                    };
+                    let command = px4_command(request);
                     let (link, tx) = (self.link.clone(), self.done_tx.clone());
                     let task = tokio::spawn(async move {
                         let outcome = link.command(command).await;
@@ -458,7 +463,7 @@ impl ControlLoop {
             tracing::info!("shutdown: stopping the mission, handing the vehicle to Hold");
             let c = &self.config.link;
             let limit = Duration::from_secs_f64(c.command_ack_timeout_s * (c.command_retries as f64 + 1.0) + 0.5);
-            match tokio::time::timeout(limit, self.link.command(px4::set_mode(Px4Mode::HOLD))).await {
+            match tokio::time::timeout(limit, self.link.command(px4_command(Request::Hold))).await {
                 Ok(Ok(CommandOutcome::Accepted)) => tracing::info!("shutdown: the vehicle is in Hold (AUTO.LOITER)"),
                 Ok(Ok(o)) => tracing::warn!("shutdown: Hold {}; the autopilot's offboard failsafe takes over", describe(&o)),
                 Ok(Err(e)) => tracing::warn!("shutdown: Hold could not be sent ({e}); the autopilot's offboard failsafe takes over"),

@@ -276,7 +276,7 @@ impl<'de> serde::Deserialize<'de> for UniqueKeys {
         impl<'de> serde::de::Visitor<'de> for V {
             type Value = UniqueKeys;
             fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-                f.write_str("a JSON object")
+                f.write_str("a JSON object like {\"cmd\":\"status\"}")
             }
             fn visit_map<A: serde::de::MapAccess<'de>>(self, mut a: A) -> Result<UniqueKeys, A::Error> {
                 let mut m = Map::new();
@@ -297,13 +297,15 @@ impl<'de> serde::Deserialize<'de> for UniqueKeys {
 /// The reply's error text: malformed JSON, not an object, a key given twice, no `cmd`, an
 /// unknown command or key.
 pub fn parse(line: &str) -> Result<Request, String> {
-    let v: Value = serde_json::from_str(line).map_err(|e| format!("malformed request (expected one JSON object per line): {e}"))?;
-    if !v.is_object() {
-        return Err("malformed request: expected a JSON object like {\"cmd\":\"status\"}".into());
-    }
     // A key given twice is refused, not settled by the last one: `{"cmd":"status","cmd":"arm"}`
     // once armed the vehicle (issue 12).
-    let UniqueKeys(obj) = serde_json::from_str(line).map_err(|e| format!("malformed request: {e}"))?;
+    let UniqueKeys(obj) = serde_json::from_str(line).map_err(|e| {
+        if e.is_data() {
+            format!("malformed request: {e}")
+        } else {
+            format!("malformed request (expected one JSON object per line): {e}")
+        }
+    })?;
     let cmd = match obj.get("cmd") {
         Some(Value::String(s)) => s.as_str(),
         Some(_) => return Err("\"cmd\" must be a string".into()),

@@ -341,7 +341,7 @@ fn touchdown_disarms_only_once_the_land_detector_agrees_and_says_so_after_its_pa
     k.tick(16.5);
     let a = k.core(16.5, Phase::Touchdown, true, true);
     assert!(sent(&a, Request::Disarm).is_some());
-    assert_eq!(k.sup.disarm_attempts(), 1);
+    assert_eq!(k.sup.disarm.attempts, 1);
 }
 
 #[test]
@@ -360,7 +360,7 @@ fn a_refused_disarm_is_retried_a_second_later_up_to_the_attempt_limit() {
             assert_eq!(a, vec![Action::Info("touchdown: disarm refused (DENIED); retrying in 1 s".into())]);
             assert_eq!(sent(&k.core(t + 1.0 - US, Phase::Touchdown, true, true), Request::Disarm), None);
             token = sent(&k.core(t + 1.0, Phase::Touchdown, true, true), Request::Disarm).expect("retried at the limit");
-            assert_eq!(k.sup.disarm_attempts(), attempt + 1);
+            assert_eq!(k.sup.disarm.attempts, attempt + 1);
             t += 1.5;
         } else {
             assert_eq!(error(&a), Some("touchdown: disarm refused (DENIED) (5 attempts)"));
@@ -383,7 +383,7 @@ fn touchdown_without_a_land_state_disarms_on_the_core_rule_and_leaving_touchdown
     assert!(k.sup.step(Event::Done { token, outcome: Outcome::Accepted }, 10.2).contains(&Action::Info("touchdown: disarm accepted".into())));
     // Back to Land (a false touchdown): the count starts again.
     k.core(10.3, Phase::Land, true, false);
-    assert_eq!(k.sup.disarm_attempts(), 0);
+    assert_eq!(k.sup.disarm.attempts, 0);
     // Not before the core asks.
     assert_eq!(sent(&k.core(10.4, Phase::Touchdown, true, false), Request::Disarm), None);
 }

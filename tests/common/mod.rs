@@ -290,9 +290,7 @@ impl Daemon {
             .unwrap();
         let d = Self { child, dir, socket, config };
         let t0 = Instant::now();
-        // The file appears at bind(2), a moment before listen(2): wait until it answers (a
-        // connect in between is refused, as from a stale socket; seen once under load).
-        while !(d.socket.exists() && std::os::unix::net::UnixStream::connect(&d.socket).is_ok()) {
+        while !boatland::daemon::client::listening(&d.socket) {
             assert!(t0.elapsed() < BOUND, "the daemon did not open its socket: {}", d.log());
             std::thread::sleep(Duration::from_millis(20));
         }
