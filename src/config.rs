@@ -291,6 +291,18 @@ pub struct EstimateConfig {
     /// Innovation gate, σ (2-D Mahalanobis, both horizontal axes). Range 1..=100, default 5;
     /// `max_consecutive_rejections` in a row restart the filter on the newest observation.
     pub kalman_gate_sigma: f64,
+    /// The boat filter's coupling state (`estimate::kalman`): the prior σ of the autopilot's
+    /// horizontal velocity error per m/s of its vertical speed, m/s per m/s. Range 0..=2, default
+    /// 1.0 (PX4 SIH's: 0.27–0.66 per flight, in a direction of the flight's); 0 turns the state
+    /// off (the two-state filter of before). A step of the descent speed is as much a change of
+    /// the boat's speed as of the coupling, so the filter learns it only partly (about 0.44 of
+    /// 0.5 after three descent speeds, the unit test); on `px4-sih` (100 runs per row, seed 1,
+    /// the world of 2026-12-21) 0 / 0.5 / 1 / 2 left the mean errors as they were (0.029–0.032
+    /// m) and the worst of the static row 0.100 / 0.071 / 0.078 / 0.072 m.
+    pub kalman_coupling_sigma: f64,
+    /// ... the spectral density of its random walk, (m/s per m/s)²/s. Range 0..=1, default 0.01
+    /// (σ 0.1 m/s per m/s of change over 1 s).
+    pub kalman_coupling_noise: f64,
     /// n, the number of per-frame velocity samples averaged (paper eq. 10; `filter = "window"`
     /// only, as are the keys down to `change_samples`). Range 1..=200, default 8 (0.27 s at 30
     /// fps). Raising it smooths the boat velocity and slows its response to a real change of
@@ -372,6 +384,8 @@ impl Default for EstimateConfig {
             kalman_initial_velocity_sigma_mps: 5.0,
             kalman_valid_velocity_sigma_mps: 1.0,
             kalman_gate_sigma: 5.0,
+            kalman_coupling_sigma: 1.0,
+            kalman_coupling_noise: 0.01,
             velocity_window_n: 8,
             min_velocity_samples: 5,
             min_sample_dt_s: 0.01,
@@ -803,6 +817,8 @@ impl ControllerConfig {
         range("estimate.kalman_initial_velocity_sigma_mps", e.kalman_initial_velocity_sigma_mps, 0.1, 50.0)?;
         range("estimate.kalman_valid_velocity_sigma_mps", e.kalman_valid_velocity_sigma_mps, 0.01, 10.0)?;
         range("estimate.kalman_gate_sigma", e.kalman_gate_sigma, 1.0, 100.0)?;
+        range("estimate.kalman_coupling_sigma", e.kalman_coupling_sigma, 0.0, 2.0)?;
+        range("estimate.kalman_coupling_noise", e.kalman_coupling_noise, 0.0, 1.0)?;
         range_int("estimate.velocity_window_n", e.velocity_window_n, 1, 200)?;
         range_int("estimate.min_velocity_samples", e.min_velocity_samples, 1, e.velocity_window_n)?;
         range("estimate.max_sample_dt_s", e.max_sample_dt_s, 0.002, 5.0)?;

@@ -45,7 +45,7 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 use serde::Serialize;
 
 use super::history::History;
-use super::kalman::{BoatFilter, KalmanParams, Outcome};
+use super::kalman::{BoatFilter, KalmanParams, Motion, Outcome};
 use crate::config::{BoatFilterKind, ControllerConfig};
 use crate::geometry::{rot_level_body, rot_z, wrap_pi};
 use crate::types::{Attitude, Inputs, MarkerUse, TargetObservation, Timed};
@@ -455,6 +455,8 @@ impl TargetEstimator {
             sigma_per_m: e.kalman_sigma_per_m,
             initial_velocity_sigma_mps: e.kalman_initial_velocity_sigma_mps,
             gate_sigma: e.kalman_gate_sigma,
+            coupling_sigma: e.kalman_coupling_sigma,
+            coupling_noise: e.kalman_coupling_noise,
         }
     }
 
@@ -469,7 +471,8 @@ impl TargetEstimator {
             .latest()
             .filter(|v| v.time_s >= tc - self.cfg.telemetry_timeout_s)
             .map_or(Vector2::zeros(), |v| v.value.xy());
-        let (rel, odo, distance) = (rel_ned.xy(), odometry_m.xy(), rel_ned.norm());
+        let vertical = self.velocity.at(tc, self.cfg.max_telemetry_gap_s).map_or(0.0, |v| v.z);
+        let (rel, odo, distance) = (rel_ned.xy(), Motion { odometry_m: odometry_m.xy(), vertical_mps: vertical }, rel_ned.norm());
         let Some(filter) = self.kalman.as_mut() else {
             self.kalman = Some(BoatFilter::start(params, tc, rel, distance, odo, drone_velocity));
             return Some(rel_ned);
@@ -504,8 +507,9 @@ impl TargetEstimator {
             self.ground = None;
             return;
         };
-        let params = self.kalman_params();
-        let (rel, odo, distance) = (rel_ned.xy(), pos.xy(), rel_ned.norm());
+        // The position estimate does not carry the velocity's coupling: no coupling state.
+        let params = KalmanParams { coupling_sigma: 0.0, ..self.kalman_params() };
+        let (rel, odo, distance) = (rel_ned.xy(), Motion::level(pos.xy()), rel_ned.norm());
         let restart = |w: Vector2<f64>| Some(BoatFilter::start(params, tc, rel, distance, odo, w));
         match self.ground.as_mut() {
             None => {
@@ -550,7 +554,9 @@ impl TargetEstimator {
         match self.cfg.filter {
             BoatFilterKind::Window => self.window_mean(),
             BoatFilterKind::Kalman => self.kalman.map(|f| {
-                let w = f.velocity();
+                // At the newest vertical speed: a change of the descent moves it at once.
+                let vertical = self.velocity.latest().map_or(f64::NAN, |v| v.value.z);
+                let w = f.velocity_at(vertical);
                 Vector3::new(w.x, w.y, 0.0)
             }),
         }

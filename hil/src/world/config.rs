@@ -548,15 +548,16 @@ pub struct TelemetryConfig {
     pub position_error_time_constant_s: f64,
     /// The velocity estimate's wandering bias (a critically damped second-order Gauss–Markov
     /// process per axis, see [`super::sensors::bias_increment_sigma_mps`]; the vertical axis gets
-    /// half): stationary σ per horizontal axis, m/s, 0..2. Default 0.23: PX4 SIH's EKF2 velocity
-    /// was 0.234 m/s rms per axis off its ground truth (24 flights, its own flight logs), and
-    /// |Δpos/Δt − vel| 0.25–0.29 m/s. It is on top of `velocity_noise_sigma_mps` (white), and the
-    /// drone flies it: the autopilot holds its *estimated* velocity at a companion's setpoint
+    /// half): stationary σ per horizontal axis, m/s, 0..2. Default 0.27: PX4 SIH's EKF2 velocity
+    /// was 0.274 m/s rms per axis off its ground truth in the 24 flights of 2026-12-21 (0.234 on
+    /// those of 2026-12-17; its own flight logs, `scripts/ekf-bias.py`), and |Δpos/Δt − vel|
+    /// 0.25–0.29 m/s. It is on top of `velocity_noise_sigma_mps` (white), and the drone flies it:
+    /// the autopilot holds its *estimated* velocity at a companion's setpoint
     /// ([`super::World::set_setpoint_on_estimate`]).
     pub velocity_bias_sigma_mps: f64,
-    /// ... its natural frequency ω, rad/s, 0.01..20. Default 0.75: with σ 0.23 the bias changes by
-    /// 0.135 m/s (σ) in 1 s and 0.216 in 2 s, as PX4 SIH's did (0.138 and 0.224; floor: 0.13 in
-    /// 1 s). Higher wanders faster.
+    /// ... its natural frequency ω, rad/s, 0.01..20. Default 0.69: with σ 0.27 the bias changes by
+    /// 0.150 m/s (σ) in 1 s and 0.242 in 2 s, as PX4 SIH's did (0.149 and 0.235 on 2026-12-21;
+    /// floor: 0.13 in 1 s). Higher wanders faster.
     pub velocity_bias_frequency_radps: f64,
     /// The velocity bias's fast part, an Ornstein–Uhlenbeck process per axis (the vertical gets
     /// half) on top of the wandering one, which the drone flies as well: stationary σ, m/s,
@@ -568,16 +569,35 @@ pub struct TelemetryConfig {
     pub velocity_bias_fast_time_constant_s: f64,
     /// The velocity estimate's horizontal error per m/s of vertical speed (m/s per m/s, 0..2),
     /// along a direction drawn per episode, on the vertical speed low-passed over
-    /// `velocity_bias_vertical_lag_s`; added to the wandering bias. Default 0.28: in PX4 SIH's
-    /// logs (24 flights of `px4-flights`) the horizontal velocity error followed the vertical speed
-    /// at (-0.17, +0.23) m/s per m/s (median per flight, `scripts/ekf-bias.py --vertical`; norm
-    /// 0.28; later campaigns 0.20 and 0.27, all 72 flights 0.23–0.28), so a 1.4 m/s descent moved
-    /// it by ~0.4 m/s within a second, right over the deck — the error the old world lacked
-    /// (floor >= 0.2).
+    /// `velocity_bias_vertical_lag_s`; added to the wandering bias. Its size is drawn per episode,
+    /// uniformly between this and `velocity_bias_vertical_coupling_max`. Default 0.27 to 0.66: the
+    /// lowest and the highest of the 24 flights of 2026-12-21 (norm per flight, `scripts/ekf-bias.py
+    /// --vertical`, PX4 SIH's own logs; median of the flights' components (−0.10, +0.27), norm
+    /// 0.29; four campaigns of 24 gave medians of 0.20–0.29). In one of those flights the error
+    /// reached +0.99 m/s within 2 s of a 1.1 m/s descent, right over the deck (floor >= 0.2; the
+    /// world of 2026-12-17 had 0.28 for every episode).
     pub velocity_bias_vertical_coupling: f64,
+    /// ... the largest size drawn (m/s per m/s, >= `velocity_bias_vertical_coupling`, ..2).
+    /// Default 0.66.
+    pub velocity_bias_vertical_coupling_max: f64,
     /// ... the time constant of the low-pass on the vertical speed, s, 0..5. Default 0.5 (the
     /// fit's best, 0.3–0.6 s).
     pub velocity_bias_vertical_lag_s: f64,
+    /// The vertical velocity estimate's offset near the ground (estimate minus truth, NED, m/s;
+    /// + = the estimate descends faster than the drone does, so a drone flying its estimate sinks
+    /// slower than commanded), drawn per episode as `velocity_bias_ground_min_mps` plus an
+    /// exponential draw whose mean makes the episodes' mean this, m/s, -1..1. Full at or below
+    /// `velocity_bias_ground_height_m` above the surface under the drone, fading linearly to 0 at
+    /// twice that. Default 0.06: PX4 SIH's vertical velocity estimate between 0.05 and 1 m above
+    /// the ground was +0.06 m/s off its truth on average over the 24 flights of 2026-12-21 (per
+    /// flight −0.02 to +0.26, `scripts/ekf-bias.py --vertical`); its final descent took 4.0 s
+    /// below 0.6 m where the world's without it took 2.9 s (floor >= 0.04).
+    pub velocity_bias_ground_mean_mps: f64,
+    /// ... the lowest offset drawn, m/s, -1..`velocity_bias_ground_mean_mps`. Default −0.02 (the
+    /// lowest flight's); the exponential's tail gives 3 % of episodes above +0.26.
+    pub velocity_bias_ground_min_mps: f64,
+    /// ... the height below which it is whole, m, 0..20. Default 1.0.
+    pub velocity_bias_ground_height_m: f64,
     /// The mock autopilot's boot clock (`time_boot_ms` and every autopilot timestamp) runs at
     /// `(1 + this)` times real time, -0.05..0.05. Default -0.006: PX4 SIH's ran 0.4–0.8 % slow
     /// (AUTOPILOTS.md; floor |this| >= 0.004).
@@ -600,12 +620,16 @@ impl Default for TelemetryConfig {
             position_error_sigma_m: 0.03,
             position_error_vertical_sigma_m: 0.08,
             position_error_time_constant_s: 1.5,
-            velocity_bias_sigma_mps: 0.23,
-            velocity_bias_frequency_radps: 0.75,
+            velocity_bias_sigma_mps: 0.27,
+            velocity_bias_frequency_radps: 0.69,
             velocity_bias_fast_sigma_mps: 0.03,
             velocity_bias_fast_time_constant_s: 0.2,
-            velocity_bias_vertical_coupling: 0.28,
+            velocity_bias_vertical_coupling: 0.27,
+            velocity_bias_vertical_coupling_max: 0.66,
             velocity_bias_vertical_lag_s: 0.5,
+            velocity_bias_ground_mean_mps: 0.06,
+            velocity_bias_ground_min_mps: -0.02,
+            velocity_bias_ground_height_m: 1.0,
             boot_clock_rate_error: -0.006,
         }
     }
@@ -754,7 +778,11 @@ impl WorldConfig {
         check("telemetry.velocity_bias_fast_sigma_mps", t.velocity_bias_fast_sigma_mps, 0.0, 1.0)?;
         check("telemetry.velocity_bias_fast_time_constant_s", t.velocity_bias_fast_time_constant_s, 0.01, 10.0)?;
         check("telemetry.velocity_bias_vertical_coupling", t.velocity_bias_vertical_coupling, 0.0, 2.0)?;
+        check("telemetry.velocity_bias_vertical_coupling_max", t.velocity_bias_vertical_coupling_max, t.velocity_bias_vertical_coupling, 2.0)?;
         check("telemetry.velocity_bias_vertical_lag_s", t.velocity_bias_vertical_lag_s, 0.0, 5.0)?;
+        check("telemetry.velocity_bias_ground_mean_mps", t.velocity_bias_ground_mean_mps, -1.0, 1.0)?;
+        check("telemetry.velocity_bias_ground_min_mps", t.velocity_bias_ground_min_mps, -1.0, t.velocity_bias_ground_mean_mps)?;
+        check("telemetry.velocity_bias_ground_height_m", t.velocity_bias_ground_height_m, 0.0, 20.0)?;
         check("telemetry.boot_clock_rate_error", t.boot_clock_rate_error, -0.05, 0.05)?;
         check("camera.calibration_focal_error", c.calibration_focal_error, 0.0, 0.2)?;
         check("camera.calibration_principal_point_error_px", c.calibration_principal_point_error_px, 0.0, 50.0)?;
@@ -832,6 +860,8 @@ impl WorldConfig {
         let wander = super::sensors::bias_increment_sigma_mps(t.velocity_bias_sigma_mps, t.velocity_bias_frequency_radps, 1.0);
         easier(wander < 0.13, "telemetry.velocity_bias_wander");
         easier(t.velocity_bias_vertical_coupling < 0.2, "telemetry.velocity_bias_vertical_coupling");
+        easier(t.velocity_bias_vertical_coupling_max < 0.6, "telemetry.velocity_bias_vertical_coupling_max");
+        easier(t.velocity_bias_ground_mean_mps < 0.04, "telemetry.velocity_bias_ground_mean_mps");
         easier(t.velocity_bias_fast_sigma_mps < 0.025, "telemetry.velocity_bias_fast_sigma_mps");
         easier(c.calibration_focal_error < 0.01, "camera.calibration_focal_error");
         easier(c.calibration_principal_point_error_px < 2.0, "camera.calibration_principal_point_error_px");

@@ -203,8 +203,10 @@ impl World {
             return;
         }
         let t1 = self.time_s + dt_s;
-        // The estimate's vertical coupling follows the speed the drone had over this step.
-        self.telemetry.follow_vertical_speed(self.drone.state().velocity_ned_mps.z, dt_s);
+        // The estimate's vertical coupling follows the speed the drone had over this step, its
+        // offset near the ground the height above the deck's level (the water's, off the deck).
+        let height = self.deck().position_ned_m.z - self.drone.state().position_ned_m.z;
+        self.telemetry.follow_vertical(self.drone.state().velocity_ned_mps.z, height, dt_s);
         self.wind.step(dt_s);
         let wind = self.wind.velocity_ned_mps();
         match self.phase {

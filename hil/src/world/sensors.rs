@@ -113,6 +113,12 @@ struct EstimateErrors {
     vertical_lag_s: f64,
     /// The true vertical speed low-passed over `vertical_lag_s`, m/s (NED, down positive).
     vertical_speed_mps: f64,
+    /// The vertical velocity's offset near the ground (`telemetry.velocity_bias_ground_*`), m/s,
+    /// and the height below which it is whole, m.
+    ground_offset_mps: f64,
+    ground_height_m: f64,
+    /// The drone's true height above the surface under it, m (unknown: far up).
+    height_m: f64,
     /// Time the errors were last advanced to, s.
     time_s: f64,
     rng: ChaCha8Rng,
@@ -208,9 +214,12 @@ impl EstimateErrors {
         let (y, yw) = (cfg.yaw_bias_sigma_deg.to_radians(), cfg.yaw_bias_frequency_radps);
         let attitude = [Gm2::new(rp, rpw, &mut rng), Gm2::new(rp, rpw, &mut rng), Gm2::new(y, yw, &mut rng)];
         let (s, c) = rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI).sin_cos();
-        let k = cfg.velocity_bias_vertical_coupling;
         let f = cfg.velocity_bias_fast_sigma_mps;
         let fast = Ou3::new(Vector3::new(f, f, 0.5 * f), cfg.velocity_bias_fast_time_constant_s, &mut rng);
+        let (k_lo, k_hi) = (cfg.velocity_bias_vertical_coupling, cfg.velocity_bias_vertical_coupling_max);
+        let k = if k_hi > k_lo { rng.gen_range(k_lo..=k_hi) } else { k_lo };
+        let (g_min, g_mean) = (cfg.velocity_bias_ground_min_mps, cfg.velocity_bias_ground_mean_mps);
+        let ground_offset_mps = (g_min + (g_mean - g_min) * rng.sample::<f64, _>(rand_distr::Exp1)).min(1.0);
         Self {
             position,
             fast,
@@ -219,6 +228,9 @@ impl EstimateErrors {
             vertical_coupling: [k * c, k * s],
             vertical_lag_s: cfg.velocity_bias_vertical_lag_s,
             vertical_speed_mps: 0.0,
+            ground_offset_mps,
+            ground_height_m: cfg.velocity_bias_ground_height_m,
+            height_m: f64::INFINITY,
             time_s: 0.0,
             rng,
         }
@@ -228,11 +240,28 @@ impl EstimateErrors {
         let [cn, ce] = self.vertical_coupling;
         let vz = self.vertical_speed_mps;
         let f = self.fast.x;
-        Vector3::new(self.bias[0].x + cn * vz + f.x, self.bias[1].x + ce * vz + f.y, self.bias[2].x + f.z)
+        Vector3::new(self.bias[0].x + cn * vz + f.x, self.bias[1].x + ce * vz + f.y, self.bias[2].x + f.z + self.ground_offset())
+    }
+
+    /// The vertical offset near the ground at the current height: whole up to
+    /// `ground_height_m`, fading linearly to 0 at twice that.
+    fn ground_offset(&self) -> f64 {
+        let (h, h0) = (self.height_m, self.ground_height_m);
+        let share = if !(h > h0) {
+            1.0
+        } else if h >= 2.0 * h0 {
+            0.0
+        } else {
+            2.0 - h / h0
+        };
+        self.ground_offset_mps * share
     }
 
     /// Low-passes the true vertical speed (first order, exact for the step).
-    fn follow_vertical_speed(&mut self, vz_mps: f64, dt_s: f64) {
+    fn follow_vertical(&mut self, vz_mps: f64, height_m: f64, dt_s: f64) {
+        if !height_m.is_nan() {
+            self.height_m = height_m;
+        }
         if !(vz_mps.is_finite() && dt_s.is_finite() && dt_s > 0.0) {
             return;
         }
@@ -283,7 +312,13 @@ impl Telemetry {
     /// Follows the drone's true vertical speed (NED, m/s) over a physics step of `dt_s`: the
     /// velocity estimate's vertical coupling (`telemetry.velocity_bias_vertical_coupling`).
     pub fn follow_vertical_speed(&mut self, vz_mps: f64, dt_s: f64) {
-        self.errors.follow_vertical_speed(vz_mps, dt_s);
+        self.errors.follow_vertical(vz_mps, f64::NAN, dt_s);
+    }
+
+    /// [`Self::follow_vertical_speed`], and the true height above the surface under the drone
+    /// (m) for the vertical offset near the ground (`telemetry.velocity_bias_ground_*`).
+    pub fn follow_vertical(&mut self, vz_mps: f64, height_m: f64, dt_s: f64) {
+        self.errors.follow_vertical(vz_mps, height_m, dt_s);
     }
 
     /// The velocity estimate's bias at `t_s` (the estimate minus the truth, without its white
@@ -555,11 +590,13 @@ mod tests {
         // PX4 SIH: |Δpos/Δt − vel| rms over 0.5 s windows 0.25–0.29 m/s over MAVLink in hovers
         // (AUTOPILOTS.md); in the 24 landing flights' own logs 0.213 m/s per horizontal axis
         // (0.30 horizontally, more with the vertical; `scripts/ekf-bias.py`). Mostly the
-        // velocity's bias (the position follows the GPS). The world's is harder than both.
+        // velocity's bias (the position follows the GPS). The world's is harder than both
+        // (0.43–0.44 with the velocity bias σ 0.27 of the campaign of 2026-12-21, 0.37–0.38 with
+        // σ 0.23 before).
         let cfg = TelemetryConfig::default();
         let stats: Vec<f64> = (1..=4).map(|seed| estimate_disagreement_rms(&cfg, seed, 600.0)).collect();
         eprintln!("|dpos/dt - vel| rms over 0.5 s: {stats:.3?}");
-        assert!(stats.iter().all(|&x| (0.30..=0.40).contains(&x)), "{stats:?}");
+        assert!(stats.iter().all(|&x| (0.38..=0.48).contains(&x)), "{stats:?}");
         // The same at the mock's 30 Hz and at 10 Hz (the errors advance with time, not samples).
         let slow = TelemetryConfig { velocity_rate_hz: 10.0, ..cfg };
         let x = estimate_disagreement_rms(&slow, 1, 600.0);
@@ -587,7 +624,15 @@ mod tests {
         // Only the vertical coupling (no wander, no fast part): a 1.4 m/s descent moves the horizontal bias by
         // 0.28 * 1.4 m/s after the 0.5 s low-pass has settled, along a direction of the seed's,
         // and it relaxes again once the drone stops; the vertical axis is untouched.
-        let cfg = TelemetryConfig { velocity_bias_sigma_mps: 0.0, velocity_bias_fast_sigma_mps: 0.0, ..TelemetryConfig::default() };
+        let d = TelemetryConfig::default();
+        let cfg = TelemetryConfig {
+            velocity_bias_sigma_mps: 0.0,
+            velocity_bias_fast_sigma_mps: 0.0,
+            velocity_bias_vertical_coupling_max: d.velocity_bias_vertical_coupling,
+            velocity_bias_ground_mean_mps: 0.0,
+            velocity_bias_ground_min_mps: 0.0,
+            ..d
+        };
         let k = cfg.velocity_bias_vertical_coupling;
         let mut directions = Vec::new();
         for seed in [1, 2] {
@@ -613,11 +658,45 @@ mod tests {
         }
         assert!((directions[0] - directions[1]).abs() > 0.1, "the direction is drawn per seed: {directions:?}");
         // Without the coupling the vertical speed does nothing.
-        let none = TelemetryConfig { velocity_bias_vertical_coupling: 0.0, ..cfg };
+        let none = TelemetryConfig { velocity_bias_vertical_coupling: 0.0, velocity_bias_vertical_coupling_max: 0.0, ..cfg };
         let mut t = Telemetry::new(&none, ChaCha8Rng::seed_from_u64(1), ChaCha8Rng::seed_from_u64(2), ChaCha8Rng::seed_from_u64(3));
         for _ in 0..400 {
             t.follow_vertical_speed(1.4, 0.005);
         }
         assert_eq!(t.velocity_bias(2.0), Vector3::zeros());
+    }
+
+    #[test]
+    fn the_coupling_size_and_the_ground_offset_are_drawn_per_episode_as_px4_sih_flew() {
+        // Only the coupling and the ground offset: the coupling's size over 400 episodes spans the
+        // configured range uniformly; the vertical offset is whole low down, gone high up, and its
+        // mean over the episodes is the configured one.
+        let d = TelemetryConfig::default();
+        let cfg = TelemetryConfig { velocity_bias_sigma_mps: 0.0, velocity_bias_fast_sigma_mps: 0.0, ..d };
+        let (mut sizes, mut low, mut high) = (Vec::new(), Vec::new(), Vec::new());
+        for seed in 0..400 {
+            let mut t = Telemetry::new(&cfg, ChaCha8Rng::seed_from_u64(1), ChaCha8Rng::seed_from_u64(2), ChaCha8Rng::seed_from_u64(seed));
+            for _ in 0..1000 {
+                t.follow_vertical(1.0, 0.5, 0.005);
+            }
+            let b = t.velocity_bias(5.0);
+            sizes.push(b.x.hypot(b.y));
+            low.push(b.z);
+            t.follow_vertical(1.0, 1.5, 0.005);
+            let mid = t.velocity_bias(5.0).z;
+            assert!((mid - 0.5 * b.z).abs() < 1e-12, "half the offset at 1.5 m: {mid} vs {}", b.z);
+            t.follow_vertical(1.0, 5.0, 0.005);
+            high.push(t.velocity_bias(5.0).z);
+        }
+        let (lo, hi) = (d.velocity_bias_vertical_coupling, d.velocity_bias_vertical_coupling_max);
+        assert!(sizes.iter().all(|&k| (lo - 1e-9..=hi + 1e-9).contains(&k)), "{lo}..{hi}");
+        let below_mid = sizes.iter().filter(|&&k| k < 0.5 * (lo + hi)).count();
+        assert!((160..240).contains(&below_mid), "uniform: {below_mid} of 400 below the middle");
+        let mean = low.iter().sum::<f64>() / low.len() as f64;
+        assert!((mean - d.velocity_bias_ground_mean_mps).abs() < 0.012, "mean {mean}");
+        assert!(low.iter().all(|&z| z >= d.velocity_bias_ground_min_mps - 1e-12), "{low:?}");
+        let tail = low.iter().filter(|&&z| z > 0.26).count();
+        assert!((3..=30).contains(&tail), "{tail} of 400 above +0.26 m/s");
+        assert!(high.iter().all(|&z| z == 0.0), "no offset at 5 m");
     }
 }
