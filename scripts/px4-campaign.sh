@@ -18,6 +18,8 @@
 # Per flight OUTDIR/<boat>-<frames|landing-target>-s<seed>/: bridge.out (its lines; the touchdown
 # JSON), daemon.out, config.toml, bl/logs/controller.csv, px4/ (PX4's run directory with its
 # .ulg logs). Mock: demo.json, demo.err, keep/ (the demo's directory, logs/controller.csv).
+# EXTRA_CONFIG (TOML, `\n` for newlines) is appended to every flight's daemon config, for a
+# side-by-side of one setting (e.g. EXTRA_CONFIG='[controller.estimate]\nkalman_coupling_sigma = 0.0').
 # Needs target/release/{boatland,boatland-sim} (cargo build --release --workspace). PX4 flights
 # are real time: run nothing else heavy on the machine meanwhile.
 set -euo pipefail
@@ -27,6 +29,7 @@ BIN=${BIN:-$ROOT/target/release}
 PX4_DIR=${PX4_DIR:-$HOME/peers/px4}
 START_PX4=${START_PX4:-$ROOT/../shared/peers/start_px4.sh}
 FLIGHT_S=${FLIGHT_S:-150}
+EXTRA_CONFIG=${EXTRA_CONFIG:-}
 SEEDS="1 2 3"
 ONLY=""
 INSTANCE=0
@@ -110,6 +113,7 @@ fly_px4() { # boat camera seed dir
 	local daemon_addr
 	daemon_addr=$(sed -n 's/^daemon //p' "$dir/bridge.out" | head -1)
 	sed -e "s|udpout:127.0.0.1:14540|udpout:$daemon_addr|" -e "s|/tmp/boatland|$dir/bl|g" "$ROOT/$src" >"$cfg"
+	if [ -n "$EXTRA_CONFIG" ]; then printf '\n%b\n' "$EXTRA_CONFIG" >>"$cfg"; fi
 	"$BIN/boatland" run --config "$cfg" >"$dir/daemon.out" 2>&1 &
 	PIDS+=($!)
 	local i

@@ -241,14 +241,46 @@ pub fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_boatland")
 }
 
-/// A fresh temporary directory.
-pub fn temp_dir(tag: &str) -> PathBuf {
+/// A fresh temporary directory, removed with everything in it when the guard drops (the
+/// daemon's own directory is removed by [`Daemon`]'s drop).
+pub struct TempDir(PathBuf);
+
+impl std::ops::Deref for TempDir {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::path::Path> for TempDir {
+    fn as_ref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl TempDir {
+    /// The path, no longer removed on drop (its new owner removes it).
+    pub fn into_path(self) -> PathBuf {
+        let p = self.0.clone();
+        std::mem::forget(self);
+        p
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// A fresh temporary directory (see [`TempDir`]).
+pub fn temp_dir(tag: &str) -> TempDir {
     static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
     let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let d = std::env::temp_dir().join(format!("boatland-test-{tag}-{}-{n}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
-    d
+    TempDir(d)
 }
 
 impl Daemon {
@@ -268,7 +300,7 @@ impl Daemon {
     }
 
     fn start_full(tag: &str, address: &str, socket_keys: &str, extra: &str, env: &[(&str, &std::ffi::OsStr)]) -> Self {
-        let dir = temp_dir(tag);
+        let dir = temp_dir(tag).into_path();
         let socket = dir.join("boatland.sock");
         let config = dir.join("boatland.toml");
         let text = format!(

@@ -586,7 +586,7 @@ pub struct TelemetryConfig {
     /// The vertical velocity estimate's offset near the ground (estimate minus truth, NED, m/s;
     /// + = the estimate descends faster than the drone does, so a drone flying its estimate sinks
     /// slower than commanded), drawn per episode as `velocity_bias_ground_min_mps` plus an
-    /// exponential draw whose mean makes the episodes' mean this, m/s, -1..1. Full at or below
+    /// exponential draw whose mean makes the episodes' mean this (before the cap `velocity_bias_ground_max_mps`), m/s, -1..1. Full at or below
     /// `velocity_bias_ground_height_m` above the surface under the drone, fading linearly to 0 at
     /// twice that. Default 0.06: PX4 SIH's vertical velocity estimate between 0.05 and 1 m above
     /// the ground was +0.06 m/s off its truth on average over the 24 flights of 2026-12-21 (per
@@ -596,6 +596,11 @@ pub struct TelemetryConfig {
     /// ... the lowest offset drawn, m/s, -1..`velocity_bias_ground_mean_mps`. Default −0.02 (the
     /// lowest flight's); the exponential's tail gives 3 % of episodes above +0.26.
     pub velocity_bias_ground_min_mps: f64,
+    /// ... the highest offset drawn (larger draws are this), m/s, `velocity_bias_ground_mean_mps`..1.
+    /// Default 0.30: the highest flight's +0.26, rounded up (the exponential alone left one
+    /// paper-table episode in 320 at +0.45 m/s, hovering half a metre up for 50 s: beyond
+    /// anything measured).
+    pub velocity_bias_ground_max_mps: f64,
     /// ... the height below which it is whole, m, 0..20. Default 1.0.
     pub velocity_bias_ground_height_m: f64,
     /// The mock autopilot's boot clock (`time_boot_ms` and every autopilot timestamp) runs at
@@ -629,6 +634,7 @@ impl Default for TelemetryConfig {
             velocity_bias_vertical_lag_s: 0.5,
             velocity_bias_ground_mean_mps: 0.06,
             velocity_bias_ground_min_mps: -0.02,
+            velocity_bias_ground_max_mps: 0.30,
             velocity_bias_ground_height_m: 1.0,
             boot_clock_rate_error: -0.006,
         }
@@ -782,6 +788,7 @@ impl WorldConfig {
         check("telemetry.velocity_bias_vertical_lag_s", t.velocity_bias_vertical_lag_s, 0.0, 5.0)?;
         check("telemetry.velocity_bias_ground_mean_mps", t.velocity_bias_ground_mean_mps, -1.0, 1.0)?;
         check("telemetry.velocity_bias_ground_min_mps", t.velocity_bias_ground_min_mps, -1.0, t.velocity_bias_ground_mean_mps)?;
+        check("telemetry.velocity_bias_ground_max_mps", t.velocity_bias_ground_max_mps, t.velocity_bias_ground_mean_mps, 1.0)?;
         check("telemetry.velocity_bias_ground_height_m", t.velocity_bias_ground_height_m, 0.0, 20.0)?;
         check("telemetry.boot_clock_rate_error", t.boot_clock_rate_error, -0.05, 0.05)?;
         check("camera.calibration_focal_error", c.calibration_focal_error, 0.0, 0.2)?;

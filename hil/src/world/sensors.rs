@@ -219,7 +219,7 @@ impl EstimateErrors {
         let (k_lo, k_hi) = (cfg.velocity_bias_vertical_coupling, cfg.velocity_bias_vertical_coupling_max);
         let k = if k_hi > k_lo { rng.gen_range(k_lo..=k_hi) } else { k_lo };
         let (g_min, g_mean) = (cfg.velocity_bias_ground_min_mps, cfg.velocity_bias_ground_mean_mps);
-        let ground_offset_mps = (g_min + (g_mean - g_min) * rng.sample::<f64, _>(rand_distr::Exp1)).min(1.0);
+        let ground_offset_mps = (g_min + (g_mean - g_min) * rng.sample::<f64, _>(rand_distr::Exp1)).min(cfg.velocity_bias_ground_max_mps);
         Self {
             position,
             fast,
@@ -694,7 +694,7 @@ mod tests {
         assert!((160..240).contains(&below_mid), "uniform: {below_mid} of 400 below the middle");
         let mean = low.iter().sum::<f64>() / low.len() as f64;
         assert!((mean - d.velocity_bias_ground_mean_mps).abs() < 0.012, "mean {mean}");
-        assert!(low.iter().all(|&z| z >= d.velocity_bias_ground_min_mps - 1e-12), "{low:?}");
+        assert!(low.iter().all(|&z| z >= d.velocity_bias_ground_min_mps - 1e-12 && z <= d.velocity_bias_ground_max_mps + 1e-12), "{low:?}");
         let tail = low.iter().filter(|&&z| z > 0.26).count();
         assert!((3..=30).contains(&tail), "{tail} of 400 above +0.26 m/s");
         assert!(high.iter().all(|&z| z == 0.0), "no offset at 5 m");
