@@ -17,7 +17,11 @@ Per flight directory (<boat>-<frames|landing-target>-s<seed>):
 - seen: the daemon's own horizontal error at its last valid target before Touchdown, m (what the
   daemon believed; error minus this is what the estimate did not see).
 After the table, per side: the mean time in Align, in Land above and below 0.6 m, and how many
-flights went back from Land to Align. Only the standard library: runs on any Python 3.
+flights went back from Land to Align; for PX4, how fast its boot clock ran against this
+machine's in each flight (the daemon's fitted skew in the flight's status.json): a lockstep SIH
+on a machine that cannot keep its pace runs slow, and every dynamic of the vehicle with it, so a
+flight with its clock more than 2 % off is named (its figures are not PX4's but a slowed PX4's).
+Only the standard library: runs on any Python 3.
 """
 import csv
 import glob
@@ -197,6 +201,22 @@ def main():
     phases_line("PX4", sorted(glob.glob(os.path.join(px4, "*", "bl", "logs", "controller.csv"))))
     if mock:
         phases_line("mock", sorted(glob.glob(os.path.join(mock, "*", "keep", "logs", "controller.csv"))))
+    skews = []
+    for d in sorted(glob.glob(os.path.join(px4, "*"))):
+        try:
+            with open(os.path.join(d, "status.json")) as f:
+                ppm = json.load(f)["status"]["link"]["clock_skew_ppm"]
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        # skew = d(daemon - boot)/d(boot): the boot clock's rate against ours is 1 / (1 + skew).
+        skews.append((os.path.basename(d), 1.0 / (1.0 + ppm * 1e-6)))
+    if skews:
+        rates = [r for _, r in skews]
+        print(f"PX4's boot clock against this machine's: {min(rates):.4f}–{max(rates):.4f} of real time "
+              f"({len(rates)} flights)")
+        for name, r in skews:
+            if abs(r - 1.0) > 0.02:
+                print(f"note: {name}: PX4 ran at {r:.3f} of real time", file=sys.stderr)
     for name, f in all_p + all_m:
         if not f["landed"] or f["error"] is None or f["error"] >= 0.10 or (f["tilt"] or 0) > 30:
             print(f"note: {name}: {f['why']}, error {f['error']}, tilt {f['tilt']}", file=sys.stderr)

@@ -18,6 +18,7 @@
 # Per flight OUTDIR/<boat>-<frames|landing-target>-s<seed>/: bridge.out (its lines; the touchdown
 # JSON), daemon.out, config.toml, bl/logs/controller.csv, px4/ (PX4's run directory with its
 # .ulg logs). Mock: demo.json, demo.err, keep/ (the demo's directory, logs/controller.csv).
+# HOVER_M (default 3.8): the height the take-off must reach before `land`.
 # EXTRA_CONFIG (TOML, `\n` for newlines) is appended to every flight's daemon config, for a
 # side-by-side of one setting (e.g. EXTRA_CONFIG='[controller.estimate]\nkalman_coupling_sigma = 0.0').
 # Needs target/release/{boatland,boatland-sim} (cargo build --release --workspace). PX4 flights
@@ -30,6 +31,7 @@ PX4_DIR=${PX4_DIR:-$HOME/peers/px4}
 START_PX4=${START_PX4:-$ROOT/../shared/peers/start_px4.sh}
 FLIGHT_S=${FLIGHT_S:-150}
 EXTRA_CONFIG=${EXTRA_CONFIG:-}
+HOVER_M=${HOVER_M:-3.8}
 SEEDS="1 2 3"
 ONLY=""
 INSTANCE=0
@@ -122,7 +124,7 @@ fly_px4() { # boat camera seed dir
 	{
 		"$BIN/boatland" arm --config "$cfg" &&
 		"$BIN/boatland" takeoff --alt 4 --config "$cfg" &&
-		wait_height "$cfg" 3.8 30 &&
+		wait_height "$cfg" "$HOVER_M" 30 &&
 		"$BIN/boatland" land --config "$cfg"
 	} >"$dir/cli.out" 2>&1 || echo "a CLI command failed (see $dir/cli.out)" >&2
 	wait_for "$dir/bridge.out" "$FLIGHT_S" '"verdict"' || echo "no touchdown within ${FLIGHT_S} s" >&2

@@ -175,9 +175,14 @@ pub struct DescentConfig {
     /// descends at `v_max + v_min` (then clamped to `limits.max_down_speed_mps`). Raising it
     /// shortens the descent and raises the touchdown speed unless `alpha` is lowered too.
     pub v_max_mps: f64,
-    /// `v_min`, the descent speed at the deck, m/s (down). Range 0..=1, default 0.15. Keeps the
+    /// `v_min`, the descent speed at the deck, m/s (down). Range 0..=1, default 0.2. Keeps the
     /// drone sinking onto the deck instead of hovering a few cm above it; raising it hits the deck
-    /// harder.
+    /// harder. 0.15 until the world's near-ground velocity error (PX4 SIH's estimate descends
+    /// +0.06 m/s faster than the drone below 1 m, so 0.15 commanded sank at ~0.09): on the
+    /// `descent` / `px4-sih` / `paper-table` suites (20 runs per row, seed 1, world of
+    /// 2026-12-21) 0.15 / 0.2 / 0.25 took 10.0 / 8.3 / 7.2 s from 5 m, with mean errors 0.066 /
+    /// 0.067 / 0.068, 0.032 / 0.031 / 0.035 and 0.084 / 0.084 / 0.080 m; with
+    /// `height_gain_per_s` 1 (the default) 0.2 took 8.0 s at 0.067, 0.027 and 0.086 m.
     pub v_min_mps: f64,
     /// `alpha`, the tanh's slope, 1/m. Range 0.01..=20, default 2.5 (the braking knee is at
     /// h = 3/alpha = 1.2 m; 3.2 until the estimate's vertical coupling, see `v_max_mps`; 1.5 and
@@ -185,11 +190,15 @@ pub struct DescentConfig {
     /// later braking.
     /// Trained by PSO together with the descent gains.
     pub alpha: f64,
-    /// Height-tracking gain of the descent, 1/s. Range 0..=10, default 0 (with a 0 integral:
+    /// Height-tracking gain of the descent, 1/s. Range 0..=10, default 1 (0 with a 0 integral:
     /// the paper's open profile, v_z from the measured height alone). Our addition: Land also
     /// integrates a reference height down the tanh profile from where it began, and adds this
-    /// gain times (measured height − reference) to v_z. 0.5–1 shortened the descent by ~0.5 s but
-    /// touched down at 0.31–0.41 m/s instead of 0.17–0.19 (`px4-flights` suite), so it is off.
+    /// gain times (measured height − reference) to v_z: a drone that sinks slower than its
+    /// estimate says (PX4 SIH near the ground, the world since 2026-12-21) is pulled down the
+    /// profile in time. On that world (seed 1, 20 runs per row, v_min 0.2) 0 / 1 / 2 gave
+    /// `px4-sih` mean errors of 0.031 / 0.027 / 0.028 m and touchdowns of 0.30 / 0.23 / 0.19 m/s;
+    /// `paper-table` 0.084 / 0.086 / 0.092 m. (On the world before, without the near-ground
+    /// error, 0.5–1 had touched down harder, 0.31–0.41 m/s against 0.17–0.19, and it was off.)
     pub height_gain_per_s: f64,
     /// Integral gain on the height above the reference once the reference has reached the deck,
     /// 1/s². Range 0..=10, default 0.5. The autopilot flies *its estimate* of v_z: PX4 SIH's
@@ -216,9 +225,9 @@ impl Default for DescentConfig {
     fn default() -> Self {
         Self {
             v_max_mps: 1.0,
-            v_min_mps: 0.15,
+            v_min_mps: 0.2,
             alpha: 2.5,
-            height_gain_per_s: 0.0,
+            height_gain_per_s: 1.0,
             height_integral_per_s2: 0.5,
             height_integral_max_mps: 0.25,
             blind_drop_mps: 0.5,

@@ -91,7 +91,7 @@ fn tanh_descent_beats_autoland_from_five_metres() {
     // Align dwell before the descent). The default descent (v_max 1.0, alpha 2.5) is slower
     // than the paper's profile on purpose: PX4's velocity estimate swings with the vertical
     // speed, and descending slower landed closer on real PX4 (README). It stays within 30 % of
-    // AutoLand's time (8.9 against 7.25 s here) ...
+    // AutoLand's time (8.4 against 7.25 s on the world of 2026-12-21, seed 1) ...
     let (t_ours, t_auto) = (ours.flight_time_s.unwrap(), autoland.flight_time_s.unwrap());
     assert!(t_ours < 1.3 * t_auto, "mission start to touchdown {t_ours:.2} s vs AutoLand {t_auto:.2} s");
     // ... and the paper's faster profile (v_max 1.5, alpha 3.2) still beats AutoLand outright.
@@ -105,7 +105,7 @@ fn tanh_descent_beats_autoland_from_five_metres() {
     assert_eq!(fast.success_rate, 1.0, "{:?}", fast.failures);
     let t_fast = fast.flight_time_s.unwrap();
     assert!(t_fast < t_auto, "v_max 1.5, alpha 3.2: {t_fast:.2} s vs AutoLand {t_auto:.2} s");
-    // Soft: the profile ends at v_min 0.15 m/s, and a board lost below the commit height drops
+    // Soft: the profile ends at v_min 0.2 m/s, and a board lost below the commit height drops
     // at `descent.blind_drop_mps` (0.5 m/s) — as the autopilot estimates it: the drone flies its
     // velocity estimate, whose vertical bias (half the horizontal σ) can add to the drop. Two σ
     // of it on top (0.73 m/s), far from a hard landing (1 m/s).

@@ -31,7 +31,7 @@
 //!    boat's ground velocity, and `r(now) = r(t_c) + w_ground·(now - t_c) - (p(now) - p(t_c))`.
 //!    Assumption (named in ARCHITECTURE.md): over a blind chase of seconds the position estimate
 //!    is the better one. On PX4 SIH it is within ~3 cm of the truth, while the velocity estimate
-//!    is off by a bias of 0.23 m/s that follows the vertical speed (0.2-0.3 m/s per m/s): a boat
+//!    is off by a bias of 0.23–0.27 m/s that follows the vertical speed (0.27–0.66 m/s per m/s): a boat
 //!    first seen in a climb was measured 0.55 m/s off in the velocity frame, and the prediction
 //!    integrated that for 10 s. In view, the velocity frame stays: it is the frame the drone
 //!    flies in, and over the 50-100 ms of latency both agree. Without position samples, or

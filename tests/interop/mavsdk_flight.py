@@ -49,11 +49,16 @@ async def main():
     await asyncio.sleep(3.0)
     p1 = await first(drone.telemetry.position_velocity_ned(), lambda p: True, "position", 5)
     moved = p1.position.north_m - p0.position.north_m
-    assert moved > 1.2, f"moved {moved:.2f} m north in 3 s at 1 m/s (PX4-like velocity response)"
+    # PX4 holds its *estimated* velocity at the setpoint (0.8 of a step after 3 s, the measured
+    # response); the position follows the truth, which is off by the estimate's bias (σ 0.27
+    # m/s per axis on the mock, as on PX4 SIH), so the distance flown only says it moved.
+    vn = p1.velocity.north_m_s
+    assert 0.6 < vn < 1.2, f"estimated north velocity {vn:.2f} m/s after 3 s at 1 m/s (PX4-like velocity response)"
+    assert moved > 0.3, f"moved {moved:.2f} m north in 3 s at 1 m/s"
     await drone.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
     await asyncio.sleep(1.0)
     await drone.offboard.stop()
-    print(f"MAVSDK: offboard segment flown ({moved:.2f} m north)", flush=True)
+    print(f"MAVSDK: offboard segment flown ({moved:.2f} m north, estimate {vn:.2f} m/s)", flush=True)
     await drone.action.land()
     await first(drone.telemetry.in_air(), lambda a: not a, "landed", 30)
     await drone.action.disarm()

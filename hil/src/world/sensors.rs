@@ -5,11 +5,12 @@
 //! The estimates carry the errors of a GPS-aided EKF, as PX4 SIH's EKF2 showed against its own
 //! ground truth (`scripts/ekf-bias.py` on its flight logs): the position wanders off the truth
 //! (an Ornstein–Uhlenbeck error per axis, σ 0.03 m horizontally, τ 1.5 s); the velocity has
-//! white noise (0.03 m/s) on a wandering bias (σ 0.23 m/s, a second-order process that changes
-//! 0.135 m/s in 1 s), a fast part (σ 0.03 m/s, τ 0.2 s) and a part that follows the vertical
-//! speed (0.28 m/s per m/s); the attitude has white noise (0.2°) on wandering biases (roll and pitch
-//! σ 1.2°, yaw σ 4.6°). Position and velocity then disagree: |Δpos/Δt − vel| rms over 0.5 s
-//! windows ([`estimate_disagreement_rms`]) 0.37–0.38 m/s (test
+//! white noise (0.03 m/s) on a wandering bias (σ 0.27 m/s, a second-order process that changes
+//! 0.149 m/s in 1 s), a fast part (σ 0.03 m/s, τ 0.2 s), a part that follows the vertical
+//! speed (0.27–0.66 m/s per m/s, drawn per episode) and, near the ground, a vertical offset
+//! (mean +0.06 m/s, drawn per episode); the attitude has white noise (0.2°) on wandering biases
+//! (roll and pitch σ 1.2°, yaw σ 4.6°). Position and velocity then disagree: |Δpos/Δt − vel| rms
+//! over 0.5 s windows ([`estimate_disagreement_rms`]) 0.43–0.44 m/s (test
 //! `estimates_disagree_like_px4_ekf2`). The error processes advance with the time of each
 //! sample (exact discretisation), so their statistics do not depend on the sample rate.
 
@@ -194,10 +195,10 @@ impl Gm2 {
 /// natural frequency `omega`: `sqrt(2σ²(1 − (1 + ωΔ) e^(−ωΔ)))`, the structure function of the
 /// critically damped process. PX4 SIH (24 flights of `px4-flights`, `vehicle_local_position`
 /// against `vehicle_local_position_groundtruth` in its own flight logs, airborne samples, both
-/// horizontal axes; `scripts/ekf-bias.py`): rms 0.234 m/s, changes 0.029 / 0.052 / 0.083 / 0.138 /
-/// 0.224 m/s over 0.1 / 0.25 / 0.5 / 1 / 2 s; this model with σ 0.23 and ω 0.75 rad/s gives
-/// 0.017 / 0.041 / 0.076 / 0.135 / 0.216 (smoother than PX4 below 0.25 s, where the drone's
-/// own lag filters it anyway).
+/// horizontal axes; `scripts/ekf-bias.py`): on the campaign of 2026-12-21 rms 0.274 m/s, changes
+/// 0.031 / 0.056 / 0.090 / 0.149 / 0.235 m/s over 0.1 / 0.25 / 0.5 / 1 / 2 s; this model with σ
+/// 0.27 and ω 0.69 rad/s gives 0.018 / 0.044 / 0.083 / 0.149 / 0.242 (smoother than PX4 below
+/// 0.25 s, where the drone's own lag filters it anyway, and the fast part adds to it).
 pub fn bias_increment_sigma_mps(sigma: f64, omega: f64, dt_s: f64) -> f64 {
     let x = omega * dt_s;
     (2.0 * sigma * sigma * (1.0 - (1.0 + x) * (-x).exp())).max(0.0).sqrt()
@@ -621,8 +622,8 @@ mod tests {
 
     #[test]
     fn the_velocity_estimate_swings_with_the_vertical_speed_like_px4_sih() {
-        // Only the vertical coupling (no wander, no fast part): a 1.4 m/s descent moves the horizontal bias by
-        // 0.28 * 1.4 m/s after the 0.5 s low-pass has settled, along a direction of the seed's,
+        // Only the vertical coupling at its smallest size (no wander, no fast part, no spread, no
+        // ground offset): a 1.4 m/s descent moves the horizontal bias by 0.27 * 1.4 m/s after the 0.5 s low-pass has settled, along a direction of the seed's,
         // and it relaxes again once the drone stops; the vertical axis is untouched.
         let d = TelemetryConfig::default();
         let cfg = TelemetryConfig {
