@@ -279,9 +279,9 @@ pub struct EstimateConfig {
     /// (the boat's velocity plus the autopilot's velocity bias), m²/s³. Range 0.0001..=100,
     /// default 1.0 (σ 1 m/s of change in 1 s: PX4 SIH's bias moved 0.14 m/s in 1 s at rest and
     /// ~0.4 m/s within a second of a 1.4 m/s descent, and the filter must follow both). On
-    /// `px4-sih` (400 runs, seed 1) 0.1 / 0.3 / 1 / 3 gave mean errors of 0.035 / 0.030 / 0.029 /
-    /// 0.030 m (the paper's window of 8: 0.037), and `px4-flights` 0.076 / 0.073 / 0.072 / 0.074
-    /// (window: 0.074, 2 of 400 runs failed). Raising it follows faster and noisier.
+    /// `px4-sih` (400 runs, seed 1, the world of 2026-12-21 with the descent of before: v_min
+    /// 0.15, no height tracking) 0.1 / 0.3 / 1 gave mean errors of 0.038 / 0.033 / 0.031 m with
+    /// the coupling state, 0.038 / 0.034 / 0.030 without. Raising it follows faster and noisier.
     pub kalman_velocity_noise: f64,
     /// The observed relative position's σ near the target, m. Range 0.0001..=1, default 0.01.
     pub kalman_sigma_m: f64,
@@ -933,7 +933,8 @@ mod tests {
         // The constant schedule's own default stays the paper's best PSO gains.
         assert_eq!(Gains::default(), Gains::paper());
         assert_eq!((Gains::paper().kp, Gains::paper().ki, Gains::paper().kd, Gains::paper().beta_s), (1.565, 0.121, 0.245, 2.15));
-        assert_eq!((c.descent.v_max_mps, c.descent.v_min_mps, c.descent.alpha), (1.0, 0.15, 2.5));
+        assert_eq!((c.descent.v_max_mps, c.descent.v_min_mps, c.descent.alpha), (1.0, 0.2, 2.5));
+        assert_eq!(c.descent.height_gain_per_s, 1.0);
         assert_eq!(c.limits.max_yaw_rate_radps, 0.785);
         assert_eq!(c.range.offset_m, 0.07);
     }

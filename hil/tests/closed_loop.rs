@@ -108,7 +108,7 @@ fn tanh_descent_beats_autoland_from_five_metres() {
     // Soft: the profile ends at v_min 0.2 m/s, and a board lost below the commit height drops
     // at `descent.blind_drop_mps` (0.5 m/s) — as the autopilot estimates it: the drone flies its
     // velocity estimate, whose vertical bias (half the horizontal σ) can add to the drop. Two σ
-    // of it on top (0.73 m/s), far from a hard landing (1 m/s).
+    // of it on top (0.77 m/s with the bias σ 0.27), far from a hard landing (1 m/s).
     let blind_drop = boatland::config::DescentConfig::default().blind_drop_mps;
     let vertical_bias_sigma = 0.5 * boatland_hil::world::config::TelemetryConfig::default().velocity_bias_sigma_mps;
     let bound = blind_drop + 2.0 * vertical_bias_sigma;

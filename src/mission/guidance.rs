@@ -363,8 +363,8 @@ mod tests {
         assert_eq!(ht.next(&descent, 3.0, 0.05), descent.next(3.0));
         // Far below the reference (a wave lifted the deck): no climb.
         assert_eq!(ht.next(&descent, 0.5, 0.05), 0.0);
-        // The default (integral only): the bare profile until the reference has landed.
-        let mut ht = HeightTracking::new(&DescentConfig::default());
+        // Integral only (height gain 0): the bare profile until the reference has landed.
+        let mut ht = HeightTracking::new(&DescentConfig { height_gain_per_s: 0.0, ..DescentConfig::default() });
         ht.next(&descent, 3.0, 0.05);
         assert_eq!(ht.next(&descent, 0.5, 0.05), descent.next(0.5));
         ht.reset();
