@@ -154,9 +154,6 @@ impl Reader {
 }
 
 impl Reader {
-    /// On a `udpin` link, replies go to `from` from now on. The receive task calls this for
-    /// datagrams that carried a frame of the autopilot, so that another sender on the same port
-    /// (an external detector sending LANDING_TARGET) cannot steal our replies.
     /// Whether this is a `udpin` link that learns its peer.
     pub(crate) fn learns_peer(&self) -> bool {
         matches!(self, Reader::Udp { learn_peer: true, .. })
@@ -170,6 +167,9 @@ impl Reader {
         }
     }
 
+    /// On a `udpin` link, replies go to `from` from now on. The receive task calls this for
+    /// datagrams that carried a frame of the autopilot, so that another sender on the same port
+    /// (an external detector sending LANDING_TARGET) cannot steal our replies.
     pub(crate) fn set_peer(&self, from: SocketAddr) {
         if let Reader::Udp { peer, learn_peer: true, .. } = self {
             *peer.lock().expect("peer lock") = Some(from);

@@ -310,14 +310,10 @@ impl Telemetry {
         s.position_ned_m + self.errors.position.x
     }
 
-    /// Follows the drone's true vertical speed (NED, m/s) over a physics step of `dt_s`: the
-    /// velocity estimate's vertical coupling (`telemetry.velocity_bias_vertical_coupling`).
-    pub fn follow_vertical_speed(&mut self, vz_mps: f64, dt_s: f64) {
-        self.errors.follow_vertical(vz_mps, f64::NAN, dt_s);
-    }
-
-    /// [`Self::follow_vertical_speed`], and the true height above the surface under the drone
-    /// (m) for the vertical offset near the ground (`telemetry.velocity_bias_ground_*`).
+    /// Follows the drone's true vertical speed (NED, m/s) over a physics step of `dt_s`, for the
+    /// velocity estimate's vertical coupling (`telemetry.velocity_bias_vertical_coupling`), and
+    /// its true height above the surface under it (m; NaN keeps the last), for the vertical
+    /// offset near the ground (`telemetry.velocity_bias_ground_*`).
     pub fn follow_vertical(&mut self, vz_mps: f64, height_m: f64, dt_s: f64) {
         self.errors.follow_vertical(vz_mps, height_m, dt_s);
     }
@@ -642,7 +638,7 @@ mod tests {
             let mut time = 0.0;
             let mut step = |t: &mut Telemetry, vz: f64, secs: f64| {
                 for _ in 0..(secs / dt).round() as usize {
-                    t.follow_vertical_speed(vz, dt);
+                    t.follow_vertical(vz, f64::INFINITY, dt);
                     time += dt;
                 }
                 t.velocity_bias(time)
@@ -662,7 +658,7 @@ mod tests {
         let none = TelemetryConfig { velocity_bias_vertical_coupling: 0.0, velocity_bias_vertical_coupling_max: 0.0, ..cfg };
         let mut t = Telemetry::new(&none, ChaCha8Rng::seed_from_u64(1), ChaCha8Rng::seed_from_u64(2), ChaCha8Rng::seed_from_u64(3));
         for _ in 0..400 {
-            t.follow_vertical_speed(1.4, 0.005);
+            t.follow_vertical(1.4, f64::INFINITY, 0.005);
         }
         assert_eq!(t.velocity_bias(2.0), Vector3::zeros());
     }
