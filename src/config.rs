@@ -216,8 +216,12 @@ pub struct DescentConfig {
     /// by 0.3–0.5 m/s near the deck: at v_min 0.15 m/s that was 0.6 s of drift and a 0.24 m
     /// landing error on a still deck; at 0.5 m/s it is 0.2 s. Raising it lands harder.
     pub blind_drop_mps: f64,
-    /// How long the target must be unseen below the commit height before the blind drop, s.
-    /// Range 0..=2, default 0.1 (three frames at 30 fps).
+    /// How long the target must be unseen below the commit height before the blind drop, s:
+    /// since the last observation *arrived* (`TargetEstimate::target_unseen_s`), not since its
+    /// capture, so a slow camera path is not taken for a lost board (with 90 ms of latency,
+    /// about what the bridge's frames had on PX4 SIH, every observation was "older" than 0.1 s
+    /// and Land dropped at 0.5 m/s while it still saw the board). Range 0..=2, default 0.1
+    /// (three frames at 30 fps).
     pub blind_after_s: f64,
 }
 

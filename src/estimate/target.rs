@@ -109,6 +109,11 @@ pub struct TargetEstimate {
     pub velocity_valid: bool,
     /// Time since the last accepted observation's capture, s (>= 0).
     pub target_age_s: Option<f64>,
+    /// Time since the last accepted observation *arrived* (was taken in), s (>= 0): how long
+    /// the target has gone unseen, whatever the camera path's latency. A 90 ms pipeline (a real
+    /// webcam and detector, or the bridge's frames under load) makes every observation 90 ms
+    /// old on arrival; rules that mean "the board left the view" use this one.
+    pub target_unseen_s: Option<f64>,
     /// Target minus drone in the level frame, predicted to the tick's time, m. Present until the
     /// estimator resets, also when not `target_valid`.
     pub relative_level_m: Option<Vector3<f64>>,
@@ -148,32 +153,58 @@ struct Fix {
     position_m: Option<Vector3<f64>>,
     marker: MarkerUse,
     board_yaw_ned: Option<f64>,
+    /// When it was taken in (the tick's time), s.
+    arrived_s: f64,
 }
 
 /// The drone's own displacement since the estimator started, integrated from every velocity
 /// sample (trapezoid rule), NED, m. The prediction of a lost target uses it: over seconds of dead
 /// reckoning the drone's speed changes, and a bounded sample history would forget the start.
-#[derive(Debug, Clone, Copy, Default)]
+/// The last `capacity` samples are kept with their displacement, so that the displacement at a
+/// past time (an observation's capture, a camera latency ago) is the integral up to that time,
+/// not the newest displacement extrapolated back with the newest velocity (which, on a drone
+/// accelerating through the latency, misplaced the observation by a·L²/2 and left the
+/// velocity change of the last L out of the prediction).
+#[derive(Debug, Clone)]
 struct Odometry {
-    last: Option<Timed<Vector3<f64>>>,
-    displacement_m: Vector3<f64>,
+    /// (time, velocity, displacement at that time), oldest first.
+    samples: VecDeque<(f64, Vector3<f64>, Vector3<f64>)>,
+    capacity: usize,
 }
 
 impl Odometry {
-    fn push(&mut self, s: Timed<Vector3<f64>>) {
-        match self.last {
-            Some(l) if s.time_s > l.time_s => {
-                self.displacement_m += (l.value + s.value) * (0.5 * (s.time_s - l.time_s));
-                self.last = Some(s);
-            }
-            Some(_) => {}
-            None => self.last = Some(s),
-        }
+    fn new(capacity: usize) -> Self {
+        let capacity = capacity.max(2);
+        Self { samples: VecDeque::with_capacity(capacity), capacity }
     }
 
-    /// Displacement at `t_s`, extrapolated from the last sample with its velocity.
+    fn push(&mut self, s: Timed<Vector3<f64>>) {
+        let displacement = match self.samples.back() {
+            Some(&(t, v, d)) if s.time_s > t => d + (v + s.value) * (0.5 * (s.time_s - t)),
+            Some(_) => return,
+            None => Vector3::zeros(),
+        };
+        if self.samples.len() == self.capacity {
+            self.samples.pop_front();
+        }
+        self.samples.push_back((s.time_s, s.value, displacement));
+    }
+
+    /// Displacement at `t_s`: integrated along the samples' linear velocity curve within them,
+    /// extrapolated with the newest (oldest) sample's velocity after (before) them.
     fn at(&self, t_s: f64) -> Vector3<f64> {
-        self.last.map_or(Vector3::zeros(), |l| self.displacement_m + l.value * (t_s - l.time_s))
+        let Some(&(tl, vl, dl)) = self.samples.back() else { return Vector3::zeros() };
+        if t_s >= tl || !t_s.is_finite() {
+            return dl + vl * (t_s - tl);
+        }
+        let i = self.samples.partition_point(|&(t, _, _)| t <= t_s);
+        if i == 0 {
+            let (t0, v0, d0) = self.samples[0];
+            return d0 + v0 * (t_s - t0);
+        }
+        let ((ta, va, da), (tb, vb, _)) = (self.samples[i - 1], self.samples[i]);
+        let tau = t_s - ta;
+        da + va * tau + (vb - va) * (tau * tau / (2.0 * (tb - ta)))
     }
 }
 
@@ -233,7 +264,7 @@ impl TargetEstimator {
             attitude: History::new(e.telemetry_history_len),
             velocity: History::new(e.telemetry_history_len),
             position: History::new(e.telemetry_history_len),
-            odometry: Odometry::default(),
+            odometry: Odometry::new(e.telemetry_history_len),
             range: None,
             range_recent: VecDeque::with_capacity(RANGE_RECENT),
             fix: None,
@@ -267,7 +298,7 @@ impl TargetEstimator {
         self.attitude.clear();
         self.velocity.clear();
         self.position.clear();
-        self.odometry = Odometry::default();
+        self.odometry = Odometry::new(self.cfg.telemetry_history_len);
         self.range = None;
         self.range_recent.clear();
     }
@@ -443,7 +474,7 @@ impl TargetEstimator {
             },
         };
         self.ground_sample(tc, observed, position_m);
-        self.fix = Some(Fix { time_s: tc, rel_ned, odometry_m, position_m, marker, board_yaw_ned: yaw_rel.map(|y| wrap_pi(y + att.yaw_rad)) });
+        self.fix = Some(Fix { time_s: tc, rel_ned, odometry_m, position_m, marker, board_yaw_ned: yaw_rel.map(|y| wrap_pi(y + att.yaw_rad)), arrived_s: now });
         self.counters.observations_accepted += 1;
     }
 
@@ -707,6 +738,7 @@ impl TargetEstimator {
             target_valid,
             velocity_valid,
             target_age_s: age,
+            target_unseen_s: self.fix.map(|f| (now_s - f.arrived_s).max(0.0)).filter(|a| a.is_finite()),
             relative_level_m: relative_level,
             relative_ned_m: relative_ned,
             boat_velocity_ned_mps: boat_ned,
@@ -1226,5 +1258,43 @@ mod tests {
         let bad_att = [Timed::new(1.1, Attitude { roll_rad: f64::NAN, ..Default::default() }), att(1e300, 0.0, 0.0, 0.0)];
         let est = feed(&mut e, Feed { now: 1.2, att: &bad_att, vel: &[Timed::new(1.1, Vector3::new(1e300, 0.0, 0.0))], range: &[], obs: &[] });
         assert_eq!(est.counters.telemetry_dropped, 3);
+    }
+
+    #[test]
+    fn odometry_at_a_past_time_is_the_integral_up_to_it() {
+        let mut o = Odometry::new(10);
+        assert_eq!(o.at(1.0), Vector3::zeros());
+        // v = t m/s along x, sampled at 0, 1, 2 s: x(t) = t²/2 within the samples (exact for a
+        // linear velocity), extrapolated with the newest (oldest) velocity after (before).
+        for t in [0.0, 1.0, 2.0] {
+            o.push(Timed::new(t, Vector3::new(t, 0.0, 0.0)));
+        }
+        for (t, x) in [(0.5, 0.125), (1.0, 0.5), (1.5, 1.125), (2.0, 2.0), (2.5, 3.0), (-1.0, 0.0)] {
+            assert!((o.at(t).x - x).abs() < 1e-12, "x({t}) = {} != {x}", o.at(t).x);
+        }
+        // A sample out of order is ignored; the oldest go first at capacity.
+        o.push(Timed::new(1.5, Vector3::new(9.0, 0.0, 0.0)));
+        assert!((o.at(2.0).x - 2.0).abs() < 1e-12);
+        let mut o = Odometry::new(2);
+        for t in [0.0, 1.0, 2.0] {
+            o.push(Timed::new(t, Vector3::new(1.0, 0.0, 0.0)));
+        }
+        assert!((o.at(2.0).x - 2.0).abs() < 1e-12 && (o.at(0.0).x - 0.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_prediction_counts_the_drone_motion_since_the_capture_as_it_was() {
+        // The drone flew 1 m/s until the capture at 1.0 s and braked to 0 by 1.1 s; the
+        // observation arrives at 1.2 s. Since the capture it moved 0.05 m, not the 0 that the
+        // newest velocity extrapolated back gives.
+        let mut e = TargetEstimator::new(&cfg_no_mount());
+        let a: Vec<_> = (0..=12).map(|k| att(k as f64 * 0.1, 0.0, 0.0, 0.0)).collect();
+        let v = [Timed::new(0.9, Vector3::new(1.0, 0.0, 0.0)), Timed::new(1.0, Vector3::new(1.0, 0.0, 0.0)), Timed::new(1.1, Vector3::zeros()), Timed::new(1.2, Vector3::zeros())];
+        feed(&mut e, Feed { now: 1.2, att: &a, vel: &v, range: &[], obs: &[] });
+        let est = feed(&mut e, Feed { now: 1.2, att: &[], vel: &[], range: &[], obs: &[level(1.0, 1.0, 0.0, 3.0)] });
+        close(est.relative_level_m.unwrap(), Vector3::new(0.95, 0.0, 3.0), 1e-9);
+        // Unseen since its arrival, aged since its capture.
+        let est = e.estimate(1.5);
+        assert!((est.target_unseen_s.unwrap() - 0.3).abs() < 1e-9 && (est.target_age_s.unwrap() - 0.5).abs() < 1e-9);
     }
 }

@@ -15,7 +15,8 @@
 //!   towards the error, the PID does not integrate on that axis (`control.ramp_holds_integrator`).
 //! - Land: feed-forward + PID(e), no ramp; v_z from the tanh descent along a reference height,
 //!   with a PI term on the measured height above it (`descent.height_gain_per_s`; 0 without a
-//!   height); below the commit height with the target unseen, at least `descent.blind_drop_mps`.
+//!   height); below the commit height with the target unseen (no observation arrived for
+//!   `descent.blind_after_s`), at least `descent.blind_drop_mps`.
 //! - Yaw (Align, Land): `yaw_gain_per_s` × the board's yaw relative to the heading; 0 without a
 //!   fresh board pose.
 //!
@@ -253,7 +254,7 @@ impl Guidance {
                 let down = est.height_m.map_or(0.0, |h| self.height_tracking.next(&self.descent, h, dt));
                 // Committed and blind (`descent.blind_drop_mps`): shorten the drift on prediction.
                 let (drop, after) = self.blind_drop;
-                let blind = est.target_age_s.is_none_or(|a| a > after);
+                let blind = est.target_unseen_s.is_none_or(|a| a > after);
                 let committed = est.height_m.is_some_and(|h| h <= m.commit_height_m);
                 (v, if blind && committed { down.max(drop) } else { down })
             }
