@@ -593,7 +593,8 @@ fn on_frame(link: &LinkHandle, tracker: &mut StateTracker, history: &mut landing
                 landing_target::CaptureStamp::Boot(_) if !tracker.is_autopilot(&frame.header) => landing_target::CaptureStamp::Arrival,
                 s => s,
             };
-            landing_target::convert(lt, tracker.state(), history, stamp).map(|(p, yaw)| (p, yaw, stamp))
+            let at = stamp.boot_time_s(tracker.state(), now);
+            landing_target::convert_at(lt, tracker.state(), history, at).map(|(p, yaw)| (p, yaw, stamp))
         } {
             Ok((p, board_yaw_level_rad, stamp)) => {
                 let _ = inner.targets_tx.send(landing_target::LandingTarget { position_level_m: p, board_yaw_level_rad, stamp, received: now });

@@ -26,7 +26,9 @@
 //!   clock), or 0 (unknown: the arrival time);
 //! - the drone's position (`LOCAL_NED`) and attitude come from [`PoseHistory`], the last second
 //!   of `LOCAL_POSITION_NED` and `ATTITUDE`, interpolated at a boot-clock capture time (their
-//!   `time_boot_ms` is on the same clock); without one, the latest samples;
+//!   `time_boot_ms` is on the same clock; a UNIX capture is put on that clock through the newest
+//!   `ATTITUDE`'s stamp and arrival, [`CaptureStamp::boot_time_s`]); without one, the latest
+//!   samples;
 //! - the daemon turns a boot-clock stamp into its own clock with the same `ClockSync` as the
 //!   telemetry (`clock`).
 //!
@@ -90,6 +92,31 @@ impl CaptureStamp {
             } else {
                 CaptureStamp::Arrival
             }
+        }
+    }
+}
+
+impl CaptureStamp {
+    /// The capture on the autopilot's boot clock, for the pose at that time: a boot stamp as
+    /// it is; a UNIX age (`received` being the message's arrival) back from the newest
+    /// `ATTITUDE`'s `time_boot_ms` plus how long before the arrival that sample came (its own
+    /// transport delay, a few ms, and the clock's rate over that span are left out); `None` for
+    /// an arrival stamp or without a stamped attitude (then the latest samples are used).
+    ///
+    /// Until 2026-12-22 a UNIX stamp (the bridge's, on PX4 SIH) was converted with the latest
+    /// attitude instead of the one at the capture, 45–90 ms earlier: a drone tilting at 40°/s
+    /// levelled the body vector 2–4° wrong, 0.15–0.3 m at 4 m of height, and the loop fed on it
+    /// (the bridge's `LANDING_TARGET` flights oscillated in Align and went back from Land to
+    /// Align in 7 of 12, the rendered-frame flights in none).
+    pub fn boot_time_s(&self, state: &VehicleState, received: tokio::time::Instant) -> Option<f64> {
+        match *self {
+            CaptureStamp::Boot(t) => Some(t),
+            CaptureStamp::Age(age) => {
+                let a = state.attitude.as_ref()?;
+                let t = a.time_boot_ms? as f64 / 1000.0 + received.saturating_duration_since(a.received).as_secs_f64() - age;
+                t.is_finite().then_some(t)
+            }
+            CaptureStamp::Arrival => None,
         }
     }
 }
@@ -211,10 +238,18 @@ fn board_yaw_level(lt: &LANDING_TARGET_DATA, att: &Attitude) -> Option<f64> {
 /// # Errors
 /// As [`to_level`].
 pub fn convert(lt: &LANDING_TARGET_DATA, state: &VehicleState, history: &PoseHistory, stamp: CaptureStamp) -> Result<(Vector3<f64>, Option<f64>), LandingTargetError> {
-    let at = match stamp {
+    convert_at(lt, state, history, match stamp {
         CaptureStamp::Boot(t) => Some(t),
         _ => None,
-    };
+    })
+}
+
+/// [`convert`] with the capture given on the autopilot's boot clock ([`CaptureStamp::boot_time_s`]):
+/// the pose from `history` when it covers `at`, else the latest in `state`.
+///
+/// # Errors
+/// As [`to_level`].
+pub fn convert_at(lt: &LANDING_TARGET_DATA, state: &VehicleState, history: &PoseHistory, at: Option<f64>) -> Result<(Vector3<f64>, Option<f64>), LandingTargetError> {
     let att = at.and_then(|t| history.attitude_at(t)).or(state.attitude.map(|a| a.value));
     let position_valid = lt.position_valid == MavBool::MAV_BOOL_TRUE;
     let p = Vector3::new(lt.x as f64, lt.y as f64, lt.z as f64);
@@ -357,6 +392,33 @@ mod tests {
         close(v, [2.0, 1.0, 3.0]);
         let v = to_level_at(&lt, &state(0.0, 0.0, 0.0), &h, CaptureStamp::Arrival).unwrap();
         close(v, [2.0, 1.0, 3.0]);
+    }
+
+    #[test]
+    fn a_unix_stamp_levels_with_the_attitude_at_the_capture() {
+        // The drone rolls at 0.5 rad/s (ATTITUDE every 20 ms on the boot clock); the target was
+        // captured 60 ms before its arrival, straight below the body 3 m down. The newest
+        // attitude (roll 0.5 at 2.0 s boot) arrived 10 ms before the target.
+        let mut h = PoseHistory::default();
+        for k in 0..=50u32 {
+            let t_ms = 1000 + k * 20;
+            h.push_attitude(t_ms, Attitude { roll_rad: 0.5 * (t_ms as f64 / 1000.0 - 1.0), ..Default::default() });
+        }
+        let arrival = Instant::now();
+        let mut st = state(0.5, 0.0, 0.0);
+        st.attitude = Some(Stamped { value: Attitude { roll_rad: 0.5, ..Default::default() }, received: arrival - std::time::Duration::from_millis(10), time_boot_ms: Some(2000) });
+        let stamp = CaptureStamp::Age(0.06);
+        let at = stamp.boot_time_s(&st, arrival).unwrap();
+        assert!((at - 1.95).abs() < 1e-6, "{at}");
+        let lt = LANDING_TARGET_DATA { frame: MavFrame::MAV_FRAME_BODY_FRD, z: 3.0, position_valid: MavBool::MAV_BOOL_TRUE, ..Default::default() };
+        // Rolled right by 0.475 rad at the capture: the belly's target lies to the left.
+        let (v, _) = convert_at(&lt, &st, &h, Some(at)).unwrap();
+        close(v, [0.0, -3.0 * 0.475f64.sin(), 3.0 * 0.475f64.cos()]);
+        // Without a stamped attitude there is no boot time: the latest attitude, as before.
+        st.attitude.as_mut().unwrap().time_boot_ms = None;
+        assert_eq!(stamp.boot_time_s(&st, arrival), None);
+        assert_eq!(CaptureStamp::Arrival.boot_time_s(&st, arrival), None);
+        assert_eq!(CaptureStamp::Boot(1.2).boot_time_s(&st, arrival), Some(1.2));
     }
 
     #[test]
