@@ -50,7 +50,10 @@ fn run_seeds_are_distinct() {
 /// The paper's Table II on the default world (waves, gusts, sensor noise, latency, drops).
 #[test]
 fn paper_table_dual_marker_lands_every_run_and_the_single_marker_is_worse() {
-    let reports = eval("paper-table", 12, 3);
+    // 40 runs per row: a 12-run mean was one gusty landing from the bound (circular-0.1/dual,
+    // seed 3: 0.1018 m with one 0.29 m landing in it after the odometry fix of 2026-12-22;
+    // 0.081 m over 40 runs, every dual row 0.065-0.093 m).
+    let reports = eval("paper-table", 40, 3);
     let mut dual_sum = 0.0;
     let mut single_sum = 0.0;
     for r in &reports {
