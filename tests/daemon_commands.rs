@@ -158,6 +158,29 @@ async fn link_loss_stops_the_mission_and_the_daemon_recovers() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_dead_range_sensor_stops_the_mission_with_its_reason() {
+    let fake = FakeAutopilot::start().await;
+    // The default link.range_dead_timeout_s, 2 s.
+    let d = std::sync::Arc::new(Daemon::start("rangedead", &format!("udpout:{}", fake.addr), ""));
+    d.wait_status("link up", |s| s["link"]["status"] == "up");
+    assert_eq!(d.cli(&["arm"]).0, 0);
+    assert_eq!(d.cli(&["takeoff"]).0, 0);
+    d.wait_status("in air", |s| s["landed_state"] == "in_air");
+    let d2 = d.clone();
+    assert_eq!(blocking(move || d2.cli(&["land"])).await.0, 0);
+    let s = d.wait_status("engaged", |s| s["offboard"] == "engaged");
+    assert!(s["last_error"].is_null(), "{s}");
+    // The LiDAR goes silent, everything else goes on: the mission stops with the reason, and
+    // the vehicle is handed to Hold.
+    fake.with(|s| s.no_range = true);
+    let s = d.wait_status("aborted", |s| s["phase"] == "abort" && s["offboard"] == "off");
+    let why = s["last_error"].as_str().unwrap_or_default();
+    assert!(why.starts_with("range: no DISTANCE_SENSOR for") && why.contains("link.range_dead_timeout_s"), "{s}");
+    assert_eq!(s["link"]["status"], "up", "{s}");
+    assert_eq!(modes(&fake).last(), Some(&Px4Mode::HOLD), "{:?}", modes(&fake));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn sigterm_in_offboard_hands_the_vehicle_to_hold() {
     let fake = FakeAutopilot::start().await;
     let d = std::sync::Arc::new(Daemon::start("termfly", &format!("udpout:{}", fake.addr), ""));

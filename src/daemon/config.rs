@@ -162,6 +162,12 @@ pub struct LinkSection {
     /// Default 3 (three missed beats). Lower detects a dead link sooner, and false-alarms on a
     /// lossy radio.
     pub link_loss_timeout_s: f64,
+    /// The range sensor (`DISTANCE_SENSOR`, the LiDAR the autopilot forwards), once heard, silent
+    /// for this long while the mission flies stops the mission with the reason, s, 0.5..=60.
+    /// Default 2 (20 readings at PX4's 10 Hz). Without it the height falls back to the camera's
+    /// and Land's touchdown rule loses its sensor; a vehicle that never sent one is not
+    /// checked (issue 12, sensor health).
+    pub range_dead_timeout_s: f64,
     /// How long to wait for a `COMMAND_ACK` before re-sending, s, 0.05..=10. Default 1.
     pub command_ack_timeout_s: f64,
     /// Re-sends of an unanswered command, 0..=10. Default 3 (four attempts, as MAVSDK).
@@ -198,6 +204,7 @@ impl Default for LinkSection {
             tlog_max_files: 20,
             heartbeat_period_s: 1.0,
             link_loss_timeout_s: 3.0,
+            range_dead_timeout_s: 2.0,
             command_ack_timeout_s: 1.0,
             command_retries: 3,
             setpoint_rate_hz: 20.0,
@@ -417,6 +424,7 @@ impl DaemonConfig {
         range_int("link.tlog_max_files", l.tlog_max_files as u64, 1, 10_000)?;
         range("link.heartbeat_period_s", l.heartbeat_period_s, 0.1, 5.0)?;
         range("link.link_loss_timeout_s", l.link_loss_timeout_s, 0.5, 60.0)?;
+        range("link.range_dead_timeout_s", l.range_dead_timeout_s, 0.5, 60.0)?;
         range("link.command_ack_timeout_s", l.command_ack_timeout_s, 0.05, 10.0)?;
         range_int("link.command_retries", l.command_retries as u64, 0, 10)?;
         range("link.setpoint_rate_hz", l.setpoint_rate_hz, 10.0, 50.0)?;

@@ -306,6 +306,16 @@ impl ControlLoop {
             }
         }
 
+        // A dead range sensor stops the mission (`link.range_dead_timeout_s`), once it was heard.
+        if let Some(r) = &state.range {
+            let dead_s = r.age(now).as_secs_f64();
+            let limit = self.config.link.range_dead_timeout_s;
+            if self.core.phase().is_flying() && dead_s >= limit && command.is_none() {
+                self.fail(format!("range: no DISTANCE_SENSOR for {dead_s:.1} s (link.range_dead_timeout_s {limit} s): landing mission stopped"));
+                command = Some(MissionCommand::Abort);
+            }
+        }
+
         // At most one mission request a tick, and none when the core already has a command.
         if command.is_none() {
             if let Ok(MissionRequest { command: c, reply }) = ch.mission.try_recv() {

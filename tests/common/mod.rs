@@ -29,6 +29,8 @@ pub struct FakeState {
     pub silent: bool,
     /// Refuse arming with TEMPORARILY_REJECTED.
     pub refuse_arm: bool,
+    /// Stop sending DISTANCE_SENSOR (the range sensor dies) while true.
+    pub no_range: bool,
     /// Every COMMAND_LONG received: (command id, params).
     pub commands: Vec<(u32, [f32; 7])>,
     /// Setpoints received, and when the current stream started / last one arrived.
@@ -135,7 +137,7 @@ async fn run(sock: UdpSocket, state: Arc<Mutex<FakeState>>, mut gcs_rx: tokio::s
                 if n % 2 == 0 {
                     out.push(MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA { time_boot_ms: ms, z: if s.in_air { -4.0 } else { 0.0 }, ..Default::default() }));
                 }
-                if n % 5 == 0 {
+                if n % 5 == 0 && !s.no_range {
                     out.push(MavMessage::DISTANCE_SENSOR(DISTANCE_SENSOR_DATA {
                         time_boot_ms: ms,
                         min_distance: 5,
@@ -144,6 +146,8 @@ async fn run(sock: UdpSocket, state: Arc<Mutex<FakeState>>, mut gcs_rx: tokio::s
                         orientation: MavSensorOrientation::MAV_SENSOR_ROTATION_PITCH_270,
                         ..Default::default()
                     }));
+                }
+                if n % 5 == 0 {
                     out.push(MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
                         landed_state: if s.in_air { MavLandedState::MAV_LANDED_STATE_IN_AIR } else { MavLandedState::MAV_LANDED_STATE_ON_GROUND },
                         ..Default::default()
