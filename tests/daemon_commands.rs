@@ -129,17 +129,24 @@ async fn ground_station_starts_and_aborts_the_landing() {
     d.wait_status("aborted", |s| s["phase"] == "abort" && s["offboard"] == "off" && s["mode"] == "AUTO.LOITER");
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-async fn link_loss_stops_the_mission_and_the_daemon_recovers() {
-    let fake = FakeAutopilot::start().await;
-    let d = std::sync::Arc::new(Daemon::start("loss", &format!("udpout:{}", fake.addr), ""));
+/// A daemon on `fake` (default config), armed, in the air and in OFFBOARD for `land`.
+async fn engaged(tag: &str, fake: &FakeAutopilot) -> std::sync::Arc<Daemon> {
+    let d = std::sync::Arc::new(Daemon::start(tag, &format!("udpout:{}", fake.addr), ""));
     d.wait_status("link up", |s| s["link"]["status"] == "up");
     assert_eq!(d.cli(&["arm"]).0, 0);
     assert_eq!(d.cli(&["takeoff"]).0, 0);
     d.wait_status("in air", |s| s["landed_state"] == "in_air");
     let d2 = d.clone();
     assert_eq!(blocking(move || d2.cli(&["land"])).await.0, 0);
-    d.wait_status("engaged", |s| s["offboard"] == "engaged");
+    let s = d.wait_status("engaged", |s| s["offboard"] == "engaged");
+    assert!(s["last_error"].is_null(), "{s}");
+    d
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn link_loss_stops_the_mission_and_the_daemon_recovers() {
+    let fake = FakeAutopilot::start().await;
+    let d = engaged("loss", &fake).await;
 
     // The autopilot goes silent: after link_loss_timeout_s (1 s) the mission stops, the stream too.
     fake.with(|s| s.silent = true);
@@ -161,15 +168,7 @@ async fn link_loss_stops_the_mission_and_the_daemon_recovers() {
 async fn a_dead_range_sensor_stops_the_mission_with_its_reason() {
     let fake = FakeAutopilot::start().await;
     // The default link.range_dead_timeout_s, 2 s.
-    let d = std::sync::Arc::new(Daemon::start("rangedead", &format!("udpout:{}", fake.addr), ""));
-    d.wait_status("link up", |s| s["link"]["status"] == "up");
-    assert_eq!(d.cli(&["arm"]).0, 0);
-    assert_eq!(d.cli(&["takeoff"]).0, 0);
-    d.wait_status("in air", |s| s["landed_state"] == "in_air");
-    let d2 = d.clone();
-    assert_eq!(blocking(move || d2.cli(&["land"])).await.0, 0);
-    let s = d.wait_status("engaged", |s| s["offboard"] == "engaged");
-    assert!(s["last_error"].is_null(), "{s}");
+    let d = engaged("rangedead", &fake).await;
     // The LiDAR goes silent, everything else goes on: the mission stops with the reason, and
     // the vehicle is handed to Hold.
     fake.with(|s| s.no_range = true);
