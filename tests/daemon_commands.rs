@@ -175,6 +175,10 @@ async fn a_dead_range_sensor_stops_the_mission_with_its_reason() {
     let s = d.wait_status("aborted", |s| s["phase"] == "abort" && s["offboard"] == "off");
     let why = s["last_error"].as_str().unwrap_or_default();
     assert!(why.starts_with("range: no DISTANCE_SENSOR for") && why.contains("link.range_dead_timeout_s"), "{s}");
+    // ... and told to the autopilot's side as a chunked STATUSTEXT, the whole reason in it.
+    fake.wait_for("STATUSTEXT", |s| s.statustexts.iter().any(|t| t.2.is_empty() || t.2.len() < 50)).await;
+    let text: String = fake.with(|s| s.statustexts.iter().filter(|t| t.0 != 0).map(|t| t.2.clone()).collect());
+    assert_eq!(text, format!("boatland: {why}"));
     assert_eq!(s["link"]["status"], "up", "{s}");
     assert_eq!(modes(&fake).last(), Some(&Px4Mode::HOLD), "{:?}", modes(&fake));
 }

@@ -15,6 +15,7 @@
 use std::sync::Arc;
 use std::time::Duration;
 
+use boatland_dialect::boatland::MavSeverity;
 use tokio::sync::{mpsc, oneshot, watch};
 use tokio::task::JoinHandle;
 use tokio::time::{Instant, MissedTickBehavior};
@@ -73,6 +74,8 @@ pub(crate) struct ControlLoop {
     /// The camera's frame count and when it last grew (daemon seconds), for its dead timeout.
     camera_frames: (u64, f64),
     last_error: Option<String>,
+    /// The id of the last chunked STATUSTEXT sent (never 0: 0 is a single message).
+    statustext_id: u16,
     ticks: u64,
     ticks_late: u64,
     setpoints_sent_before: u64,
@@ -150,6 +153,7 @@ impl ControlLoop {
             stream_failed: false,
             camera_frames: (0, 0.0),
             last_error: None,
+            statustext_id: 0,
             ticks: 0,
             ticks_late: 0,
             setpoints_sent_before: 0,
@@ -260,8 +264,22 @@ impl ControlLoop {
         }
     }
 
+    /// A failure: logged, in `status`'s `last_error`, and told to the autopilot's side as a
+    /// STATUSTEXT (WARNING, "boatland: ...", long text in chunks), so that a ground station
+    /// behind an autopilot that forwards it (PX4: `MAV_x_FORWARD` on the companion's instance)
+    /// shows why the landing stopped.
     fn fail(&mut self, text: String) {
         tracing::warn!("{text}");
+        self.statustext_id = self.statustext_id.wrapping_add(1).max(1);
+        let msgs = px4::statustext(MavSeverity::MAV_SEVERITY_WARNING, &format!("boatland: {text}"), self.statustext_id);
+        let link = self.link.clone();
+        tokio::spawn(async move {
+            for m in msgs {
+                if link.send(&m).await.is_err() {
+                    break;
+                }
+            }
+        });
         self.last_error = Some(text);
     }
 

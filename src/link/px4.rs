@@ -13,7 +13,7 @@
 
 use std::time::Duration;
 
-use boatland_dialect::boatland::{MavAutopilot, MavCmd, MavModeFlag, MavResult, MavState, MavType, HEARTBEAT_DATA};
+use boatland_dialect::boatland::{MavAutopilot, MavCmd, MavModeFlag, MavResult, MavSeverity, MavState, MavType, HEARTBEAT_DATA, STATUSTEXT_DATA};
 use boatland_dialect::MavMessage;
 use tokio::sync::watch;
 use tokio::time::Instant;
@@ -35,6 +35,40 @@ pub fn set_mode(mode: Px4Mode) -> Command {
 pub fn arm(arm: bool, force: bool) -> Command {
     let p2 = if force { FORCE_ARM_MAGIC } else { 0.0 };
     Command::new(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [if arm { 1.0 } else { 0.0 }, p2, 0.0, 0.0, 0.0, 0.0, 0.0])
+}
+
+/// Chunks of one logical STATUSTEXT are at most this many (the rest of a longer text is cut).
+pub const STATUSTEXT_MAX_CHUNKS: usize = 5;
+
+/// `text` as STATUSTEXT messages. Text that fits the 50-byte field is one message with `id` 0.
+/// Longer text is split at character boundaries into chunks with `id` (MAVLink 2's long
+/// STATUSTEXT: `chunk_seq` from 0, a NUL in the last one, so a chunk of exactly 50 bytes is
+/// followed by an empty one), at most [`STATUSTEXT_MAX_CHUNKS`]; `id` 0 cuts it to one message
+/// instead.
+pub fn statustext(severity: MavSeverity, text: &str, id: u16) -> Vec<MavMessage> {
+    const N: usize = 50;
+    let msg = |chunk: &str, id: u16, seq: u8| {
+        let mut bytes = [0u8; N];
+        bytes[..chunk.len()].copy_from_slice(chunk.as_bytes());
+        MavMessage::STATUSTEXT(STATUSTEXT_DATA { severity, text: bytes.into(), id, chunk_seq: seq })
+    };
+    let mut chunks = Vec::new();
+    let mut rest = text;
+    while !rest.is_empty() && chunks.len() < STATUSTEXT_MAX_CHUNKS {
+        let mut end = rest.len().min(N);
+        while !rest.is_char_boundary(end) {
+            end -= 1;
+        }
+        chunks.push(&rest[..end]);
+        rest = &rest[end..];
+    }
+    if chunks.len() <= 1 || id == 0 {
+        return vec![msg(chunks.first().copied().unwrap_or(""), 0, 0)];
+    }
+    if chunks.last().is_some_and(|c| c.len() == N) && chunks.len() < STATUSTEXT_MAX_CHUNKS {
+        chunks.push("");
+    }
+    chunks.iter().enumerate().map(|(k, c)| msg(c, id, k as u8)).collect()
 }
 
 /// HEARTBEAT as PX4 sends it (a quadrotor): custom mode enabled and stabilised, guided and auto
@@ -152,4 +186,42 @@ pub fn offboard_loss(state: &VehicleState) -> Option<OffboardLoss> {
 pub async fn offboard_lost(state: &mut watch::Receiver<VehicleState>) -> Result<OffboardLoss, LinkError> {
     let s = state.wait_for(|s| offboard_loss(s).is_some()).await.map_err(|_| LinkError::Closed)?;
     Ok(offboard_loss(&s).expect("checked by wait_for"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parts(msgs: &[MavMessage]) -> Vec<(u16, u8, String)> {
+        msgs.iter()
+            .map(|m| match m {
+                MavMessage::STATUSTEXT(t) => {
+                    let b: &[u8] = &t.text[..];
+                    let n = b.iter().position(|&c| c == 0).unwrap_or(b.len());
+                    (t.id, t.chunk_seq, String::from_utf8(b[..n].to_vec()).unwrap())
+                }
+                other => panic!("{other:?}"),
+            })
+            .collect()
+    }
+
+    #[test]
+    fn statustext_is_one_message_or_chunks_at_character_boundaries() {
+        let w = MavSeverity::MAV_SEVERITY_WARNING;
+        assert_eq!(parts(&statustext(w, "short", 7)), vec![(0, 0, "short".to_string())]);
+        assert_eq!(parts(&statustext(w, "", 7)), vec![(0, 0, String::new())]);
+        // 60 bytes: 50 + 10, id kept; with id 0, cut to the first 50.
+        let t = "a".repeat(60);
+        assert_eq!(parts(&statustext(w, &t, 7)), vec![(7, 0, "a".repeat(50)), (7, 1, "a".repeat(10))]);
+        assert_eq!(parts(&statustext(w, &t, 0)), vec![(0, 0, "a".repeat(50))]);
+        // Exactly 100 bytes: an empty chunk ends it (the NUL that says "last").
+        let p = parts(&statustext(w, &"b".repeat(100), 3));
+        assert_eq!(p.iter().map(|x| (x.1, x.2.len())).collect::<Vec<_>>(), vec![(0, 50), (1, 50), (2, 0)]);
+        // A two-byte character across the 50-byte edge goes whole into the next chunk.
+        let t = format!("{}é{}", "c".repeat(49), "d".repeat(5));
+        let p = parts(&statustext(w, &t, 1));
+        assert_eq!((p[0].2.len(), p[1].2.as_str()), (49, "éddddd"));
+        // At most STATUSTEXT_MAX_CHUNKS chunks.
+        assert_eq!(statustext(w, &"e".repeat(1000), 2).len(), STATUSTEXT_MAX_CHUNKS);
+    }
 }

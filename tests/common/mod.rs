@@ -40,6 +40,8 @@ pub struct FakeState {
     pub last_setpoint_v: [f32; 3],
     /// COMMAND_ACKs received from the daemon (our GCS side): (command id, result).
     pub acks: Vec<(u32, MavResult)>,
+    /// STATUSTEXTs received: (id, chunk_seq, text up to its NUL).
+    pub statustexts: Vec<(u16, u8, String)>,
 }
 
 /// The fake autopilot: system 1, component 1, on a UDP socket.
@@ -184,6 +186,11 @@ fn handle(s: &mut FakeState, msg: MavMessage, out: &mut Vec<MavMessage>) {
             s.setpoints += 1;
         }
         MavMessage::COMMAND_ACK(a) => s.acks.push((a.command as u32, a.result)),
+        MavMessage::STATUSTEXT(t) => {
+            let b: &[u8] = &t.text[..];
+            let n = b.iter().position(|&c| c == 0).unwrap_or(b.len());
+            s.statustexts.push((t.id, t.chunk_seq, String::from_utf8_lossy(&b[..n]).into_owned()));
+        }
         MavMessage::COMMAND_LONG(c) if c.target_component == 1 => {
             let p = [c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7];
             s.commands.push((c.command as u32, p));

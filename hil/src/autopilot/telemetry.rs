@@ -401,12 +401,9 @@ pub fn timesync_request(t_s: f64) -> MavMessage {
 /// any that lacks the ids, cannot check them).
 pub const UNKNOWN_TO_OUR_DIALECT: [(u32, u8, usize); 4] = [(8, 117, 36), (380, 232, 20), (411, 106, 3), (436, 193, 9)];
 
-/// STATUSTEXT (INFO or higher), truncated to the field's 50 bytes.
+/// STATUSTEXT (INFO or higher), cut to the field's 50 bytes (one message, as PX4 sends its own).
 pub fn statustext(severity: MavSeverity, text: &str) -> MavMessage {
-    let mut bytes = [0u8; 50];
-    let n = text.len().min(50);
-    bytes[..n].copy_from_slice(&text.as_bytes()[..n]);
-    MavMessage::STATUSTEXT(STATUSTEXT_DATA { severity, text: bytes.into(), id: 0, chunk_seq: 0 })
+    boatland::link::px4::statustext(severity, text, 0).swap_remove(0)
 }
 
 /// LANDING_TARGET in `MAV_FRAME_LOCAL_NED` with `position_valid` (the frame PX4's own
