@@ -1,5 +1,5 @@
 //! Any bytes, as a stream (serial) and as datagrams (UDP), unsigned and with signing required:
-//! the decoder never panics, and every frame it yields came from the input.
+//! the decoder never panics, and yields no more frames than the input can hold.
 #![no_main]
 use std::sync::Arc;
 

@@ -166,7 +166,8 @@ pub struct LinkSection {
     /// for this long while the mission flies stops the mission with the reason, s, 0.5..=60.
     /// Default 2 (20 readings at PX4's 10 Hz). Without it the height falls back to the camera's
     /// and Land's touchdown rule loses its sensor; a vehicle that never sent one is not
-    /// checked (issue 12, sensor health).
+    /// checked, nor a link gone silent as a whole (`link_loss_timeout_s` is its rule; issue 12,
+    /// sensor health).
     pub range_dead_timeout_s: f64,
     /// How long to wait for a `COMMAND_ACK` before re-sending, s, 0.05..=10. Default 1.
     pub command_ack_timeout_s: f64,

@@ -324,11 +324,14 @@ impl ControlLoop {
             }
         }
 
-        // A dead range sensor stops the mission (`link.range_dead_timeout_s`), once it was heard.
-        if let Some(r) = &state.range {
+        // A dead range sensor stops the mission (`link.range_dead_timeout_s`), once it was heard,
+        // while the autopilot still talks (its ATTITUDE younger than the limit): a silent link
+        // is the link-loss rule's, and must not be reported as a dead sensor.
+        if let (Some(r), Some(a)) = (&state.range, &state.attitude) {
             let dead_s = r.age(now).as_secs_f64();
             let limit = self.config.link.range_dead_timeout_s;
-            if self.core.phase().is_flying() && dead_s >= limit && command.is_none() {
+            let talking = a.age(now).as_secs_f64() < limit;
+            if self.core.phase().is_flying() && talking && dead_s >= limit && command.is_none() {
                 self.fail(format!("range: no DISTANCE_SENSOR for {dead_s:.1} s (link.range_dead_timeout_s {limit} s): landing mission stopped"));
                 command = Some(MissionCommand::Abort);
             }

@@ -94,9 +94,7 @@ impl CaptureStamp {
             }
         }
     }
-}
 
-impl CaptureStamp {
     /// The capture on the autopilot's boot clock, for the pose at that time: a boot stamp as
     /// it is; a UNIX age (`received` being the message's arrival) back from the newest
     /// `ATTITUDE`'s `time_boot_ms` plus how long before the arrival that sample came (its own
