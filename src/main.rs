@@ -91,6 +91,25 @@ enum Command {
         #[arg(long, short, default_value = "camera.yaml")]
         output: PathBuf,
     },
+    /// Write a new random MAVLink 2 signing key (32 bytes from the kernel's random source, as
+    /// 64 hex digits) to FILE, readable by its owner only (0600); refuses to overwrite. The
+    /// daemon's `link.signing_key_file`; the same key goes to the autopilot (README, "Signing").
+    Keygen {
+        /// The key file to create.
+        file: PathBuf,
+    },
+    /// Give the autopilot the config's signing key (`link.signing_key_file`) with SETUP_SIGNING
+    /// over the config's link, then check that it signs with it. Run it with the daemon
+    /// stopped (it holds the link), the vehicle disarmed, once per key. PX4 1.17+ (see the
+    /// README's "Signing": its docs also name USB as the link for it).
+    SetupSigning {
+        /// The daemon config (default: the embedded bench config, which has no key).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Give up after this many seconds without a heartbeat.
+        #[arg(long, default_value_t = 10.0)]
+        timeout: f64,
+    },
     /// Print the embedded default daemon config with every default filled in.
     DefaultConfig {
         /// Print the controller's default config instead.
@@ -157,6 +176,8 @@ fn main() -> ExitCode {
         Command::Land(c) => simple(&c, serde_json::json!({"cmd": "land"})),
         Command::Abort(c) => simple(&c, serde_json::json!({"cmd": "abort"})),
         Command::Status { json, watch, client } => status(&client, json, watch),
+        Command::Keygen { file } => keygen(&file),
+        Command::SetupSigning { config, timeout } => setup_signing(config.as_deref(), timeout),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
@@ -165,6 +186,95 @@ fn main() -> ExitCode {
             ExitCode::from(f.code)
         }
     }
+}
+
+fn keygen(file: &Path) -> Result<(), Failure> {
+    use std::io::{Read, Write};
+    use std::os::unix::fs::OpenOptionsExt;
+    let mut secret = [0u8; 32];
+    std::fs::File::open("/dev/urandom")
+        .and_then(|mut r| r.read_exact(&mut secret))
+        .map_err(|e| fail(1, format!("reading /dev/urandom: {e}")))?;
+    let key = boatland::link::SigningKey::new(secret);
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .open(file)
+        .map_err(|e| fail(1, format!("creating {}: {e}", file.display())))?;
+    f.write_all(format!("{}\n", key.to_hex()).as_bytes()).map_err(|e| fail(1, format!("writing {}: {e}", file.display())))?;
+    println!("signing key written to {} (mode 0600)", file.display());
+    Ok(())
+}
+
+fn setup_signing(config: Option<&Path>, timeout: f64) -> Result<(), Failure> {
+    use boatland::link::dialect::SETUP_SIGNING_DATA;
+    use boatland::link::{Link, LinkStatus, MavMessage};
+    if !(timeout.is_finite() && timeout > 0.0 && timeout <= 600.0) {
+        return Err(fail(2, format!("--timeout {timeout}: seconds within (0, 600]")));
+    }
+    let resolved = load_daemon_config(config)?;
+    let Some(key) = resolved.signing.clone() else {
+        return Err(fail(2, format!("{}: link.signing_key_file is not set (make a key with `boatland keygen FILE`)", resolved.source_name)));
+    };
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(|e| fail(1, format!("starting the runtime: {e}")))?;
+    let wait = Duration::from_secs_f64(timeout);
+    rt.block_on(async move {
+        // Unsigned first: an autopilot without a key (or with signing off) hears it.
+        let mut plain = resolved.link_config();
+        plain.signing = None;
+        plain.streams = Vec::new();
+        let (system, component) = (plain.target_system, plain.target_component);
+        let address = plain.address.to_string();
+        let heard = |link: &Link| {
+            let mut state = link.state();
+            async move {
+                if state.wait_for(|s| s.link == LinkStatus::Up).await.is_err() {
+                    std::future::pending::<()>().await;
+                }
+            }
+        };
+        let link = Link::connect(plain).await.map_err(|e| fail(1, format!("{address}: {e}")))?;
+        tokio::time::timeout(wait, heard(&link))
+            .await
+            .map_err(|_| fail(1, format!("{address}: no heartbeat from the autopilot {system}/{component} in {timeout} s (is the daemon running? it holds the link)")))?;
+        if link.state().borrow().armed == Some(true) {
+            return Err(fail(1, "the vehicle is armed: autopilots refuse a signing change in flight; disarm first".to_string()));
+        }
+        let setup = MavMessage::SETUP_SIGNING(SETUP_SIGNING_DATA {
+            initial_timestamp: boatland::link::frame::signing_timestamp(std::time::SystemTime::now()),
+            target_system: system,
+            target_component: component,
+            secret_key: key.secret,
+        });
+        for _ in 0..3 {
+            link.send(&setup).await.map_err(|e| fail(1, format!("{address}: sending SETUP_SIGNING: {e}")))?;
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        drop(link);
+        // Then signed only: the autopilot's heartbeat must now verify with the key.
+        let mut signed = resolved.link_config();
+        signed.streams = Vec::new();
+        signed.signing = Some(boatland::link::SigningKey { allow_unsigned: false, ..key });
+        let link = Link::connect(signed).await.map_err(|e| fail(1, format!("{address}: {e}")))?;
+        match tokio::time::timeout(Duration::from_secs(5), heard(&link)).await {
+            Ok(()) => {
+                println!("the autopilot {system}/{component} on {address} now signs with the key of {}", resolved.source_name);
+                Ok(())
+            }
+            Err(_) => {
+                let s = link.stats();
+                Err(fail(
+                    1,
+                    format!(
+                        "SETUP_SIGNING sent to {system}/{component} on {address}, but no heartbeat signed with the key followed in 5 s ({} unsigned, {} badly signed frames rejected): \
+                         the autopilot did not take it (PX4 needs 1.17 or later, and some versions take SETUP_SIGNING on a USB link only; see the README's \"Signing\")",
+                        s.unsigned_rejected, s.bad_signature_rejected
+                    ),
+                ))
+            }
+        }
+    })
 }
 
 fn calibrate(dir: &Path, pattern: &str, square_mm: f64, min_boards: usize, output: &Path) -> Result<(), Failure> {
@@ -368,6 +478,18 @@ fn status_text(s: &Value) -> String {
         l["rx_frames"],
         l["tx_frames"]
     );
+    let _ = writeln!(
+        o,
+        "          signing {}  rejected: unsigned {} bad signature {} future {}  foreign datagrams {}  untrusted targets {} commands {}",
+        l["signing"].as_str().unwrap_or("?"),
+        l["unsigned_rejected"],
+        l["bad_signature_rejected"],
+        l["signature_future_rejected"],
+        l["foreign_datagrams"],
+        l["landing_target_untrusted"],
+        l["untrusted_commands"]
+    );
+    let _ = writeln!(o, "failsafe  offboard loss: {}", s["failsafe"].as_str().unwrap_or("?"));
     let armed = match s["armed"].as_bool() {
         Some(true) => "armed",
         Some(false) => "disarmed",

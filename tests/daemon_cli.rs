@@ -42,10 +42,32 @@ fn bad_config_names_file_key_and_problem() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("none.toml: cannot read the config"));
     // The examples are valid; a bare controller config is still checked as one.
-    for f in ["config/boatland.toml", "config/sitl.toml", "config/sitl-camera.toml"] {
+    for f in ["config/sitl.toml", "config/sitl-camera.toml"] {
         let out = Command::new(bin()).arg("check-config").arg(f).output().unwrap();
         assert!(out.status.success(), "{f}: {}", String::from_utf8_lossy(&out.stderr));
     }
+    // The drone's signs: valid once its key exists (here a key of our own in its place), and
+    // without one the error says which file and how to make it.
+    let drone = std::fs::read_to_string("config/boatland.toml").unwrap();
+    assert!(drone.contains("\nsigning_key_file = \"/etc/boatland/signing.key\""), "the drone config signs");
+    if !std::path::Path::new("/etc/boatland/signing.key").exists() {
+        let out = Command::new(bin()).arg("check-config").arg("config/boatland.toml").output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(err.contains("link.signing_key_file") && err.contains("/etc/boatland/signing.key"), "{err}");
+    }
+    let key = dir.join("signing.key");
+    let out = Command::new(bin()).arg("keygen").arg(&key).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let local = dir.join("drone.toml");
+    std::fs::write(&local, drone.replace("/etc/boatland/signing.key", &key.display().to_string())).unwrap();
+    let out = Command::new(bin()).arg("check-config").arg(&local).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // A key others can read is refused.
+    std::fs::set_permissions(&key, std::os::unix::fs::PermissionsExt::from_mode(0o644)).unwrap();
+    let out = Command::new(bin()).arg("check-config").arg(&local).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("mode 0644") && err.contains("chmod 600"), "{err}");
     let ctl = dir.join("controller.toml");
     std::fs::write(&ctl, "[descent]\nalpha = 2.0\n").unwrap();
     let out = Command::new(bin()).arg("check-config").arg(&ctl).output().unwrap();

@@ -29,6 +29,14 @@ async fn arm_takeoff_land_abort() {
     let d = std::sync::Arc::new(Daemon::start("fly", &format!("udpout:{}", fake.addr), ""));
     d.wait_status("link up", |s| s["link"]["status"] == "up");
 
+    // On connect: the offboard-loss failsafe set to Hold and read back (PX4's COM_OBL_RC_ACT 5,
+    // an INT32 travelling byte-wise in the float field).
+    let s = d.wait_status("failsafe set", |s| s["failsafe"] != "pending");
+    assert_eq!(s["failsafe"], "COM_OBL_RC_ACT = 5 (hold), set and read back", "{s}");
+    let sets = fake.with(|s| s.param_sets.clone());
+    assert_eq!(sets.len(), 1, "{sets:?}");
+    assert_eq!((sets[0].0.as_str(), sets[0].1.to_ne_bytes(), sets[0].2), ("COM_OBL_RC_ACT", 5i32.to_ne_bytes(), MavParamType::MAV_PARAM_TYPE_INT32));
+
     // Before arming: take-off and land are refused, with the reason.
     let (code, _, err) = d.cli(&["takeoff", "--alt", "3"]);
     assert_eq!(code, 1);
@@ -205,4 +213,35 @@ async fn sigterm_in_offboard_hands_the_vehicle_to_hold() {
     assert!(!status.1.socket.exists());
     let log = status.1.log();
     assert!(log.contains("shutdown: the vehicle is in Hold (AUTO.LOITER)"), "{log}");
+}
+
+/// An autopilot that does not answer the failsafe's PARAM_SET: the failure is in `status`,
+/// `last_error` and a STATUSTEXT, and `land` is refused (losing our stream would leave the
+/// vehicle to the autopilot's own failsafe, PX4's RTL, into the water); with
+/// `offboard_loss_action = "keep"` nothing is set and `land` is not refused for it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_failsafe_the_autopilot_does_not_take_refuses_land() {
+    let fake = FakeAutopilot::start().await;
+    fake.with(|s| s.ignore_params = true);
+    let d = std::sync::Arc::new(Daemon::start("nofailsafe", &format!("udpout:{}", fake.addr), ""));
+    // Four PARAM_SETs 0.3 s apart (command_ack_timeout_s, command_retries 3), then FAILED.
+    let s = d.wait_status("failsafe failed", |s| s["failsafe"].as_str().is_some_and(|f| f.starts_with("FAILED")));
+    assert_eq!(s["failsafe"], "FAILED: no PARAM_VALUE for COM_OBL_RC_ACT after 4 PARAM_SETs (COM_OBL_RC_ACT = 5 (hold))", "{s}");
+    assert!(s["last_error"].as_str().is_some_and(|e| e.contains("failsafe") && e.contains("refused")), "{s}");
+    assert_eq!(fake.with(|s| s.param_sets.len()), 4);
+    fake.wait_for("the STATUSTEXT", |s| s.statustexts.iter().any(|t| t.2.contains("failsafe"))).await;
+    assert_eq!(d.cli(&["arm"]).0, 0);
+    assert_eq!(d.cli(&["takeoff"]).0, 0);
+    d.wait_status("in air", |s| s["landed_state"] == "in_air");
+    let d2 = d.clone();
+    let (code, _, err) = blocking(move || d2.cli(&["land"])).await;
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("not starting the landing: the offboard-loss failsafe is not set") && err.contains("keep"), "{err}");
+    assert!(fake.with(|s| s.setpoints == 0), "no stream started");
+    drop(d);
+
+    let d = Daemon::start_link("keepfailsafe", &format!("udpout:{}", fake.addr), "offboard_loss_action = \"keep\"");
+    let s = d.wait_status("link up", |s| s["link"]["status"] == "up");
+    assert!(s["failsafe"].as_str().is_some_and(|f| f.contains("keep")), "{s}");
+    assert_eq!(fake.with(|s| s.param_sets.len()), 4, "keep sets nothing");
 }

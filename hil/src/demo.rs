@@ -108,11 +108,14 @@ pub struct DemoOptions {
     pub keep: Option<PathBuf>,
     /// The daemon's target path.
     pub target: TargetPath,
+    /// Fly with MAVLink 2 signing: a new key (`signing.key` in the flight's directory, mode
+    /// 0600) for both the mock (`--signing-key`) and the daemon (`link.signing_key_file`).
+    pub signing: bool,
 }
 
 impl Default for DemoOptions {
     fn default() -> Self {
-        Self { suite: None, scenario: None, seed: 1, takeoff_alt_m: 4.0, timeout: Duration::from_secs(120), boatland: None, keep: None, target: TargetPath::Camera }
+        Self { suite: None, scenario: None, seed: 1, takeoff_alt_m: 4.0, timeout: Duration::from_secs(120), boatland: None, keep: None, target: TargetPath::Camera, signing: false }
     }
 }
 
@@ -166,6 +169,12 @@ pub struct DemoReport {
     pub target_path: TargetPath,
     /// The mock's frame stream at the touchdown (captured, dropped, sent, ...), camera path only.
     pub frames: Option<serde_json::Value>,
+    /// Flown with MAVLink 2 signing on both sides.
+    pub signing: bool,
+    /// Frames the mock's signed link rejected up to the touchdown: unsigned, and with a bad
+    /// signature or timestamp (`None` without signing).
+    pub mock_unsigned_rejected: Option<u64>,
+    pub mock_bad_signature_rejected: Option<u64>,
 }
 
 /// CPU seconds (utime + stime) and peak RSS (VmHWM, MB) of a live process (Linux).
@@ -212,7 +221,15 @@ impl DemoReport {
             ms(self.setpoint_interval_p50_ms),
             ms(self.setpoint_interval_p99_ms),
             ms(self.setpoint_interval_max_ms),
-        )
+        ) + &if self.signing {
+            format!(
+                "MAVLink 2 signing on both sides; the mock rejected {} unsigned and {} badly signed frames\n",
+                self.mock_unsigned_rejected.map_or("?".into(), |v| v.to_string()),
+                self.mock_bad_signature_rejected.map_or("?".into(), |v| v.to_string())
+            )
+        } else {
+            String::new()
+        }
     }
 }
 
@@ -392,6 +409,17 @@ pub fn daemon_config(port: u16, frames: Option<std::net::SocketAddr>, dir: &Path
     Ok(toml::to_string(&v)?)
 }
 
+/// A new random signing key (the kernel's random source) in `path`, mode 0600.
+fn write_signing_key(path: &Path) -> anyhow::Result<()> {
+    use std::io::Read;
+    use std::os::unix::fs::OpenOptionsExt;
+    let mut secret = [0u8; 32];
+    std::fs::File::open("/dev/urandom").and_then(|mut r| r.read_exact(&mut secret)).context("reading /dev/urandom")?;
+    let mut f = std::fs::OpenOptions::new().write(true).create_new(true).mode(0o600).open(path).with_context(|| format!("creating {}", path.display()))?;
+    f.write_all(boatland::link::SigningKey::new(secret).to_hex().as_bytes())?;
+    Ok(())
+}
+
 /// Flies the demo; see the module's documentation.
 ///
 /// # Errors
@@ -436,6 +464,11 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
     if let Some(s) = &opts.scenario {
         cmd.args(["--scenario", s]);
     }
+    let key_file = dir.join("signing.key");
+    if opts.signing {
+        write_signing_key(&key_file)?;
+        cmd.arg("--signing-key").arg(&key_file);
+    }
     let mut mock = cmd
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
@@ -476,7 +509,15 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
 
     // The daemon.
     let config = dir.join("boatland.toml");
-    std::fs::write(&config, daemon_config(addr.port(), frames_addr, &dir)?)?;
+    let mut text = daemon_config(addr.port(), frames_addr, &dir)?;
+    if opts.signing {
+        let mut v: toml::Table = text.parse()?;
+        if let Some(link) = v.get_mut("link").and_then(|l| l.as_table_mut()) {
+            link.insert("signing_key_file".into(), toml::Value::String(key_file.display().to_string()));
+        }
+        text = toml::to_string(&v)?;
+    }
+    std::fs::write(&config, text)?;
     let socket = dir.join("boatland.sock");
     let daemon = Command::new(&boatland)
         .args(["run", "--config"])
@@ -532,6 +573,9 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
         setpoints: flown.summary["setpoints"].as_u64(),
         target_path: opts.target,
         frames: (!flown.summary["frames"].is_null()).then(|| flown.summary["frames"].clone()),
+        signing: opts.signing,
+        mock_unsigned_rejected: opts.signing.then(|| flown.summary["unsigned_rejected"].as_u64()).flatten(),
+        mock_bad_signature_rejected: opts.signing.then(|| flown.summary["bad_signature_rejected"].as_u64()).flatten(),
     })
 }
 

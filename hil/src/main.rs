@@ -210,6 +210,10 @@ enum Command {
         /// daemon detects the tags) or `landing-target` (the mock's LANDING_TARGET messages).
         #[arg(long, default_value = "camera")]
         target: boatland_hil::demo::TargetPath,
+        /// Fly with MAVLink 2 signing: a new key for the mock and the daemon; the mock rejects
+        /// whatever is not signed with it.
+        #[arg(long)]
+        signing: bool,
     },
 }
 
@@ -501,6 +505,11 @@ struct AutopilotArgs {
     /// Frame stream drop probability (default: the world's camera drop probability).
     #[arg(long, requires = "frames")]
     frame_drop: Option<f64>,
+    /// MAVLink 2 signing with the key in this file (64 hex digits, mode 0600, as `boatland
+    /// keygen` writes it), as PX4 with that key provisioned: signs everything it sends and
+    /// rejects unsigned or wrongly signed frames (but RADIO_STATUS).
+    #[arg(long)]
+    signing_key: Option<PathBuf>,
 }
 
 fn autopilot(a: AutopilotArgs) -> anyhow::Result<()> {
@@ -559,6 +568,9 @@ fn autopilot(a: AutopilotArgs) -> anyhow::Result<()> {
         opts.scenario.world.telemetry.boot_clock_rate_error = e;
     }
     opts.faults = Faults { drop_rx: a.drop_rx, drop_tx: a.drop_tx, latency_s: a.latency_ms / 1000.0 };
+    if let Some(path) = &a.signing_key {
+        opts.signing = Some(boatland::link::SigningKey::load(path).with_context(|| "--signing-key")?);
+    }
     opts.duration = a.duration.map(|d| positive("--duration", d)).transpose()?.map(std::time::Duration::from_secs_f64);
     opts.stats_every = a.stats_every.map(|d| positive("--stats-every", d)).transpose()?.map(std::time::Duration::from_secs_f64);
     if let Some(f) = &a.frames {
@@ -770,7 +782,7 @@ fn main() -> anyhow::Result<()> {
         }
         Command::Autopilot(a) => autopilot(a)?,
         Command::Bridge(a) => bridge(a)?,
-        Command::Demo { json, suite, scenario, seed, timeout, boatland, keep, target } => {
+        Command::Demo { json, suite, scenario, seed, timeout, boatland, keep, target, signing } => {
             if !(timeout.is_finite() && timeout > 0.0 && timeout <= 3600.0) {
                 bail!("--timeout {timeout}: seconds within (0, 3600]");
             }
@@ -782,6 +794,7 @@ fn main() -> anyhow::Result<()> {
                 boatland,
                 keep,
                 target,
+                signing,
                 ..Default::default()
             };
             let report = boatland_hil::demo::run(&opts)?;

@@ -345,3 +345,118 @@ fn px4_quirks_on_the_wire() {
     assert_eq!(seen.distance.expect("DISTANCE_SENSOR").current_distance, 0, "still on the ground");
     drop(mock);
 }
+
+/// `--signing-key`: the mock signs everything it sends (hand-built frames of ids outside our
+/// dialect included) and rejects unsigned and wrongly signed commands, as PX4 with a key
+/// provisioned does; a command signed with the key is answered.
+#[test]
+fn a_signed_mock_signs_all_and_obeys_only_signed_commands() {
+    use boatland::link::dialect::*;
+    use boatland::link::frame::{Decoder, Encoder, LinkStats};
+    use boatland::link::SigningKey;
+    use std::os::unix::fs::PermissionsExt;
+    let dir = std::env::temp_dir().join(format!("boatland-signed-mock-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let key_file = dir.join("signing.key");
+    let key = SigningKey::new([0x5a; 32]);
+    std::fs::write(&key_file, key.to_hex()).unwrap();
+    std::fs::set_permissions(&key_file, std::fs::Permissions::from_mode(0o600)).unwrap();
+    let mock = MockProcess::spawn(&["--signing-key", key_file.to_str().unwrap()]);
+    let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.connect(mock.addr).unwrap();
+    sock.set_read_timeout(Some(Duration::from_millis(50))).unwrap();
+    let arm = |enc: &mut Encoder, command: MavCmd| {
+        enc.encode(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: 1.0,
+            command,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        }))
+    };
+    let mut signed = Encoder::new(255, 190, Some(std::sync::Arc::new(key.signing_data())));
+    let mut unsigned = Encoder::new(255, 190, None);
+    let mut wrong = Encoder::new(255, 190, Some(std::sync::Arc::new(SigningKey::new([0x5b; 32]).signing_data())));
+    // A signed heartbeat makes us the mock's peer; then unsigned and wrongly signed commands
+    // (arm, and an id our dialect lacks, which PX4 answers UNSUPPORTED when it obeys at all).
+    sock.send(&signed.encode(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()))).unwrap();
+    let unknown = boatland_hil::autopilot::raw::frame(0, 255, 190, 76, &{
+        let mut p = [0u8; 33];
+        p[28..30].copy_from_slice(&31_999u16.to_le_bytes());
+        p[30] = 1;
+        p[31] = 1;
+        p
+    }, boatland_hil::autopilot::raw::COMMAND_LONG.1);
+    for _ in 0..3 {
+        sock.send(&arm(&mut unsigned, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM)).unwrap();
+        sock.send(&arm(&mut wrong, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM)).unwrap();
+        sock.send(&unknown).unwrap();
+    }
+    let stats = std::sync::Arc::new(LinkStats::default());
+    let mut dec = Decoder::new(std::sync::Arc::clone(&stats), Some((std::sync::Arc::new(key.signing_data()), false)));
+    let mut seen = Seen::default();
+    read_for(&sock, &mut dec, 2.0, &mut seen);
+    assert!(seen.raw_acks.is_empty(), "no answer to unsigned or wrongly signed commands: {:?}", seen.raw_acks);
+    let s = stats.snapshot();
+    assert!(s.rx_frames > 100 && s.unsigned_rejected == 0 && s.bad_signature_rejected == 0, "all the mock sends is signed with the key: {s:?}");
+    assert!(seen.counts.get(&8).copied().unwrap_or(0) >= 1, "hand-built frames too (id 8), and they verify: {:?}", seen.counts);
+    // Signed: answered (arming on the deck is accepted).
+    sock.send(&arm(&mut signed, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM)).unwrap();
+    read_for(&sock, &mut dec, 1.0, &mut seen);
+    assert_eq!(seen.raw_acks, vec![(400, 0)], "one ACCEPTED for the signed arm");
+    let summary = mock.terminate();
+    assert_eq!(summary["signing"], true, "{summary}");
+    assert_eq!(summary["unsigned_rejected"], 6, "3 unsigned arms and 3 unknown commands: {summary}");
+    assert_eq!(summary["bad_signature_rejected"], 3, "{summary}");
+    assert_eq!(summary["armed"], true, "{summary}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `boatland keygen` then `boatland setup-signing` against a mock without a key: the mock takes
+/// the key from SETUP_SIGNING (PX4's rule with no key provisioned), signs from then on, and the
+/// command checks that; a second key afterwards, sent unsigned, is refused (the mock's key can
+/// only be changed by a message signed with it), so `setup-signing` then fails with a reason.
+#[test]
+fn setup_signing_gives_the_mock_the_key_and_checks_it() {
+    let boatland = std::path::PathBuf::from(env!("CARGO_BIN_EXE_boatland-sim")).with_file_name("boatland");
+    assert!(boatland.is_file(), "the daemon binary {} is missing: build the workspace first", boatland.display());
+    let dir = std::env::temp_dir().join(format!("boatland-setup-signing-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let key = dir.join("signing.key");
+    let out = std::process::Command::new(&boatland).arg("keygen").arg(&key).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    use std::os::unix::fs::PermissionsExt;
+    assert_eq!(std::fs::metadata(&key).unwrap().permissions().mode() & 0o777, 0o600);
+    let again = std::process::Command::new(&boatland).arg("keygen").arg(&key).output().unwrap();
+    assert!(!again.status.success(), "keygen never overwrites a key");
+    let mock = MockProcess::spawn(&[]);
+    let config = dir.join("boatland.toml");
+    let write_config = |key: &std::path::Path| {
+        std::fs::write(
+            &config,
+            format!("[link]\naddress = \"udpout:127.0.0.1:{}\"\nsigning_key_file = {:?}\n", mock.addr.port(), key.display().to_string()),
+        )
+        .unwrap()
+    };
+    write_config(&key);
+    let out = std::process::Command::new(&boatland).args(["setup-signing", "--timeout", "10", "--config"]).arg(&config).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("now signs with the key"), "{stdout}");
+    // Another key, offered unsigned (setup-signing sends it unsigned): refused.
+    let other = dir.join("other.key");
+    assert!(std::process::Command::new(&boatland).arg("keygen").arg(&other).output().unwrap().status.success());
+    write_config(&other);
+    let out = std::process::Command::new(&boatland).args(["setup-signing", "--timeout", "5", "--config"]).arg(&config).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "a key change from a sender without the current key must fail: {stderr}");
+    assert!(stderr.contains("did not take it") || stderr.contains("no heartbeat"), "{stderr}");
+    let summary = mock.terminate();
+    assert_eq!(summary["signing"], true, "{summary}");
+    // Taken from the first of the three unsigned copies; the later ones are rejected as
+    // unsigned once the key is in (or, should the reader not have switched yet, set it again).
+    assert!(summary["signing_setups"].as_u64().is_some_and(|n| (1..=3).contains(&n)), "{summary}");
+    assert!(summary["unsigned_rejected"].as_u64().is_some_and(|n| n >= 3), "the second key's SETUP_SIGNING and heartbeats: {summary}");
+    std::fs::remove_dir_all(&dir).ok();
+}

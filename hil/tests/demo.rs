@@ -84,3 +84,27 @@ fn demo_reports_a_missing_daemon_binary() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("starting the daemon /nonexistent/boatland"), "{stderr}");
 }
+
+/// `demo --signing`: the mock and the daemon share a new key; every frame either way is signed
+/// and verified (the daemon rejects unsigned frames, so a landing proves it verified the
+/// mock's), and the mock rejected nothing of the daemon's.
+#[test]
+fn demo_lands_signed() {
+    let daemon = boatland_next_to_sim();
+    assert!(daemon.is_file(), "the daemon binary {} is missing: build the workspace first", daemon.display());
+    let out = Command::new(env!("CARGO_BIN_EXE_boatland-sim"))
+        .args(["demo", "--json", "--signing", "--target", "landing-target", "--timeout", "120"])
+        .output()
+        .expect("running boatland-sim demo");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let report: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap_or_default())
+        .unwrap_or_else(|e| panic!("the last line is not JSON ({e}): {stdout}\n{stderr}"));
+    eprintln!("{stdout}");
+    assert!(out.status.success(), "demo exited with {}: {stdout}\n{stderr}", out.status);
+    assert_eq!(report["success"], true, "{report}");
+    assert_eq!(report["signing"], true, "{report}");
+    assert_eq!(report["mock_unsigned_rejected"], 0, "{report}");
+    assert_eq!(report["mock_bad_signature_rejected"], 0, "{report}");
+    assert!(stdout.contains("MAVLink 2 signing on both sides"), "{stdout}");
+}

@@ -362,15 +362,20 @@ fn abort_during_align_holds_the_vehicle() {
 #[test]
 fn daemon_killed_mid_flight_leaves_the_mock_failsafe_to_act() {
     let (mut mock, mut daemon) = take_off_and_land("sigkill", "deck-linear-1.0", 3, Target::LandingTarget);
-    daemon.wait_status("phase align or land", BOUND, |s| s["phase"] == "align" || s["phase"] == "land");
+    let s = daemon.wait_status("phase align or land", BOUND, |s| s["phase"] == "align" || s["phase"] == "land");
+    // On connect the daemon set PX4's offboard-loss action to Hold (`link.offboard_loss_action`,
+    // default) and read it back: the mock's default, Return (PX4's 0 without RC), is replaced.
+    assert_eq!(s["failsafe"], "COM_OBL_RC_ACT = 5 (hold), set and read back", "{s}");
+    let (_, m) = mock.wait("the mock's failsafe is Hold", Duration::from_secs(2), |m| m["offboard_loss_action"] == "hold");
+    assert!(m["param_sets"].as_u64().is_some_and(|n| n >= 1), "{m}");
     let killed = Instant::now();
     daemon.kill();
     // PX4: after COM_OF_LOSS_T (1 s, the mock's default) without setpoints it leaves OFFBOARD
-    // for its failsafe, RTL with no RC (the mock's default --offboard-loss-action).
+    // for its failsafe, now Hold.
     let (seen, m) = mock.wait("the offboard-loss failsafe", Duration::from_secs(5), |m| m["mode"] != "OFFBOARD");
     let after = seen.duration_since(killed).as_secs_f64();
     eprintln!("daemon killed: the mock switched to {} {after:.2} s later", m["mode"]);
-    assert_eq!(m["mode"], "AUTO.RTL", "{m}");
+    assert_eq!(m["mode"], "AUTO.LOITER", "{m}");
     assert_eq!(m["armed"], true, "{m}");
     // Not before the loss time (less the 50 ms between setpoints: the last one may have left just
     // before the kill), and within it plus the summary period and scheduling slack.
@@ -378,17 +383,25 @@ fn daemon_killed_mid_flight_leaves_the_mock_failsafe_to_act() {
     assert!(after <= 1.0 + STATS_EVERY_S + 0.5, "failsafe only after {after} s");
     let still_offboard = mock.history.iter().filter(|(t, v)| *t > killed && v["mode"] == "OFFBOARD").count();
     assert!(still_offboard > 0, "the mock left OFFBOARD at once, not after the loss time");
-    // RTL flies: back towards the launch point (the deck's position at boot; the boat has moved
-    // on since), armed.
-    let home = v3(&mock.history[0].1["drone_ned_m"]);
-    let to_home = |v: &Value| {
-        let p = v3(&v["drone_ned_m"]);
-        (p[0] - home[0]).hypot(p[1] - home[1])
-    };
-    let d0 = to_home(&m);
-    let (_, later) = mock.wait("RTL heading home", Duration::from_secs(8), |v| to_home(v) < (d0 - 0.5).max(1.0));
-    eprintln!("RTL: {d0:.2} m from the launch point at the failsafe, {:.2} m later", to_home(&later));
-    assert_eq!(later["mode"], "AUTO.RTL", "{later}");
+    // Hold stays where the failsafe began (RTL, the old default, flew towards the launch point
+    // at up to 5 m/s, with the boat gone): it brakes from the velocity it had (it was following
+    // the boat) and pulls back at MPC_XY_P 0.95/s through the drone's ~0.6 s velocity lag, so
+    // it stops within about v0 · (1/0.95 + 0.6) s (1.73 m measured from ~1 m/s), plus 0.5 m for
+    // gusts of up to 2 m/s; armed and airborne.
+    let p0 = v3(&m["drone_ned_m"]);
+    let v = v3(&m["drone_velocity_ned_mps"]);
+    let bound = v[0].hypot(v[1]) * (1.0 / 0.95 + 0.6) + 0.5;
+    let until = Instant::now() + Duration::from_secs(3);
+    let mut worst_xy: f64 = 0.0;
+    while Instant::now() < until {
+        let (_, m) = mock.wait("a summary", Duration::from_secs(2), |_| true);
+        assert_eq!(m["mode"], "AUTO.LOITER", "{m}");
+        assert!(m["touchdown"].is_null(), "touched down in Hold: {m}");
+        let p = v3(&m["drone_ned_m"]);
+        worst_xy = worst_xy.max((p[0] - p0[0]).hypot(p[1] - p0[1]));
+    }
+    eprintln!("Hold after the kill: furthest {worst_xy:.3} m from where it began in 3 s (bound {bound:.2} m)");
+    assert!(worst_xy < bound, "the vehicle went {worst_xy} m in Hold (bound {bound} m)");
 }
 
 #[test]

@@ -139,7 +139,8 @@ pub struct LinkSection {
     /// The autopilot's component id, 1..=255. Default 1 (`MAV_COMP_ID_AUTOPILOT1`).
     pub autopilot_component_id: u8,
     /// A file holding the 32-byte MAVLink 2 signing key as 64 hex digits. Default none (no
-    /// signing). The file should be readable by the daemon's user only.
+    /// signing). It must be readable by its owner only (mode 0600 or stricter; otherwise
+    /// `check-config` and `run` refuse it). `boatland keygen FILE` writes one.
     pub signing_key_file: Option<PathBuf>,
     /// With signing, accept unsigned frames too. Default false (a signed link that accepts
     /// unsigned frames protects nothing).
@@ -179,6 +180,38 @@ pub struct LinkSection {
     /// Frame of the velocity setpoints on the wire: `body_ned` (rotated by heading only, the
     /// core's level frame) or `local_ned` (rotated here by the latest yaw). Default `body_ned`.
     pub setpoint_frame: SetpointFrameName,
+    /// What the autopilot does when our setpoints stop (PX4's offboard-loss failsafe,
+    /// `COM_OBL_RC_ACT`, after `COM_OF_LOSS_T`), set and read back each time the autopilot is
+    /// found or reboots: `hold` (default: hover where it is, for the daemon, restarted by
+    /// systemd within seconds, to take the vehicle back, or a pilot), `land` (land in place:
+    /// into the water once the boat has moved on), `rtl` (fly to the home point: the place the
+    /// boat was at arming, water by then) or `keep` (leave the autopilot's setting alone). PX4's
+    /// default, 0 (Position), falls back to RTL without RC, which put a vehicle in the water
+    /// 7.4 s after a forged heartbeat stopped our stream (issue 12).
+    pub offboard_loss_action: OffboardLossAction,
+}
+
+/// [`LinkSection::offboard_loss_action`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum OffboardLossAction {
+    #[default]
+    Hold,
+    Land,
+    Rtl,
+    Keep,
+}
+
+impl OffboardLossAction {
+    /// PX4's `COM_OBL_RC_ACT` value for it (`None` for `keep`).
+    pub fn px4_value(self) -> Option<i32> {
+        match self {
+            OffboardLossAction::Hold => Some(crate::link::px4::COM_OBL_RC_ACT_HOLD),
+            OffboardLossAction::Land => Some(crate::link::px4::COM_OBL_RC_ACT_LAND),
+            OffboardLossAction::Rtl => Some(crate::link::px4::COM_OBL_RC_ACT_RTL),
+            OffboardLossAction::Keep => None,
+        }
+    }
 }
 
 /// [`SetpointFrame`] as the config spells it.
@@ -210,6 +243,7 @@ impl Default for LinkSection {
             command_retries: 3,
             setpoint_rate_hz: 20.0,
             setpoint_frame: SetpointFrameName::BodyNed,
+            offboard_loss_action: OffboardLossAction::Hold,
         }
     }
 }
@@ -695,16 +729,24 @@ mod tests {
 
     #[test]
     fn signing_key_file_errors_name_the_key() {
+        use std::os::unix::fs::PermissionsExt;
         let dir = std::env::temp_dir().join(format!("boatland-cfg-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let key = dir.join("key");
+        let text = format!("[link]\nsigning_key_file = {:?}\n", key.display().to_string());
+        let resolve = || DaemonConfig::from_toml_str(&text, "f.toml").unwrap().resolve("f.toml");
+        let mode = |m| std::fs::set_permissions(&key, std::fs::Permissions::from_mode(m)).unwrap();
         std::fs::write(&key, "abcd").unwrap();
-        let cfg = DaemonConfig::from_toml_str(&format!("[link]\nsigning_key_file = {:?}\n", key.display().to_string()), "f.toml").unwrap();
-        let e = cfg.resolve("f.toml").unwrap_err().to_string();
+        mode(0o600);
+        let e = resolve().unwrap_err().to_string();
         assert!(e.starts_with("f.toml: link.signing_key_file = "), "{e}");
         std::fs::write(&key, "00".repeat(32)).unwrap();
-        let cfg = DaemonConfig::from_toml_str(&format!("[link]\nsigning_key_file = {:?}\n", key.display().to_string()), "f.toml").unwrap();
-        assert!(cfg.resolve("f.toml").unwrap().signing.is_some());
+        // Readable by others: refused, naming the key and the mode.
+        mode(0o640);
+        let e = resolve().unwrap_err().to_string();
+        assert!(e.starts_with("f.toml: link.signing_key_file = ") && e.contains("mode 0640"), "{e}");
+        mode(0o600);
+        assert!(resolve().unwrap().signing.is_some());
         std::fs::remove_dir_all(&dir).ok();
     }
 }

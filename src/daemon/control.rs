@@ -80,6 +80,14 @@ pub(crate) struct ControlLoop {
     ticks_late: u64,
     setpoints_sent_before: u64,
     last_link: LinkStatus,
+    /// The offboard-loss failsafe as last set on the autopilot (`link.offboard_loss_action`):
+    /// for which boot, the setter still running, and what came of it (for `status`).
+    failsafe_boot: u32,
+    failsafe_rx: Option<oneshot::Receiver<Result<String, String>>>,
+    failsafe: FailsafeState,
+    /// Rejected input (signing, foreign source, untrusted target or command) as last logged,
+    /// and when (daemon seconds): logged at most every [`REJECTION_LOG_PERIOD_S`].
+    rejections_logged: (u64, f64),
     // Samples of this tick.
     attitude: Vec<Timed<Attitude>>,
     velocity: Vec<Timed<nalgebra::Vector3<f64>>>,
@@ -88,6 +96,56 @@ pub(crate) struct ControlLoop {
     observations: Vec<TargetObservation>,
     last_attitude: Option<Timed<Attitude>>,
 }
+
+/// The offboard-loss failsafe on the autopilot, as `status` shows it.
+#[derive(Debug, Clone, PartialEq)]
+enum FailsafeState {
+    /// Not set yet (no autopilot, or the setter is running).
+    Pending,
+    /// `link.offboard_loss_action = "keep"`: not touched.
+    Kept,
+    /// Set and read back: what.
+    Set(String),
+    /// The autopilot did not take it: why. `land` is refused meanwhile.
+    Failed(String),
+}
+
+impl FailsafeState {
+    fn text(&self) -> String {
+        match self {
+            FailsafeState::Pending => "pending".into(),
+            FailsafeState::Kept => "the autopilot's own (link.offboard_loss_action = \"keep\")".into(),
+            FailsafeState::Set(t) => t.clone(),
+            FailsafeState::Failed(t) => format!("FAILED: {t}"),
+        }
+    }
+}
+
+/// Sets PX4's offboard-loss action and reads it back; the words for `status` or the error.
+async fn set_failsafe(link: LinkHandle, config: Arc<DaemonConfig>) -> Result<String, String> {
+    use crate::link::param::{self, ParamOutcome, ParamValue};
+    let action = config.link.offboard_loss_action;
+    let Some(value) = action.px4_value() else { return Ok(String::new()) };
+    let l = &config.link;
+    let cmd = crate::link::CommandConfig {
+        ack_timeout: Duration::from_secs_f64(l.command_ack_timeout_s),
+        retries: l.command_retries,
+        ..Default::default()
+    };
+    let target = (l.autopilot_system_id, l.autopilot_component_id);
+    let name = px4::COM_OBL_RC_ACT;
+    let words = format!("{name} = {value} ({})", format!("{action:?}").to_lowercase());
+    match param::set(&link, name, ParamValue::I32(value), target, &cmd).await {
+        Ok(ParamOutcome::Set) => Ok(format!("{words}, set and read back")),
+        Ok(ParamOutcome::Kept(v)) => Err(format!("the autopilot kept {name} = {v} when asked for {words}")),
+        Ok(ParamOutcome::TimedOut { attempts }) => Err(format!("no PARAM_VALUE for {name} after {attempts} PARAM_SETs ({words})")),
+        Err(e) => Err(format!("setting {words}: {e}")),
+    }
+}
+
+/// The shortest time between two log lines about rejected input, s (a flood of forged
+/// datagrams must not flood the journal: the counts are in `status` at any time).
+const REJECTION_LOG_PERIOD_S: f64 = 5.0;
 
 /// The supervisor's limits from the daemon's `[mission]`.
 pub(crate) fn supervisor_config(config: &DaemonConfig) -> SupervisorConfig {
@@ -158,6 +216,10 @@ impl ControlLoop {
             ticks_late: 0,
             setpoints_sent_before: 0,
             last_link: LinkStatus::Waiting,
+            failsafe_boot: 0,
+            failsafe_rx: None,
+            failsafe: FailsafeState::Pending,
+            rejections_logged: (0, f64::NEG_INFINITY),
             attitude: Vec::new(),
             velocity: Vec::new(),
             position: Vec::new(),
@@ -264,6 +326,42 @@ impl ControlLoop {
         }
     }
 
+    /// Sets the offboard-loss failsafe once per autopilot boot (when it is first heard, and
+    /// again after a reboot), and takes the setter's result.
+    fn keep_failsafe(&mut self, state: &VehicleState) {
+        if let Some(rx) = self.failsafe_rx.as_mut() {
+            match rx.try_recv() {
+                Ok(Ok(text)) => {
+                    tracing::info!("failsafe: {text}");
+                    self.failsafe = FailsafeState::Set(text);
+                    self.failsafe_rx = None;
+                }
+                Ok(Err(why)) => {
+                    self.fail(format!("failsafe: {why}; `land` is refused until it is set"));
+                    self.failsafe = FailsafeState::Failed(why);
+                    self.failsafe_rx = None;
+                }
+                Err(oneshot::error::TryRecvError::Empty) => {}
+                Err(oneshot::error::TryRecvError::Closed) => self.failsafe_rx = None,
+            }
+        }
+        if state.link != LinkStatus::Up || state.boots == self.failsafe_boot {
+            return;
+        }
+        self.failsafe_boot = state.boots;
+        if self.config.link.offboard_loss_action.px4_value().is_none() {
+            self.failsafe = FailsafeState::Kept;
+            return;
+        }
+        let (tx, rx) = oneshot::channel();
+        let (link, config) = (self.link.clone(), Arc::clone(&self.config));
+        tokio::spawn(async move {
+            let _ = tx.send(set_failsafe(link, config).await);
+        });
+        self.failsafe = FailsafeState::Pending;
+        self.failsafe_rx = Some(rx);
+    }
+
     /// A failure: logged, in `status`'s `last_error`, and told to the autopilot's side as a
     /// STATUSTEXT (WARNING, "boatland: ...", long text in chunks), so that a ground station
     /// behind an autopilot that forwards it (PX4: `MAV_x_FORWARD` on the companion's instance)
@@ -302,6 +400,7 @@ impl ControlLoop {
             }
             self.last_link = state.link;
         }
+        self.keep_failsafe(&state);
         let seen = vehicle(&state);
         let actions = self.supervisor.step(Event::Vehicle { vehicle: &seen, phase: self.core.phase() }, now_s);
         self.apply(actions, None, &mut command);
@@ -340,12 +439,20 @@ impl ControlLoop {
         // At most one mission request a tick, and none when the core already has a command.
         if command.is_none() {
             if let Ok(MissionRequest { command: c, reply }) = ch.mission.try_recv() {
-                let event = match c {
-                    MissionCommand::Start => Event::Land,
-                    MissionCommand::Abort => Event::Abort,
-                };
-                let actions = self.supervisor.step(event, now_s);
-                self.apply(actions, Some(reply), &mut command);
+                if let (MissionCommand::Start, FailsafeState::Failed(why)) = (c, &self.failsafe) {
+                    // Without a failsafe fit for a boat, losing our stream would send the
+                    // vehicle where the autopilot's default takes it (PX4: RTL, to the water).
+                    let _ = reply.send(Err(format!(
+                        "not starting the landing: the offboard-loss failsafe is not set ({why}); set link.offboard_loss_action = \"keep\" to fly with the autopilot's own"
+                    )));
+                } else {
+                    let event = match c {
+                        MissionCommand::Start => Event::Land,
+                        MissionCommand::Abort => Event::Abort,
+                    };
+                    let actions = self.supervisor.step(event, now_s);
+                    self.apply(actions, Some(reply), &mut command);
+                }
             }
         }
 
@@ -417,6 +524,19 @@ impl ControlLoop {
     fn publish(&mut self, out: &Output, state: &VehicleState, now_s: f64, ch: &mut Channels, landed_flag: Option<bool>) {
         let s = &out.status;
         let stats = self.link.stats();
+        let rejected = stats.signing_rejected() + stats.foreign_datagrams + stats.landing_target_untrusted + stats.untrusted_commands;
+        if rejected > self.rejections_logged.0 && now_s - self.rejections_logged.1 >= REJECTION_LOG_PERIOD_S {
+            tracing::warn!(
+                "link: rejected so far: {} unsigned, {} bad signature, {} signed from the future, {} datagrams from a foreign address, {} LANDING_TARGET from an untrusted system, {} commands from an untrusted system",
+                stats.unsigned_rejected,
+                stats.bad_signature_rejected,
+                stats.signature_future_rejected,
+                stats.foreign_datagrams,
+                stats.landing_target_untrusted,
+                stats.untrusted_commands
+            );
+            self.rejections_logged = (rejected, now_s);
+        }
         let now = Instant::now();
         let sent = self.setpoints_sent_before + self.stream.as_ref().map(|s| s.sent()).unwrap_or(0);
         let status = DaemonStatus {
@@ -440,8 +560,17 @@ impl ControlLoop {
                 foreign_datagrams: stats.foreign_datagrams,
                 landing_target_untrusted: stats.landing_target_untrusted,
                 untrusted_commands: stats.untrusted_commands,
+                signing: match (&self.config.link.signing_key_file, self.config.link.allow_unsigned) {
+                    (None, _) => "off",
+                    (Some(_), true) => "on, unsigned accepted",
+                    (Some(_), false) => "on",
+                },
+                unsigned_rejected: stats.unsigned_rejected,
+                bad_signature_rejected: stats.bad_signature_rejected,
+                signature_future_rejected: stats.signature_future_rejected,
                 clock_skew_ppm: ch.clock.get().map(|m| m.skew * 1e6),
             },
+            failsafe: self.failsafe.text(),
             armed: state.armed,
             mode: state.px4_mode.map(|m| m.name()),
             landed_state: landed_state_name(state),

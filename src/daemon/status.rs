@@ -33,6 +33,16 @@ pub struct LinkReport {
     pub landing_target_untrusted: u64,
     /// Commands to us from a system not in `link.gcs_system_ids`, ignored.
     pub untrusted_commands: u64,
+    /// MAVLink 2 signing: `off` (no `link.signing_key_file`), `on` (every incoming frame must
+    /// be signed with the key) or `on, unsigned accepted` (`link.allow_unsigned`).
+    pub signing: &'static str,
+    /// Frames the signed link rejected: unsigned ones...
+    pub unsigned_rejected: u64,
+    /// ... ones whose signature did not verify (another key, a replayed or a stale timestamp) ...
+    pub bad_signature_rejected: u64,
+    /// ... and ones stamped more than a minute ahead of this machine's wall clock
+    /// (`link::frame::SIGNATURE_FUTURE_TOLERANCE_S`).
+    pub signature_future_rejected: u64,
     /// How much faster the daemon's clock runs than the autopilot's boot clock, ppm, as fitted
     /// (`clock::ClockSync`; PX4 SIH: about +4,000 to +12,000 on an idle machine, i.e. its clock
     /// 0.4-1.2 % slow, and far more on a busy one).
@@ -49,6 +59,10 @@ pub struct DaemonStatus {
     /// `off`, `entering`, `engaged` or `leaving`: the daemon's hold on PX4's OFFBOARD mode.
     pub offboard: &'static str,
     pub link: LinkReport,
+    /// The autopilot's offboard-loss failsafe (`link.offboard_loss_action`): `pending`, what
+    /// was set and read back (`COM_OBL_RC_ACT = 5 (hold), set and read back`), the autopilot's
+    /// own (`keep`), or `FAILED: why` (then `land` is refused).
+    pub failsafe: String,
     /// Armed, from the autopilot's heartbeat.
     pub armed: Option<bool>,
     /// The autopilot's mode (`AUTO.LOITER`, `OFFBOARD`, ...).

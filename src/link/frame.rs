@@ -5,7 +5,8 @@
 //! skips, to tell an integrator "your baud rate is wrong" from "your cable is bad". This module
 //! is pure (no I/O, no clock): [`Decoder`] eats bytes and yields [`Frame`]s, [`Encoder`] turns
 //! messages into bytes; CRC, message definitions and signing come from the generated dialect and
-//! `mavlink-core`.
+//! `mavlink-core`. (One exception to "no clock": signature timestamps are judged against the
+//! wall clock, as MAVLink's signing rules define them and as `mavlink-core` does.)
 //!
 //! Rules of the decoder (never an error, always a count in [`LinkStats`]):
 //! - bytes before a MAVLink 2 start byte `0xFD` are **garbage** (MAVLink 1 frames included: the
@@ -17,8 +18,15 @@
 //!   common.xml does not know) is skipped whole;
 //! - a datagram that ends inside a frame counts a **truncated** frame (on a byte stream the tail
 //!   waits for more bytes; a truncated frame there shows up as a CRC error);
-//! - with signing configured, unsigned frames (unless allowed) and frames whose signature or
-//!   timestamp does not verify are rejected and counted.
+//! - with signing configured, unsigned frames (unless allowed, or of an allowed message id) and
+//!   frames whose signature or timestamp does not verify are rejected and counted. MAVLink's
+//!   rules reject a stream's replayed or older timestamps and a new stream more than a minute
+//!   behind the local timestamp, which rises to the newest accepted one; they say nothing of
+//!   stamps from the future. So one correctly signed frame stamped a year ahead (a sender with
+//!   a wrong clock) used to be accepted and then lock out every correct frame of its stream
+//!   (issue 12). A signed frame stamped more than [`SIGNATURE_FUTURE_TOLERANCE_S`] ahead of
+//!   this machine's wall clock is therefore rejected before it can move any timestamp: the
+//!   same one-minute window the rules give the past.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -35,6 +43,16 @@ const HEADER_LEN: usize = 10;
 const CRC_LEN: usize = 2;
 const SIGNATURE_LEN: usize = consts::v2::SIGNATURE_SIZE;
 const IFLAG_SIGNED: u8 = consts::v2::IFLAG_SIGNED;
+
+/// How far ahead of this machine's wall clock a signature's timestamp may be, s (the minute that
+/// MAVLink's signing rules allow a new stream behind the local timestamp).
+pub const SIGNATURE_FUTURE_TOLERANCE_S: f64 = 60.0;
+
+/// The MAVLink signing timestamp of `now` (10 µs units since 2015-01-01 00:00 UTC; 0 before).
+pub fn signing_timestamp(now: std::time::SystemTime) -> u64 {
+    let since_unix = now.duration_since(std::time::UNIX_EPOCH).map(|d| d.as_micros()).unwrap_or(0);
+    (since_unix.saturating_sub(1_420_070_400u128 * 1_000_000) / 10) as u64
+}
 
 /// Counters of the link, shared by its tasks and readable at any time (relaxed atomics: they are
 /// statistics, not synchronisation).
@@ -61,6 +79,9 @@ pub struct LinkStats {
     pub unsigned_rejected: AtomicU64,
     /// Signed frames rejected: wrong key, or a replayed / too old timestamp.
     pub bad_signature_rejected: AtomicU64,
+    /// Signed frames rejected because their timestamp is more than
+    /// [`SIGNATURE_FUTURE_TOLERANCE_S`] ahead of this machine's wall clock.
+    pub signature_future_rejected: AtomicU64,
     /// Valid frames from a system/component other than the autopilot we track.
     pub other_source_frames: AtomicU64,
     /// `LANDING_TARGET` messages that could not be turned into an observation.
@@ -99,6 +120,7 @@ pub struct LinkStatsSnapshot {
     pub truncated_frames: u64,
     pub unsigned_rejected: u64,
     pub bad_signature_rejected: u64,
+    pub signature_future_rejected: u64,
     pub other_source_frames: u64,
     pub landing_target_rejected: u64,
     pub tx_frames: u64,
@@ -129,6 +151,7 @@ impl LinkStats {
             truncated_frames: r(&self.truncated_frames),
             unsigned_rejected: r(&self.unsigned_rejected),
             bad_signature_rejected: r(&self.bad_signature_rejected),
+            signature_future_rejected: r(&self.signature_future_rejected),
             other_source_frames: r(&self.other_source_frames),
             landing_target_rejected: r(&self.landing_target_rejected),
             tx_frames: r(&self.tx_frames),
@@ -152,6 +175,12 @@ impl LinkStatsSnapshot {
             + self.truncated_frames
             + self.unsigned_rejected
             + self.bad_signature_rejected
+            + self.signature_future_rejected
+    }
+
+    /// Frames a signed link rejected (unsigned, bad signature or timestamp, from the future).
+    pub fn signing_rejected(&self) -> u64 {
+        self.unsigned_rejected + self.bad_signature_rejected + self.signature_future_rejected
     }
 }
 
@@ -185,6 +214,8 @@ pub enum SigningKeyError {
     Io { path: String, source: std::io::Error },
     #[error("signing key file {path}: expected 64 hexadecimal digits (32 bytes), found {found}")]
     Format { path: String, found: String },
+    #[error("signing key file {path} is readable by others than its owner (mode {mode:04o}); a shared secret must be private: chmod 600 {path}")]
+    Permissions { path: String, mode: u32 },
 }
 
 impl SigningKey {
@@ -213,18 +244,31 @@ impl SigningKey {
         Ok(Self::new(secret))
     }
 
-    /// Loads a key file (64 hex digits). The file should be readable by the daemon's user only.
+    /// Loads a key file (64 hex digits), which must be readable by its owner only (no group or
+    /// other permission bits; as OpenSSH refuses a private key others can read).
     ///
     /// # Errors
-    /// [`SigningKeyError::Io`] if the file cannot be read, [`SigningKeyError::Format`] if its
-    /// content is not a key.
+    /// [`SigningKeyError::Io`] if the file cannot be read, [`SigningKeyError::Permissions`] if
+    /// its group or others have any permission, [`SigningKeyError::Format`] if its content is
+    /// not a key.
     pub fn load(path: &std::path::Path) -> Result<Self, SigningKeyError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| SigningKeyError::Io { path: path.display().to_string(), source })?;
+        use std::os::unix::fs::PermissionsExt;
+        let io = |source| SigningKeyError::Io { path: path.display().to_string(), source };
+        let mode = std::fs::metadata(path).map_err(io)?.permissions().mode() & 0o7777;
+        if mode & 0o077 != 0 {
+            return Err(SigningKeyError::Permissions { path: path.display().to_string(), mode });
+        }
+        let text = std::fs::read_to_string(path).map_err(io)?;
         Self::from_hex(&text, &path.display().to_string())
     }
 
-    pub(crate) fn signing_data(&self) -> SigningData {
+    /// The key as 64 lowercase hexadecimal digits (the key file's format).
+    pub fn to_hex(&self) -> String {
+        self.secret.iter().map(|b| format!("{b:02x}")).collect()
+    }
+
+    /// The key as `mavlink-core` signs and verifies with it (a fresh timestamp state).
+    pub fn signing_data(&self) -> SigningData {
         // sign_outgoing = true: a configured key signs everything we send.
         SigningData::from_config(SigningConfig::new(self.secret, self.link_id, true, self.allow_unsigned))
     }
@@ -248,6 +292,8 @@ pub struct Decoder {
     buf: Vec<u8>,
     signing: Option<Arc<SigningData>>,
     allow_unsigned: bool,
+    /// Message ids accepted unsigned on a signed link (none by default).
+    unsigned_ids: Vec<u32>,
     stats: Arc<LinkStats>,
 }
 
@@ -258,7 +304,25 @@ impl Decoder {
             Some((s, allow)) => (Some(s), allow),
             None => (None, true),
         };
-        Self { buf: Vec::with_capacity(4096), signing, allow_unsigned, stats }
+        Self { buf: Vec::with_capacity(4096), signing, allow_unsigned, unsigned_ids: Vec::new(), stats }
+    }
+
+    /// Verifies with another key from now on (or none): an autopilot whose key was just set
+    /// with SETUP_SIGNING. The stream timestamps start afresh.
+    pub fn set_signing(&mut self, signing: Option<(Arc<SigningData>, bool)>) {
+        let (signing, allow_unsigned) = match signing {
+            Some((s, allow)) => (Some(s), allow),
+            None => (None, true),
+        };
+        self.signing = signing;
+        self.allow_unsigned = allow_unsigned;
+    }
+
+    /// On a signed link, also accept unsigned frames of these message ids (an autopilot's
+    /// exceptions for safety-critical messages, e.g. RADIO_STATUS).
+    pub fn accept_unsigned_ids(mut self, ids: &[u32]) -> Self {
+        self.unsigned_ids = ids.to_vec();
+        self
     }
 
     /// Feeds bytes from a stream (serial, TCP) and appends every complete valid frame to `out`.
@@ -342,7 +406,7 @@ impl Decoder {
             // A real frame from here on: it is consumed whole, accepted or not.
             let raw = &b[..frame_len];
             pos += frame_len;
-            if !self.signature_ok(raw, signed) {
+            if !self.signature_ok(raw, signed, msgid) {
                 continue;
             }
             let header = MavHeader { system_id: raw[5] as u32, component_id: raw[6], sequence: raw[4] };
@@ -362,15 +426,25 @@ impl Decoder {
         self.buf.drain(..pos);
     }
 
-    fn signature_ok(&self, raw: &[u8], signed: bool) -> bool {
+    fn signature_ok(&self, raw: &[u8], signed: bool, msgid: u32) -> bool {
         let Some(signing) = &self.signing else {
             return true; // no key configured: signatures are not checked (MAVLink's rule)
         };
         if !signed {
-            if self.allow_unsigned {
+            if self.allow_unsigned || self.unsigned_ids.contains(&msgid) {
                 return true;
             }
             LinkStats::add(&self.stats.unsigned_rejected, 1);
+            return false;
+        }
+        // The signature: link id (1 byte), timestamp (6, little-endian), value (6).
+        let sig = &raw[raw.len() - SIGNATURE_LEN..];
+        let mut ts = [0u8; 8];
+        ts[..6].copy_from_slice(&sig[1..7]);
+        let stamp = u64::from_le_bytes(ts);
+        let limit = signing_timestamp(std::time::SystemTime::now()) + (SIGNATURE_FUTURE_TOLERANCE_S * 1e5) as u64;
+        if stamp > limit {
+            LinkStats::add(&self.stats.signature_future_rejected, 1);
             return false;
         }
         let mut bytes = [0u8; consts::MAX_FRAME_SIZE];
@@ -383,6 +457,29 @@ impl Decoder {
             false
         }
     }
+}
+
+/// Signs a hand-built, unsigned MAVLink 2 frame (e.g. of a message outside the dialect, whose
+/// CRC_EXTRA `extra_crc` the caller knows): sets the signed flag, recomputes the CRC (which covers
+/// the flags) and appends the signature with `signing`'s link id and running timestamp, as
+/// [`Encoder`] signs. Returns the frame unchanged if it is not a whole unsigned MAVLink 2 frame.
+pub fn sign_frame(unsigned: &[u8], extra_crc: u8, signing: &SigningData) -> Vec<u8> {
+    let whole = unsigned.len() >= HEADER_LEN + CRC_LEN
+        && unsigned[0] == STX_V2
+        && unsigned[2] & IFLAG_SIGNED == 0
+        && unsigned.len() == HEADER_LEN + unsigned[1] as usize + CRC_LEN;
+    if !whole {
+        return unsigned.to_vec();
+    }
+    let crc_end = HEADER_LEN + unsigned[1] as usize;
+    let mut bytes = [0u8; consts::MAX_FRAME_SIZE];
+    bytes[..unsigned.len()].copy_from_slice(unsigned);
+    bytes[2] |= IFLAG_SIGNED;
+    let crc = calculate_crc(&bytes[1..crc_end], extra_crc);
+    bytes[crc_end..crc_end + CRC_LEN].copy_from_slice(&crc.to_le_bytes());
+    let mut raw = MAVLinkV2MessageRaw::from_bytes_unparsed(bytes);
+    signing.sign_message(&mut raw);
+    raw.raw_bytes().to_vec()
 }
 
 /// Serialises messages as MAVLink 2 frames from one system/component, with a running sequence
@@ -398,6 +495,11 @@ impl Encoder {
     /// An encoder for frames from `system_id`/`component_id`.
     pub fn new(system_id: u8, component_id: u8, signing: Option<Arc<SigningData>>) -> Self {
         Self { system_id, component_id, sequence: 0, signing }
+    }
+
+    /// Signs with another key from now on (or not at all); the sequence runs on.
+    pub fn set_signing(&mut self, signing: Option<Arc<SigningData>>) {
+        self.signing = signing;
     }
 
     /// The frame bytes of `message` (the sequence number advances).
@@ -572,6 +674,86 @@ mod tests {
         assert!(out[0].signed);
         let s = stats.snapshot();
         assert_eq!((s.unsigned_rejected, s.bad_signature_rejected), (1, 1));
+    }
+
+    /// `frame` (signed) with its signature's timestamp set to `stamp` and signed again with `key`.
+    fn restamped(frame: &[u8], key: &SigningKey, stamp: u64) -> Vec<u8> {
+        let mut bytes = [0u8; consts::MAX_FRAME_SIZE];
+        bytes[..frame.len()].copy_from_slice(frame);
+        let mut raw = MAVLinkV2MessageRaw::from_bytes_unparsed(bytes);
+        raw.signature_timestamp_bytes_mut().copy_from_slice(&stamp.to_le_bytes()[..6]);
+        let mut value = [0u8; 6];
+        raw.calculate_signature(&key.secret, &mut value);
+        raw.signature_value_mut().copy_from_slice(&value);
+        raw.raw_bytes().to_vec()
+    }
+
+    #[test]
+    fn a_signature_from_the_future_is_rejected_and_locks_nothing_out() {
+        let key = SigningKey::new([7; 32]);
+        let stats = Arc::new(LinkStats::default());
+        let mut d = Decoder::new(Arc::clone(&stats), Some((Arc::new(key.signing_data()), false)));
+        let mut sender = Encoder::new(1, 1, Some(Arc::new(key.signing_data())));
+        let now = signing_timestamp(std::time::SystemTime::now());
+        let year = 365 * 86_400 * 100_000;
+        let mut out = Vec::new();
+        d.push_datagram(&sender.encode(&heartbeat()), &mut out);
+        // Correctly signed, a year ahead: rejected before it can move the stream's timestamp.
+        d.push_datagram(&restamped(&sender.encode(&heartbeat()), &key, now + year), &mut out);
+        assert_eq!(out.len(), 1);
+        // The sender's next frames, stamped by its correct clock, still get through.
+        for _ in 0..3 {
+            d.push_datagram(&sender.encode(&heartbeat()), &mut out);
+        }
+        assert_eq!(out.len(), 4);
+        let s = stats.snapshot();
+        assert_eq!((s.signature_future_rejected, s.bad_signature_rejected, s.signing_rejected()), (1, 0, 1), "{s:?}");
+        // Within the tolerance ahead (a sender's clock 30 s fast) it is accepted.
+        d.push_datagram(&restamped(&sender.encode(&heartbeat()), &key, now + 30 * 100_000), &mut out);
+        assert_eq!(out.len(), 5);
+    }
+
+    #[test]
+    fn unsigned_frames_of_allowed_ids_pass_a_signed_link() {
+        let key = SigningKey::new([7; 32]);
+        let stats = Arc::new(LinkStats::default());
+        let mut d = Decoder::new(Arc::clone(&stats), Some((Arc::new(key.signing_data()), false))).accept_unsigned_ids(&[0]);
+        let mut out = Vec::new();
+        d.push_datagram(&Encoder::new(1, 1, None).encode(&heartbeat()), &mut out);
+        assert_eq!(out.len(), 1, "HEARTBEAT (id 0) allowed unsigned");
+        let att = MavMessage::ATTITUDE(ATTITUDE_DATA::default());
+        d.push_datagram(&Encoder::new(1, 1, None).encode(&att), &mut out);
+        assert_eq!((out.len(), stats.snapshot().unsigned_rejected), (1, 1));
+    }
+
+    #[test]
+    fn a_hand_built_frame_signed_verifies() {
+        let key = SigningKey::new([9; 32]);
+        let unsigned = Encoder::new(1, 1, None).encode(&heartbeat());
+        let signed = sign_frame(&unsigned, MavMessage::extra_crc(0), &key.signing_data());
+        assert_eq!(signed.len(), unsigned.len() + SIGNATURE_LEN);
+        let stats = Arc::new(LinkStats::default());
+        let mut d = Decoder::new(Arc::clone(&stats), Some((Arc::new(key.signing_data()), false)));
+        let mut out = Vec::new();
+        d.push_datagram(&signed, &mut out);
+        assert_eq!(out.len(), 1, "{:?}", stats.snapshot());
+        assert!(out[0].signed);
+        assert_eq!(sign_frame(&signed, MavMessage::extra_crc(0), &key.signing_data()), signed, "a signed frame is left alone");
+    }
+
+    #[test]
+    fn a_key_file_others_can_read_is_refused() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = std::env::temp_dir().join(format!("boatland-key-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("signing.key");
+        std::fs::write(&path, SigningKey::new([5; 32]).to_hex()).unwrap();
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).unwrap();
+        let e = SigningKey::load(&path).unwrap_err().to_string();
+        assert!(e.contains("mode 0644") && e.contains("chmod 600") && e.contains("signing.key"), "{e}");
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600)).unwrap();
+        assert_eq!(SigningKey::load(&path).unwrap().secret, [5; 32]);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

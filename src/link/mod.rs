@@ -13,6 +13,7 @@
 //! - [`setpoint`]: `Setpoint` → `SET_POSITION_TARGET_LOCAL_NED` (pure).
 //! - [`landing_target`]: `LANDING_TARGET` → level-frame target (pure).
 //! - [`command`]: the command protocol (ack, retry, IN_PROGRESS).
+//! - [`param`]: the parameter protocol (set one, read it back).
 //! - [`companion`]: commands addressed to us and their acks, take-off, landed state, outcomes in words.
 //! - [`px4`]: OFFBOARD entry and loss, arming, for PX4.
 //! - [`tlog`]: `.tlog` recording.
@@ -41,6 +42,7 @@ pub mod companion;
 mod connection;
 pub mod frame;
 pub mod landing_target;
+pub mod param;
 pub mod px4;
 pub mod setpoint;
 pub mod state;
@@ -59,7 +61,7 @@ pub use setpoint::{SetpointError, SetpointFrame, VELOCITY_YAW_RATE_TYPE_MASK};
 pub use state::{Heartbeat, LinkEvent, LinkStatus, Px4Mode, Range, Stamped, VehicleState};
 
 /// The generated dialect, for code that builds or matches messages (the mock autopilot, tests).
-pub use boatland_dialect::{boatland as dialect, MavHeader, MavMessage};
+pub use boatland_dialect::{boatland as dialect, MavHeader, MavMessage, SigningData};
 
 #[cfg(test)]
 mod tests;

@@ -22,6 +22,15 @@ use super::command::{Command, CommandOutcome};
 use super::connection::{LinkError, LinkHandle, SetpointStream};
 use super::state::{LinkStatus, Px4Mode, VehicleState};
 
+/// PX4's offboard-loss failsafe action (`COM_OBL_RC_ACT`, commander_params.c of PX4 main
+/// 2026-03: 0 Position, 1 Altitude, 2 Stabilized, 3 Return, 4 Land, 5 Hold, 6 Terminate, 7
+/// Disarm; it acts `COM_OF_LOSS_T` after the last setpoint; without RC the manual ones fall
+/// back to Return, AUTOPILOTS.md).
+pub const COM_OBL_RC_ACT: &str = "COM_OBL_RC_ACT";
+pub const COM_OBL_RC_ACT_RTL: i32 = 3;
+pub const COM_OBL_RC_ACT_LAND: i32 = 4;
+pub const COM_OBL_RC_ACT_HOLD: i32 = 5;
+
 /// `param2` of `MAV_CMD_COMPONENT_ARM_DISARM` that forces arming/disarming past the checks.
 pub const FORCE_ARM_MAGIC: f32 = 21196.0;
 

@@ -42,6 +42,11 @@ pub struct FakeState {
     pub acks: Vec<(u32, MavResult)>,
     /// STATUSTEXTs received: (id, chunk_seq, text up to its NUL).
     pub statustexts: Vec<(u16, u8, String)>,
+    /// PARAM_SETs received: (name, value field as sent, type). Answered with PARAM_VALUE
+    /// echoing the value, as PX4 does, unless `ignore_params`.
+    pub param_sets: Vec<(String, f32, MavParamType)>,
+    /// Answer no PARAM_SET (an autopilot without the parameter).
+    pub ignore_params: bool,
 }
 
 /// The fake autopilot: system 1, component 1, on a UDP socket.
@@ -186,6 +191,19 @@ fn handle(s: &mut FakeState, msg: MavMessage, out: &mut Vec<MavMessage>) {
             s.setpoints += 1;
         }
         MavMessage::COMMAND_ACK(a) => s.acks.push((a.command as u32, a.result)),
+        MavMessage::PARAM_SET(p) if p.target_component == 1 => {
+            let name = p.param_id.to_str().unwrap_or("").to_string();
+            s.param_sets.push((name, p.param_value, p.param_type));
+            if !s.ignore_params {
+                out.push(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+                    param_value: p.param_value,
+                    param_count: 1000,
+                    param_index: 0,
+                    param_id: p.param_id,
+                    param_type: p.param_type,
+                }));
+            }
+        }
         MavMessage::STATUSTEXT(t) => {
             let b: &[u8] = &t.text[..];
             let n = b.iter().position(|&c| c == 0).unwrap_or(b.len());
@@ -302,20 +320,25 @@ impl Daemon {
 
     /// [`Daemon::start`] with environment variables for the process.
     pub fn start_env(tag: &str, address: &str, extra: &str, env: &[(&str, &std::ffi::OsStr)]) -> Self {
-        Self::start_full(tag, address, "", extra, env)
+        Self::start_full(tag, address, "", "", extra, env)
     }
 
     /// [`Daemon::start`] with keys for the `[socket]` table too.
     pub fn start_socket(tag: &str, address: &str, socket_keys: &str) -> Self {
-        Self::start_full(tag, address, socket_keys, "", &[])
+        Self::start_full(tag, address, "", socket_keys, "", &[])
     }
 
-    fn start_full(tag: &str, address: &str, socket_keys: &str, extra: &str, env: &[(&str, &std::ffi::OsStr)]) -> Self {
+    /// [`Daemon::start`] with keys for the `[link]` table too.
+    pub fn start_link(tag: &str, address: &str, link_keys: &str) -> Self {
+        Self::start_full(tag, address, link_keys, "", "", &[])
+    }
+
+    fn start_full(tag: &str, address: &str, link_keys: &str, socket_keys: &str, extra: &str, env: &[(&str, &std::ffi::OsStr)]) -> Self {
         let dir = temp_dir(tag).into_path();
         let socket = dir.join("boatland.sock");
         let config = dir.join("boatland.toml");
         let text = format!(
-            "[link]\naddress = \"{address}\"\ntlog_dir = \"{d}/tlog\"\nlink_loss_timeout_s = 1.0\ncommand_ack_timeout_s = 0.3\n\n\
+            "[link]\naddress = \"{address}\"\ntlog_dir = \"{d}/tlog\"\nlink_loss_timeout_s = 1.0\ncommand_ack_timeout_s = 0.3\n{link_keys}\n\n\
              [socket]\npath = \"{s}\"\n{socket_keys}\n\n[logs]\ndir = \"{d}/logs\"\nlevel = \"debug\"\n\n\
              [mission]\ntakeoff_altitude = \"relative\"\n{extra}\n",
             d = dir.display(),

@@ -16,12 +16,13 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use boatland::link::frame::{Decoder, Frame, LinkStats};
+use boatland::link::SigningKey;
 use boatland::link::Address;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::UdpSocket;
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, watch};
 use tokio::time::Instant;
 
 /// Fault injection on the endpoint. All off by default.
@@ -72,6 +73,39 @@ pub struct Endpoint {
     pub local_addr: Option<SocketAddr>,
     faults: Faults,
     rng: ChaCha8Rng,
+    signing_tx: watch::Sender<Option<SigningKey>>,
+}
+
+/// The reader's decoder and the signing key it verifies with.
+struct Reader {
+    decoder: Decoder,
+    key: watch::Receiver<Option<SigningKey>>,
+    /// A key is in use.
+    signed: bool,
+}
+
+impl Reader {
+    /// Takes a new key if there is one, then decodes `bytes` (a datagram or a stream chunk).
+    /// With a key, commands of unknown ids count only when signed (they cannot be verified
+    /// without decoding, but an unsigned one is surely not from the key's holder).
+    fn decode(&mut self, bytes: &[u8], datagram: bool) -> (Vec<Frame>, Vec<super::raw::UnknownCommand>) {
+        if self.key.has_changed().unwrap_or(false) {
+            let key = self.key.borrow_and_update().clone();
+            self.signed = key.is_some();
+            self.decoder.set_signing(key.map(|k| (Arc::new(k.signing_data()), false)));
+        }
+        let mut frames = Vec::new();
+        if datagram {
+            self.decoder.push_datagram(bytes, &mut frames);
+        } else {
+            self.decoder.push_stream(bytes, &mut frames);
+        }
+        let mut unknown = super::raw::unknown_commands(bytes);
+        if self.signed {
+            unknown.retain(|u| u.signed);
+        }
+        (frames, unknown)
+    }
 }
 
 /// Why the endpoint could not open.
@@ -88,9 +122,19 @@ impl Endpoint {
     ///
     /// # Errors
     /// [`EndpointError`] when the socket or device cannot be opened, or for `tcpout:`.
-    pub async fn open(address: &Address, faults: Faults, seed: u64) -> Result<Endpoint, EndpointError> {
+    pub async fn open(address: &Address, faults: Faults, seed: u64, signing: Option<&SigningKey>) -> Result<Endpoint, EndpointError> {
         let open_err = |source| EndpointError::Open { address: address.to_string(), source };
         let decoder_stats = Arc::new(LinkStats::default());
+        // With a key, as PX4 with signing on: every incoming frame must be signed with it, but
+        // for the unsigned exceptions (`super::px4::UNSIGNED_ACCEPTED`). The key can change
+        // (SETUP_SIGNING): the reader takes it from `signing_tx`.
+        let (signing_tx, signing_rx) = watch::channel(signing.cloned());
+        let decoder = || Reader {
+            decoder: Decoder::new(Arc::clone(&decoder_stats), signing.map(|k| (Arc::new(k.signing_data()), false)))
+                .accept_unsigned_ids(super::px4::UNSIGNED_ACCEPTED),
+            key: signing_rx.clone(),
+            signed: signing.is_some(),
+        };
         let stats = Arc::new(EndpointStats::default());
         let (in_tx, in_rx) = mpsc::channel::<Incoming>(4096);
         let (out_tx, out_rx) = mpsc::channel::<(Instant, Vec<u8>)>(4096);
@@ -121,7 +165,7 @@ impl Endpoint {
                     Arc::clone(&socket),
                     Arc::clone(&peer),
                     listen,
-                    Decoder::new(Arc::clone(&decoder_stats), None),
+                    decoder(),
                     in_tx,
                     Arc::clone(&stats),
                     faults,
@@ -132,18 +176,23 @@ impl Endpoint {
             Address::Serial { device, baud } => {
                 let port = boatland::link::open_serial(device, *baud).map_err(open_err)?;
                 let (r, w) = tokio::io::split(port);
-                tokio::spawn(stream_reader(r, Decoder::new(Arc::clone(&decoder_stats), None), in_tx, Arc::clone(&stats), faults, rng(11)));
+                tokio::spawn(stream_reader(r, decoder(), in_tx, Arc::clone(&stats), faults, rng(11)));
                 tokio::spawn(stream_writer(w, out_rx, Arc::clone(&stats)));
             }
             Address::TcpOut { .. } => return Err(EndpointError::Unsupported(address.to_string())),
         }
-        Ok(Endpoint { rx: in_rx, tx: out_tx, decoder_stats, stats, local_addr, faults, rng: rng(12) })
+        Ok(Endpoint { rx: in_rx, tx: out_tx, decoder_stats, stats, local_addr, faults, rng: rng(12), signing_tx })
     }
 
     /// Queues one frame's bytes (dropped when the fault injection says so or the writer is
     /// hopelessly behind; both counted).
     pub fn send(&mut self, bytes: Vec<u8>) {
         self.send_after(bytes, Duration::ZERO);
+    }
+
+    /// Verifies incoming frames with this key from now on (`None`: signing off).
+    pub fn set_signing(&self, key: Option<SigningKey>) {
+        self.signing_tx.send_replace(key);
     }
 
     /// [`Self::send`], `extra` later than the link latency (wall clock: a frame sent now
@@ -165,7 +214,7 @@ async fn udp_reader(
     socket: Arc<UdpSocket>,
     peer: Arc<Mutex<Option<SocketAddr>>>,
     learn_peer: bool,
-    mut decoder: Decoder,
+    mut reader: Reader,
     out: mpsc::Sender<Incoming>,
     stats: Arc<EndpointStats>,
     faults: Faults,
@@ -183,9 +232,7 @@ async fn udp_reader(
             add(&stats.rx_dropped_fault);
             continue;
         }
-        let mut frames = Vec::new();
-        decoder.push_datagram(&buf[..n], &mut frames);
-        let unknown_commands = super::raw::unknown_commands(&buf[..n]);
+        let (frames, unknown_commands) = reader.decode(&buf[..n], true);
         if frames.is_empty() && unknown_commands.is_empty() {
             continue;
         }
@@ -226,7 +273,7 @@ async fn udp_writer(
 
 async fn stream_reader<R: tokio::io::AsyncRead + Unpin>(
     mut r: R,
-    mut decoder: Decoder,
+    mut reader: Reader,
     out: mpsc::Sender<Incoming>,
     stats: Arc<EndpointStats>,
     faults: Faults,
@@ -249,9 +296,7 @@ async fn stream_reader<R: tokio::io::AsyncRead + Unpin>(
             add(&stats.rx_dropped_fault);
             continue;
         }
-        let mut frames = Vec::new();
-        decoder.push_stream(&buf[..n], &mut frames);
-        let unknown_commands = super::raw::unknown_commands(&buf[..n]);
+        let (frames, unknown_commands) = reader.decode(&buf[..n], false);
         if frames.is_empty() && unknown_commands.is_empty() {
             continue;
         }

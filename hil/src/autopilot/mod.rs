@@ -141,6 +141,11 @@ pub struct AutopilotOptions {
     pub stats_every: Option<Duration>,
     /// Serve rendered camera frames over TCP ([`frames`]).
     pub frames: Option<frames::FrameStreamOptions>,
+    /// MAVLink 2 signing, as PX4 with a key provisioned (its SD card's
+    /// `mavlink-signing-key.bin`): everything sent is signed, every frame received must be
+    /// signed with the key (but for [`px4::UNSIGNED_ACCEPTED`]). `None`: no signing, everything
+    /// accepted (PX4's default).
+    pub signing: Option<boatland::link::SigningKey>,
 }
 
 impl AutopilotOptions {
@@ -157,6 +162,7 @@ impl AutopilotOptions {
             duration: None,
             stats_every: None,
             frames: None,
+            signing: None,
         }
     }
 }
@@ -182,6 +188,21 @@ pub struct Summary {
     pub decode_errors: u64,
     /// Every rejected frame candidate (crc + unknown + flags + decode + truncated).
     pub rejected_frames: u64,
+    /// Signing on ([`AutopilotOptions::signing`]).
+    pub signing: bool,
+    /// Unsigned frames rejected by the signed link (commands of ids the dialect does not know
+    /// included).
+    pub unsigned_rejected: u64,
+    /// Signed frames rejected: another key, a replayed, stale or future timestamp.
+    pub bad_signature_rejected: u64,
+    /// PARAM_SETs of a parameter the mock has (answered).
+    pub param_sets: u64,
+    /// The offboard-loss failsafe action now (`COM_OBL_RC_ACT`'s, without RC).
+    pub offboard_loss_action: Option<px4::LossAction>,
+    /// SETUP_SIGNING messages obeyed (a key set, changed or cleared) ...
+    pub signing_setups: u64,
+    /// ... and refused (armed; or clearing a key that is not there).
+    pub signing_setups_refused: u64,
     pub rx_dropped_fault: u64,
     pub tx_dropped_fault: u64,
     pub tx_dropped_full: u64,
@@ -248,6 +269,9 @@ struct Mock {
     streams: Streams,
     endpoint: Endpoint,
     encoder: Encoder,
+    /// The signing state of [`AutopilotOptions::signing`], shared by the encoder and the
+    /// hand-built frames (one running timestamp).
+    signing: Option<std::sync::Arc<boatland::link::SigningData>>,
     layout: boatland::vision::board::BoardLayout,
     pose_options: PoseOptions,
     prior: Option<(f64, BoardPose)>,
@@ -326,7 +350,8 @@ pub async fn run(
     // The link's latency each way: the world's telemetry latency plus any injected.
     let mut faults = opts.faults;
     faults.latency_s += cfg.telemetry.latency_s;
-    let endpoint = Endpoint::open(&opts.address, faults, opts.seed).await?;
+    let endpoint = Endpoint::open(&opts.address, faults, opts.seed, opts.signing.as_ref()).await?;
+    let signing = opts.signing.as_ref().map(|k| std::sync::Arc::new(k.signing_data()));
     let frame_server = match &opts.frames {
         Some(f) => Some(frames::FrameServer::start(f, &world.true_camera().model, &layout, opts.seed ^ 0x4652_414d_4553).map_err(AutopilotError::Frames)?),
         None => None,
@@ -338,7 +363,8 @@ pub async fn run(
     let px4 = if v.on_surface { Px4::new(opts.px4.clone(), &v) } else { Px4::new_in_air(opts.px4.clone(), &v) };
     let streams = Streams::new(&streams::px4_onboard_defaults(cfg.camera.rate_hz), 0.0, opts.physics_rate_hz);
     let mut mock = Mock {
-        encoder: Encoder::new(opts.system_id, opts.component_id, None),
+        encoder: Encoder::new(opts.system_id, opts.component_id, signing.clone()),
+        signing,
         flight_start_s: (!v.on_surface).then_some(0.0),
         summary: Summary { scenario: opts.scenario.name.clone(), ..Default::default() },
         opts,
@@ -457,11 +483,16 @@ impl Mock {
                 self.summary.commands_not_for_us += 1;
                 continue;
             }
+            if self.signing.is_some() && !u.signed {
+                // A signed link rejects it (the decoder has counted it as unsigned).
+                continue;
+            }
             self.summary.commands += 1;
             self.summary.acks += 1;
             self.summary.unsupported_commands += 1;
             let seq = self.reserve_sequence();
             let bytes = raw::command_ack(seq, self.opts.system_id, self.opts.component_id, u.command, 3, (u.source_system, u.source_component));
+            let bytes = self.signed(bytes, raw::COMMAND_ACK.1);
             self.endpoint.send(bytes);
         }
     }
@@ -482,7 +513,82 @@ impl Mock {
         }
         let seq = self.reserve_sequence();
         let bytes = raw::frame(seq, self.opts.system_id, self.opts.component_id, id, &payload[..len], extra);
+        let bytes = self.signed(bytes, extra);
         self.endpoint.send(bytes);
+    }
+
+    /// PARAM_SET of one of [`px4::MAVLINK_PARAMS`]: taken (or refused) and answered with the
+    /// value now held, as PX4 answers; any other name is not answered.
+    fn on_param_set(&mut self, p: &PARAM_SET_DATA) {
+        let name = p.param_id.to_str().unwrap_or("");
+        let Some(i) = px4::MAVLINK_PARAMS.iter().position(|n| *n == name) else { return };
+        let bits = i32::from_ne_bytes(p.param_value.to_ne_bytes());
+        match (i, p.param_type) {
+            (0, MavParamType::MAV_PARAM_TYPE_INT32) => {
+                if let Some(action) = px4::LossAction::from_com_obl_rc_act(bits) {
+                    self.px4.params.offboard_loss_action = action;
+                    self.px4.params.com_obl_rc_act = Some(bits);
+                }
+            }
+            (1, MavParamType::MAV_PARAM_TYPE_REAL32) if p.param_value.is_finite() && (0.0..=60.0).contains(&p.param_value) => {
+                self.px4.params.offboard_loss_timeout_s = p.param_value as f64;
+            }
+            _ => {}
+        }
+        self.summary.param_sets += 1;
+        self.send_param(i);
+    }
+
+    /// PARAM_VALUE of [`px4::MAVLINK_PARAMS`]`[i]`.
+    fn send_param(&mut self, i: usize) {
+        let p = &self.px4.params;
+        let (value, ty) = match i {
+            0 => (
+                f32::from_ne_bytes(p.com_obl_rc_act.unwrap_or(p.offboard_loss_action.com_obl_rc_act()).to_ne_bytes()),
+                MavParamType::MAV_PARAM_TYPE_INT32,
+            ),
+            _ => (p.offboard_loss_timeout_s as f32, MavParamType::MAV_PARAM_TYPE_REAL32),
+        };
+        let m = MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+            param_value: value,
+            param_count: px4::MAVLINK_PARAMS.len() as u16,
+            param_index: i as u16,
+            param_id: px4::MAVLINK_PARAMS[i].into(),
+            param_type: ty,
+        });
+        self.send(&m);
+    }
+
+    /// SETUP_SIGNING as PX4's signing documentation (main, 2026-04) gives its rules: with no key
+    /// provisioned, a key is set from any link; with one, the message must itself be signed
+    /// with the current key (the decoder has already rejected it otherwise) and sets a new key,
+    /// or, all zero with a zero timestamp, turns signing off; never while armed. PX4 answers
+    /// nothing; the mock counts (`signing_setups`, `signing_setups_refused`). Not modelled: the
+    /// older rule of PX4's docs that SETUP_SIGNING is taken on a USB link only, and the key's
+    /// persistence across reboots (the mock has no SD card: `--signing-key` is its key file).
+    fn on_setup_signing(&mut self, f: &Frame, setup: &SETUP_SIGNING_DATA) {
+        if !self.ours(setup.target_system, setup.target_component) {
+            return;
+        }
+        let off = setup.secret_key.iter().all(|&b| b == 0) && setup.initial_timestamp == 0;
+        let refused = self.px4.armed() || (self.signing.is_some() && !f.signed) || (self.signing.is_none() && off);
+        if refused {
+            self.summary.signing_setups_refused += 1;
+            return;
+        }
+        self.summary.signing_setups += 1;
+        let key = (!off).then(|| boatland::link::SigningKey::new(setup.secret_key));
+        self.signing = key.as_ref().map(|k| std::sync::Arc::new(k.signing_data()));
+        self.encoder.set_signing(self.signing.clone());
+        self.endpoint.set_signing(key);
+    }
+
+    /// A hand-built frame, signed when signing is on (as everything the mock sends then).
+    fn signed(&self, bytes: Vec<u8>, crc_extra: u8) -> Vec<u8> {
+        match &self.signing {
+            Some(s) => boatland::link::frame::sign_frame(&bytes, crc_extra, s),
+            None => bytes,
+        }
     }
 
     fn send(&mut self, msg: &MavMessage) {
@@ -778,6 +884,15 @@ impl Mock {
                     px4::SetpointVerdict::NotForUs => {}
                 }
             }
+            MavMessage::SETUP_SIGNING(setup) => self.on_setup_signing(&f, setup),
+            MavMessage::PARAM_SET(p) if self.ours(p.target_system, p.target_component) => self.on_param_set(p),
+            MavMessage::PARAM_REQUEST_READ(p) if self.ours(p.target_system, p.target_component) => {
+                let name = p.param_id.to_str().unwrap_or("").to_string();
+                let index = (p.param_index >= 0).then_some(p.param_index as usize);
+                if let Some(i) = index.filter(|&i| i < px4::MAVLINK_PARAMS.len()).or_else(|| px4::MAVLINK_PARAMS.iter().position(|n| *n == name)) {
+                    self.send_param(i);
+                }
+            }
             MavMessage::TIMESYNC(ts) if ts.tc1 == 0 => {
                 // PX4 answers with its own clock (the boot clock, in ns).
                 // World time now, between steps: the epoch's world time plus the wall time since.
@@ -893,6 +1008,10 @@ impl Mock {
         s.truncated_frames = d.truncated_frames;
         s.decode_errors = d.decode_errors;
         s.rejected_frames = d.rejected_total();
+        s.signing = self.signing.is_some();
+        s.offboard_loss_action = Some(self.px4.params.offboard_loss_action);
+        s.unsigned_rejected = d.unsigned_rejected;
+        s.bad_signature_rejected = d.bad_signature_rejected + d.signature_future_rejected;
         s.rx_dropped_fault = r(&e.rx_dropped_fault);
         s.tx_dropped_fault = r(&e.tx_dropped_fault);
         s.tx_dropped_full = r(&e.tx_dropped_full);

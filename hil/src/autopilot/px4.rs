@@ -47,6 +47,14 @@ use boatland::link::dialect::{MavFrame, MavLandedState, MavResult, PositionTarge
 use boatland::link::Px4Mode;
 use nalgebra::Vector3;
 
+/// The message ids the mock accepts unsigned when signing is on. PX4's documentation (signing,
+/// 1.17+; AUTOPILOTS.md) says unsigned messages are rejected "with exceptions for
+/// safety-critical messages" without listing them, and the PX4 SITL built here predates its
+/// signing. Assumed: RADIO_STATUS (109) only, what a telemetry radio injects unsigned and the
+/// one MAVLink's signing guide names as a candidate. A command, a setpoint or a heartbeat never
+/// passes unsigned.
+pub const UNSIGNED_ACCEPTED: &[u32] = &[109];
+
 /// PX4's `COMPONENT_ARM_DISARM` param2 that skips the checks.
 pub const FORCE_MAGIC: f32 = 21196.0;
 
@@ -62,11 +70,44 @@ pub enum LossAction {
     Land,
 }
 
+/// The parameters a companion may set over MAVLink (`PARAM_SET`, answered by `PARAM_VALUE` as
+/// PX4 does; integers byte-wise), by name, index and type: `COM_OBL_RC_ACT` (INT32) and
+/// `COM_OF_LOSS_T` (REAL32). PX4 has about a thousand; the mock serves these two and answers
+/// nothing for any other name, as PX4 for one it does not have. Not modelled: the manual
+/// actions 0–2 and Terminate / Disarm (6, 7) of COM_OBL_RC_ACT; 0–2 are taken and fall back to
+/// Return as PX4 does without RC, 6 and 7 are refused (the answer keeps the old value).
+pub const MAVLINK_PARAMS: [&str; 2] = ["COM_OBL_RC_ACT", "COM_OF_LOSS_T"];
+
+impl LossAction {
+    /// `COM_OBL_RC_ACT` for this action (Return: PX4's default 0, Position, which falls back
+    /// to Return without RC).
+    pub fn com_obl_rc_act(self) -> i32 {
+        match self {
+            LossAction::Rtl => 0,
+            LossAction::Land => 4,
+            LossAction::Hold => 5,
+        }
+    }
+
+    /// The action a `COM_OBL_RC_ACT` value gives without RC (`None`: not modelled).
+    pub fn from_com_obl_rc_act(v: i32) -> Option<Self> {
+        match v {
+            0..=3 => Some(LossAction::Rtl),
+            4 => Some(LossAction::Land),
+            5 => Some(LossAction::Hold),
+            _ => None,
+        }
+    }
+}
+
 /// The parameters of the rules (see the module table). Units in the names.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Px4Params {
     pub offboard_loss_timeout_s: f64,
     pub offboard_loss_action: LossAction,
+    /// `COM_OBL_RC_ACT` as last set (its action is `offboard_loss_action`); `None`: the value
+    /// of `offboard_loss_action` ([`LossAction::com_obl_rc_act`]).
+    pub com_obl_rc_act: Option<i32>,
     /// A stream counts as running while its setpoints are less than this apart (2 Hz).
     pub offboard_max_gap_s: f64,
     /// ... and has been running this long before OFFBOARD can be entered.
@@ -114,6 +155,7 @@ impl Default for Px4Params {
         Self {
             offboard_loss_timeout_s: 1.0,
             offboard_loss_action: LossAction::Rtl,
+            com_obl_rc_act: None,
             offboard_max_gap_s: 0.5,
             offboard_min_stream_s: 1.0,
             disarm_land_s: 2.0,

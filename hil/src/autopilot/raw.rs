@@ -24,6 +24,8 @@ pub struct UnknownCommand {
     pub source_component: u8,
     pub target_system: u8,
     pub target_component: u8,
+    /// Whether the frame carried a signature (not verified).
+    pub signed: bool,
 }
 
 /// MAVLink's CRC-16/MCRF4XX (X.25) over `bytes`, continuing from `crc`.
@@ -108,6 +110,7 @@ pub fn unknown_commands(bytes: &[u8]) -> Vec<UnknownCommand> {
                 source_component: bytes[i + 6],
                 target_system: p[30],
                 target_component: p[31],
+                signed,
             });
         }
         i = end + if signed { 13 } else { 0 };
@@ -163,7 +166,7 @@ mod tests {
         let mut both = known.clone();
         both.extend_from_slice(&raw);
         let u = unknown_commands(&both);
-        assert_eq!(u, vec![UnknownCommand { command: 31999, source_system: 255, source_component: 190, target_system: 1, target_component: 1 }]);
+        assert_eq!(u, vec![UnknownCommand { command: 31999, source_system: 255, source_component: 190, target_system: 1, target_component: 1, signed: false }]);
         // A bad CRC is not a command.
         let mut bad = raw.clone();
         let n = bad.len();
