@@ -217,7 +217,8 @@ async fn sigterm_in_offboard_hands_the_vehicle_to_hold() {
 
 /// An autopilot that does not answer the failsafe's PARAM_SET: the failure is in `status`,
 /// `last_error` and a STATUSTEXT, and `land` is refused (losing our stream would leave the
-/// vehicle to the autopilot's own failsafe, PX4's RTL, into the water); with
+/// vehicle to the autopilot's own failsafe, PX4's RTL, into the water) until a later try
+/// sets it; with
 /// `offboard_loss_action = "keep"` nothing is set and `land` is not refused for it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_failsafe_the_autopilot_does_not_take_refuses_land() {
@@ -238,10 +239,19 @@ async fn a_failsafe_the_autopilot_does_not_take_refuses_land() {
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("not starting the landing: the offboard-loss failsafe is not set") && err.contains("keep"), "{err}");
     assert!(fake.with(|s| s.setpoints == 0), "no stream started");
+    // The autopilot answers again: the next try (every 5 s) sets it, and `land` goes.
+    fake.with(|s| s.ignore_params = false);
+    let s = d.wait_status("failsafe set on a later try", |s| s["failsafe"] == "COM_OBL_RC_ACT = 5 (hold), set and read back");
+    assert!(fake.with(|s| s.param_sets.len()) >= 5, "{s}");
+    let d2 = d.clone();
+    let (code, out, err) = blocking(move || d2.cli(&["land"])).await;
+    assert_eq!(code, 0, "{out}{err}");
     drop(d);
 
+    let sets = fake.with(|s| s.param_sets.len());
     let d = Daemon::start_link("keepfailsafe", &format!("udpout:{}", fake.addr), "offboard_loss_action = \"keep\"");
     let s = d.wait_status("link up", |s| s["link"]["status"] == "up");
     assert!(s["failsafe"].as_str().is_some_and(|f| f.contains("keep")), "{s}");
-    assert_eq!(fake.with(|s| s.param_sets.len()), 4, "keep sets nothing");
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    assert_eq!(fake.with(|s| s.param_sets.len()), sets, "keep sets nothing");
 }

@@ -111,11 +111,48 @@ pub struct DemoOptions {
     /// Fly with MAVLink 2 signing: a new key (`signing.key` in the flight's directory, mode
     /// 0600) for both the mock (`--signing-key`) and the daemon (`link.signing_key_file`).
     pub signing: bool,
+    /// More arguments for the mock (`boatland-sim faults`: its fault knobs).
+    pub mock_args: Vec<String>,
+    /// A fault done to the daemon's process in Land ([`ProcessFault`]).
+    pub process_fault: Option<ProcessFault>,
+    /// Without a touchdown this long after `land` was sent, the flight ends without one
+    /// ([`run_flight`] reports it; [`run`] fails). `None`: until `timeout`.
+    pub touchdown_window: Option<Duration>,
+}
+
+/// What [`ProcessFault`] does to the daemon.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ProcessFaultKind {
+    /// SIGKILL: the daemon is gone (systemd would restart it; here nobody does).
+    Kill,
+    /// SIGSTOP, then SIGCONT this many seconds later.
+    Stop(f64),
+}
+
+/// A fault done to the daemon once, when its status shows Land at or below `at_height_m`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ProcessFault {
+    pub kind: ProcessFaultKind,
+    pub at_height_m: f64,
 }
 
 impl Default for DemoOptions {
     fn default() -> Self {
-        Self { suite: None, scenario: None, seed: 1, takeoff_alt_m: 4.0, timeout: Duration::from_secs(120), boatland: None, keep: None, target: TargetPath::Camera, signing: false }
+        Self {
+            suite: None,
+            scenario: None,
+            seed: 1,
+            takeoff_alt_m: 4.0,
+            timeout: Duration::from_secs(120),
+            boatland: None,
+            keep: None,
+            target: TargetPath::Camera,
+            signing: false,
+            mock_args: Vec::new(),
+            process_fault: None,
+            touchdown_window: None,
+        }
     }
 }
 
@@ -370,7 +407,23 @@ impl Conn {
         }
         Ok(())
     }
+
+    /// [`Self::command`], sent again (up to [`COMMAND_TRIES`] in all) while the daemon reports
+    /// that the autopilot did not answer: what an operator does on a lossy link (`boatland
+    /// arm` gives up after its own four attempts; at 30 % loss each way that is 7 % of the time).
+    fn command_retrying(&mut self, line: &str) -> anyhow::Result<()> {
+        for attempt in 1..=COMMAND_TRIES {
+            match self.command(line) {
+                Err(e) if attempt < COMMAND_TRIES && e.to_string().contains("no answer") => continue,
+                r => return r,
+            }
+        }
+        unreachable!("the last attempt returns")
+    }
 }
+
+/// How many times the demo sends `arm` / `takeoff` while the autopilot does not answer.
+const COMMAND_TRIES: u32 = 3;
 
 fn wait_line(rx: &mpsc::Receiver<String>, deadline: Instant, what: &str, f: impl Fn(&str) -> bool) -> anyhow::Result<String> {
     loop {
@@ -425,6 +478,30 @@ fn write_signing_key(path: &Path) -> anyhow::Result<()> {
 /// # Errors
 /// A process that cannot start, a command refused, no touchdown within the time bound.
 pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
+    let f = run_flight(opts)?;
+    f.report.ok_or_else(|| anyhow!("no touchdown within {:?} of `land`: last status {}", opts.touchdown_window, f.last_status))
+}
+
+/// A flight that may end without a touchdown ([`DemoOptions::touchdown_window`]).
+#[derive(Debug, Clone, Serialize)]
+pub struct Flight {
+    /// The touchdown report, if the vehicle touched down.
+    pub report: Option<DemoReport>,
+    /// The mock's last summary line (mode, armed, positions, touchdown, fault counters).
+    pub last_summary: serde_json::Value,
+    /// The daemon's last status (before a SIGKILL, if one was done).
+    pub last_status: serde_json::Value,
+    /// Mission phases seen in the daemon's status.
+    pub phases: Vec<String>,
+    /// The process fault was done (its height reached in Land).
+    pub process_fault_done: bool,
+}
+
+/// As [`run`], for a flight that may not touch down.
+///
+/// # Errors
+/// A process that cannot start, a command refused, no touchdown within `timeout`.
+pub fn run_flight(opts: &DemoOptions) -> anyhow::Result<Flight> {
     let scenario = scenario_for(opts.suite.as_deref(), None, opts.scenario.as_deref())?;
     let boatland = match &opts.boatland {
         Some(p) => p.clone(),
@@ -464,6 +541,7 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
     if let Some(s) = &opts.scenario {
         cmd.args(["--scenario", s]);
     }
+    cmd.args(&opts.mock_args);
     let key_file = dir.join("signing.key");
     if opts.signing {
         write_signing_key(&key_file)?;
@@ -537,6 +615,17 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
         Ok(f) => f,
         Err(e) => return Err(fail(&guard, e)),
     };
+    if flown.touchdown.is_null() {
+        guard.terminate("daemon", Duration::from_secs(5));
+        guard.terminate("mock", Duration::from_secs(5));
+        return Ok(Flight {
+            report: None,
+            last_summary: flown.summary,
+            last_status: flown.last_status,
+            phases: flown.phases,
+            process_fault_done: flown.process_fault_done,
+        });
+    }
     // Measured at the touchdown report, before the shutdown (the daemon is still our live child).
     // CPU: up to the touchdown; peak RSS: over the whole run (VmHWM only grows).
     let (_, daemon_peak_rss_mb) = process_usage(daemon_pid);
@@ -547,7 +636,8 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
     let td = flown.touchdown;
     let num = |k: &str| td[k].as_f64().ok_or_else(|| anyhow!("touchdown.{k} missing in {td}"));
     let t_td = num("time_s")?;
-    Ok(DemoReport {
+    let (last_summary, last_status, process_fault_done) = (flown.summary.clone(), flown.last_status.clone(), flown.process_fault_done);
+    let report = DemoReport {
         success: flown.success,
         landing_error_m: num("error_m")?,
         touchdown_vz_mps: num("vz_rel_mps")?,
@@ -576,7 +666,9 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
         signing: opts.signing,
         mock_unsigned_rejected: opts.signing.then(|| flown.summary["unsigned_rejected"].as_u64()).flatten(),
         mock_bad_signature_rejected: opts.signing.then(|| flown.summary["bad_signature_rejected"].as_u64()).flatten(),
-    })
+    };
+    let phases = report.phases.clone();
+    Ok(Flight { report: Some(report), last_summary, last_status, phases, process_fault_done })
 }
 
 struct Flown {
@@ -594,6 +686,33 @@ struct Flown {
     land_height_m: Option<f64>,
     boat_speed_estimate_mps: Option<f64>,
     started_in_air: bool,
+    /// The daemon's last status seen.
+    last_status: serde_json::Value,
+    process_fault_done: bool,
+}
+
+/// Does `fault` to process `pid`; for a stop, sleeps through it (draining the mock's lines into
+/// `last`) and continues it.
+fn do_process_fault(fault: ProcessFaultKind, pid: u32, lines: &mpsc::Receiver<String>, last: &mut serde_json::Value) {
+    let signal = |sig: &str| {
+        let _ = Command::new("kill").args([sig, &pid.to_string()]).status();
+    };
+    match fault {
+        ProcessFaultKind::Kill => signal("-KILL"),
+        ProcessFaultKind::Stop(s) => {
+            signal("-STOP");
+            let until = Instant::now() + Duration::from_secs_f64(s);
+            while Instant::now() < until {
+                while let Ok(l) = lines.try_recv() {
+                    if let Ok(v) = serde_json::from_str::<serde_json::Value>(&l) {
+                        *last = v;
+                    }
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            signal("-CONT");
+        }
+    }
 }
 
 fn fly(
@@ -652,8 +771,8 @@ fn fly(
     let in_air = status(&mut conn)?["landed_state"] == "in_air";
     let takeoff_at = Instant::now();
     if !in_air {
-        conn.command(r#"{"cmd":"arm"}"#)?;
-        conn.command(&format!(r#"{{"cmd":"takeoff","alt_m":{}}}"#, opts.takeoff_alt_m))?;
+        conn.command_retrying(r#"{"cmd":"arm"}"#)?;
+        conn.command_retrying(&format!(r#"{{"cmd":"takeoff","alt_m":{}}}"#, opts.takeoff_alt_m))?;
     }
     let takeoff_s = clock(takeoff_at);
 
@@ -683,35 +802,81 @@ fn fly(
     let mut land = Some(land);
     let mut boat_speed_estimate_mps = None;
     let daemon_pid = guard.children.iter().find(|(n, _)| *n == "daemon").map(|(_, c)| c.id());
+    let mut last_status = serde_json::Value::Null;
+    let mut last_summary = serde_json::Value::Null;
+    let mut pending_fault = opts.process_fault;
+    let mut daemon_killed = false;
     let (summary, touchdown_seen, daemon_cpu_at_touchdown_s) = loop {
         if land.as_ref().is_some_and(|h| h.is_finished()) {
-            land.take().unwrap().join().map_err(|_| anyhow!("the land request panicked"))??;
+            let done = land.take().unwrap().join().map_err(|_| anyhow!("the land request panicked"))?;
+            if !daemon_killed {
+                done?;
+            }
         }
-        let s = status(&mut conn)?;
-        note(&s, &mut phases);
-        if let Some(v) = s["boat_speed_mps"].as_f64() {
-            boat_speed_estimate_mps = Some(v);
+        if !daemon_killed {
+            let s = status(&mut conn)?;
+            note(&s, &mut phases);
+            if let Some(v) = s["boat_speed_mps"].as_f64() {
+                boat_speed_estimate_mps = Some(v);
+            }
+            last_status = s;
         }
         let mut found = None;
         while let Ok(l) = lines.try_recv() {
             if let Ok(v) = serde_json::from_str::<serde_json::Value>(&l) {
                 if !v["touchdown"].is_null() {
-                    found = Some(v);
+                    found = Some(v.clone());
                 }
+                last_summary = v;
             }
         }
         if let Some(v) = found {
             break (v, Instant::now(), daemon_pid.and_then(|p| process_usage(p).0));
         }
+        if let (Some(f), Some(pid)) = (pending_fault, daemon_pid) {
+            let low = last_status["height_m"].as_f64().is_some_and(|h| h <= f.at_height_m);
+            if last_status["phase"] == "land" && low {
+                do_process_fault(f.kind, pid, lines, &mut last_summary);
+                pending_fault = None;
+                if f.kind == ProcessFaultKind::Kill {
+                    daemon_killed = true;
+                    // Reap it, so that `alive` does not count the kill as an early exit.
+                    guard.children.retain_mut(|(n, c)| {
+                        if *n == "daemon" {
+                            let _ = c.wait();
+                        }
+                        *n != "daemon"
+                    });
+                    guard.pids.lock().unwrap_or_else(|e| e.into_inner()).retain(|p| *p != pid);
+                }
+            }
+        }
         alive(guard)?;
+        if opts.touchdown_window.is_some_and(|w| land_at.elapsed() > w) {
+            return Ok(Flown {
+                success: false,
+                touchdown: serde_json::Value::Null,
+                summary: last_summary,
+                touchdown_seen: Instant::now(),
+                daemon_cpu_at_touchdown_s: None,
+                phases,
+                takeoff_s,
+                land_s,
+                land_height_m,
+                boat_speed_estimate_mps,
+                started_in_air: in_air,
+                last_status,
+                process_fault_done: opts.process_fault.is_some() && pending_fault.is_none(),
+            });
+        }
         if Instant::now() > deadline {
-            bail!("no touchdown within {:?}: last status {s}", opts.timeout);
+            bail!("no touchdown within {:?}: last status {last_status}", opts.timeout);
         }
         std::thread::sleep(step);
     };
     // A few more polls for the phases after the touchdown (Touchdown, then Idle once disarmed).
     let until = (Instant::now() + Duration::from_secs(3)).min(deadline);
-    while Instant::now() < until {
+    while !daemon_killed && Instant::now() < until {
         let s = status(&mut conn)?;
         note(&s, &mut phases);
         if s["phase"] == "idle" && phases.iter().any(|p| p == "touchdown") {
@@ -736,6 +901,8 @@ fn fly(
         land_height_m,
         boat_speed_estimate_mps,
         started_in_air: in_air,
+        last_status,
+        process_fault_done: opts.process_fault.is_some() && pending_fault.is_none(),
     })
 }
 

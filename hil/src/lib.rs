@@ -24,6 +24,7 @@ pub mod bridge;
 pub mod demo;
 pub mod episode;
 pub mod eval;
+pub mod faults;
 pub mod render;
 pub mod scenario;
 pub mod train;

@@ -178,6 +178,28 @@ enum Command {
     /// bound; `pose-source SOURCE: WHY` once decided; the touchdown report (with --json, also as
     /// one JSON line); with --stats-every a JSON summary per period, and a last one at exit.
     Bridge(BridgeArgs),
+    /// The fault matrix (issue 12): the demo's landing once per cell and seed with one fault
+    /// (loss, latency, frame drops, occlusion, gusts, link cuts, a dead camera, the daemon
+    /// SIGKILLed or SIGSTOPped in Land, forged heartbeat / target / command / on-ground from
+    /// another port); each run landed, safe (holding in the air) or unsafe; prints the table.
+    /// Exits 1 if any run was unsafe. The cells run one after another, in real time.
+    Faults {
+        /// Only the cells whose name contains this.
+        #[arg(long)]
+        only: Option<String>,
+        /// The quick cells only (those `make test` flies).
+        #[arg(long)]
+        quick: bool,
+        /// Seeds, comma-separated.
+        #[arg(long, default_value = "1,2,3", value_delimiter = ',')]
+        seeds: Vec<u64>,
+        /// Also write every run as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// The daemon binary (default: `boatland` next to this executable).
+        #[arg(long)]
+        boatland: Option<PathBuf>,
+    },
     /// The whole system: the mock autopilot and the daemon as real processes on loopback UDP;
     /// arms, takes off from the moving deck, triggers the landing over the control socket and
     /// prints the touchdown report.
@@ -505,6 +527,20 @@ struct AutopilotArgs {
     /// Frame stream drop probability (default: the world's camera drop probability).
     #[arg(long, requires = "frames")]
     frame_drop: Option<f64>,
+    /// Gusts up to this strength instead of the scenario's (the gust σ scaled with it, as the
+    /// floor's 0.8 m/s for 2 m/s), m/s, 0..=20.
+    #[arg(long)]
+    gust_max_mps: Option<f64>,
+    /// Inject a fault once, mid-landing: when the vehicle, in OFFBOARD, first comes down to
+    /// --fault-at-height above the deck, for --fault-s seconds (`boatland-sim faults` uses it).
+    #[arg(long, value_enum)]
+    fault: Option<boatland_hil::autopilot::FaultKind>,
+    /// ... the height above the deck that starts it, m.
+    #[arg(long, default_value_t = 2.0, requires = "fault")]
+    fault_at_height: f64,
+    /// ... how long it lasts, s.
+    #[arg(long, default_value_t = 5.0, requires = "fault")]
+    fault_s: f64,
     /// MAVLink 2 signing with the key in this file (64 hex digits, mode 0600, as `boatland
     /// keygen` writes it), as PX4 with that key provisioned: signs everything it sends and
     /// rejects unsigned or wrongly signed frames (but RADIO_STATUS).
@@ -568,6 +604,20 @@ fn autopilot(a: AutopilotArgs) -> anyhow::Result<()> {
         opts.scenario.world.telemetry.boot_clock_rate_error = e;
     }
     opts.faults = Faults { drop_rx: a.drop_rx, drop_tx: a.drop_tx, latency_s: a.latency_ms / 1000.0 };
+    if let Some(g) = a.gust_max_mps {
+        if !(g.is_finite() && (0.0..=20.0).contains(&g)) {
+            bail!("--gust-max-mps {g}: within 0..=20");
+        }
+        let w = &mut opts.scenario.world.wind;
+        w.gust_sigma_mps = if w.gust_max_mps > 0.0 { w.gust_sigma_mps * g / w.gust_max_mps } else { 0.4 * g };
+        w.gust_max_mps = g;
+    }
+    if let Some(kind) = a.fault {
+        if !(a.fault_at_height.is_finite() && (0.1..=50.0).contains(&a.fault_at_height)) {
+            bail!("--fault-at-height {}: metres within 0.1..=50", a.fault_at_height);
+        }
+        opts.fault = Some(boatland_hil::autopilot::TriggeredFault { kind, at_height_m: a.fault_at_height, duration_s: positive("--fault-s", a.fault_s)? });
+    }
     if let Some(path) = &a.signing_key {
         opts.signing = Some(boatland::link::SigningKey::load(path).with_context(|| "--signing-key")?);
     }
@@ -782,6 +832,28 @@ fn main() -> anyhow::Result<()> {
         }
         Command::Autopilot(a) => autopilot(a)?,
         Command::Bridge(a) => bridge(a)?,
+        Command::Faults { only, quick, seeds, json, boatland } => {
+            use boatland_hil::faults;
+            let cells: Vec<_> = faults::cells().into_iter().filter(|c| only.as_ref().is_none_or(|o| c.name.contains(o.as_str())) && (!quick || c.quick)).collect();
+            if cells.is_empty() {
+                bail!("no cell matches (cells: {})", faults::cells().iter().map(|c| c.name).collect::<Vec<_>>().join(", "));
+            }
+            let mut runs = Vec::new();
+            for c in &cells {
+                for &seed in &seeds {
+                    let r = faults::run_cell_or_not_flown(c, seed, boatland.clone());
+                    eprintln!("{} seed {seed}: {:?} — {}", c.name, r.verdict, r.detail);
+                    runs.push(r);
+                }
+            }
+            print!("{}", faults::table(&runs));
+            if let Some(p) = json {
+                std::fs::write(&p, serde_json::to_string_pretty(&runs)?).with_context(|| format!("writing {}", p.display()))?;
+            }
+            if runs.iter().any(|r| matches!(r.verdict, faults::Verdict::Unsafe | faults::Verdict::NotFlown)) {
+                std::process::exit(1);
+            }
+        }
         Command::Demo { json, suite, scenario, seed, timeout, boatland, keep, target, signing } => {
             if !(timeout.is_finite() && timeout > 0.0 && timeout <= 3600.0) {
                 bail!("--timeout {timeout}: seconds within (0, 3600]");

@@ -85,6 +85,8 @@ pub(crate) struct ControlLoop {
     failsafe_boot: u32,
     failsafe_rx: Option<oneshot::Receiver<Result<String, String>>>,
     failsafe: FailsafeState,
+    /// After a failure, when to try again (daemon seconds).
+    failsafe_retry_at: Option<f64>,
     /// Rejected input (signing, foreign source, untrusted target or command) as last logged,
     /// and when (daemon seconds): logged at most every [`REJECTION_LOG_PERIOD_S`].
     rejections_logged: (u64, f64),
@@ -96,6 +98,9 @@ pub(crate) struct ControlLoop {
     observations: Vec<TargetObservation>,
     last_attitude: Option<Timed<Attitude>>,
 }
+
+/// After a failed failsafe setting, the time before the next try, s.
+const FAILSAFE_RETRY_S: f64 = 5.0;
 
 /// The offboard-loss failsafe on the autopilot, as `status` shows it.
 #[derive(Debug, Clone, PartialEq)]
@@ -219,6 +224,7 @@ impl ControlLoop {
             failsafe_boot: 0,
             failsafe_rx: None,
             failsafe: FailsafeState::Pending,
+            failsafe_retry_at: None,
             rejections_logged: (0, f64::NEG_INFINITY),
             attitude: Vec::new(),
             velocity: Vec::new(),
@@ -327,8 +333,10 @@ impl ControlLoop {
     }
 
     /// Sets the offboard-loss failsafe once per autopilot boot (when it is first heard, and
-    /// again after a reboot), and takes the setter's result.
-    fn keep_failsafe(&mut self, state: &VehicleState) {
+    /// again after a reboot), and takes the setter's result; after a failure (a lossy link can
+    /// lose all four PARAM_SETs or their answers) it tries again every
+    /// [`FAILSAFE_RETRY_S`] while the link is up.
+    fn keep_failsafe(&mut self, state: &VehicleState, now_s: f64) {
         if let Some(rx) = self.failsafe_rx.as_mut() {
             match rx.try_recv() {
                 Ok(Ok(text)) => {
@@ -337,18 +345,23 @@ impl ControlLoop {
                     self.failsafe_rx = None;
                 }
                 Ok(Err(why)) => {
-                    self.fail(format!("failsafe: {why}; `land` is refused until it is set"));
+                    if !matches!(self.failsafe, FailsafeState::Failed(_)) {
+                        self.fail(format!("failsafe: {why}; `land` is refused until it is set (trying again every {FAILSAFE_RETRY_S} s)"));
+                    }
                     self.failsafe = FailsafeState::Failed(why);
                     self.failsafe_rx = None;
+                    self.failsafe_retry_at = Some(now_s + FAILSAFE_RETRY_S);
                 }
                 Err(oneshot::error::TryRecvError::Empty) => {}
                 Err(oneshot::error::TryRecvError::Closed) => self.failsafe_rx = None,
             }
         }
-        if state.link != LinkStatus::Up || state.boots == self.failsafe_boot {
+        let retry = self.failsafe_rx.is_none() && self.failsafe_retry_at.is_some_and(|t| now_s >= t);
+        if state.link != LinkStatus::Up || (state.boots == self.failsafe_boot && !retry) {
             return;
         }
         self.failsafe_boot = state.boots;
+        self.failsafe_retry_at = None;
         if self.config.link.offboard_loss_action.px4_value().is_none() {
             self.failsafe = FailsafeState::Kept;
             return;
@@ -358,7 +371,9 @@ impl ControlLoop {
         tokio::spawn(async move {
             let _ = tx.send(set_failsafe(link, config).await);
         });
-        self.failsafe = FailsafeState::Pending;
+        if !matches!(self.failsafe, FailsafeState::Failed(_)) {
+            self.failsafe = FailsafeState::Pending;
+        }
         self.failsafe_rx = Some(rx);
     }
 
@@ -400,7 +415,7 @@ impl ControlLoop {
             }
             self.last_link = state.link;
         }
-        self.keep_failsafe(&state);
+        self.keep_failsafe(&state, now_s);
         let seen = vehicle(&state);
         let actions = self.supervisor.step(Event::Vehicle { vehicle: &seen, phase: self.core.phase() }, now_s);
         self.apply(actions, None, &mut command);

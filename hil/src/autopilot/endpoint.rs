@@ -74,6 +74,8 @@ pub struct Endpoint {
     faults: Faults,
     rng: ChaCha8Rng,
     signing_tx: watch::Sender<Option<SigningKey>>,
+    /// The UDP peer the mock answers (`None` on serial, or before any peer spoke on `udpin`).
+    peer: Option<Arc<Mutex<Option<SocketAddr>>>>,
 }
 
 /// The reader's decoder and the signing key it verifies with.
@@ -144,6 +146,7 @@ impl Endpoint {
             r
         };
         let mut local_addr = None;
+        let mut peer_shared = None;
         match address {
             Address::UdpIn { host, port } | Address::UdpOut { host, port } => {
                 let listen = matches!(address, Address::UdpIn { .. });
@@ -161,6 +164,7 @@ impl Endpoint {
                 local_addr = Some(socket.local_addr().map_err(open_err)?);
                 let socket = Arc::new(socket);
                 let peer = Arc::new(Mutex::new(peer));
+                peer_shared = Some(Arc::clone(&peer));
                 tokio::spawn(udp_reader(
                     Arc::clone(&socket),
                     Arc::clone(&peer),
@@ -181,13 +185,18 @@ impl Endpoint {
             }
             Address::TcpOut { .. } => return Err(EndpointError::Unsupported(address.to_string())),
         }
-        Ok(Endpoint { rx: in_rx, tx: out_tx, decoder_stats, stats, local_addr, faults, rng: rng(12), signing_tx })
+        Ok(Endpoint { rx: in_rx, tx: out_tx, decoder_stats, stats, local_addr, faults, rng: rng(12), signing_tx, peer: peer_shared })
     }
 
     /// Queues one frame's bytes (dropped when the fault injection says so or the writer is
     /// hopelessly behind; both counted).
     pub fn send(&mut self, bytes: Vec<u8>) {
         self.send_after(bytes, Duration::ZERO);
+    }
+
+    /// The address the mock sends to (UDP), if known.
+    pub fn peer(&self) -> Option<SocketAddr> {
+        self.peer.as_ref().and_then(|p| *p.lock().expect("peer lock"))
     }
 
     /// Verifies incoming frames with this key from now on (`None`: signing off).

@@ -141,6 +141,8 @@ pub struct AutopilotOptions {
     pub stats_every: Option<Duration>,
     /// Serve rendered camera frames over TCP ([`frames`]).
     pub frames: Option<frames::FrameStreamOptions>,
+    /// A fault started once, mid-landing ([`TriggeredFault`]); `None`: none.
+    pub fault: Option<TriggeredFault>,
     /// MAVLink 2 signing, as PX4 with a key provisioned (its SD card's
     /// `mavlink-signing-key.bin`): everything sent is signed, every frame received must be
     /// signed with the key (but for [`px4::UNSIGNED_ACCEPTED`]). `None`: no signing, everything
@@ -162,9 +164,39 @@ impl AutopilotOptions {
             duration: None,
             stats_every: None,
             frames: None,
+            fault: None,
             signing: None,
         }
     }
+}
+
+/// What a [`TriggeredFault`] does while it lasts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum FaultKind {
+    /// The link is cut both ways: nothing the companion sends is handled, nothing is sent.
+    LinkCut,
+    /// The camera goes dark: no rendered frame and no LANDING_TARGET.
+    CameraCut,
+    /// Forged from another UDP port to the companion, 20 a second: a HEARTBEAT as this
+    /// autopilot (system/component 1/1) in AUTO.LOITER (issue 12: one made the daemon stop
+    /// streaming and the vehicle went into the water) ...
+    ForgeHeartbeat,
+    /// ... a LANDING_TARGET from system 99 placing the board 20 m away ...
+    ForgeTarget,
+    /// ... `MAV_CMD_BOATLAND_LANDING` abort from a ground station's ids (255/190) ...
+    ForgeCommand,
+    /// ... EXTENDED_SYS_STATE "on ground" as this autopilot.
+    ForgeOnGround,
+}
+
+/// A fault the mock injects once: when the vehicle, in OFFBOARD, first descends to
+/// `at_height_m` above the deck (the issue's "in Land at about 2 m"), for `duration_s`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct TriggeredFault {
+    pub kind: FaultKind,
+    pub at_height_m: f64,
+    pub duration_s: f64,
 }
 
 /// What the mock measured; printed as one JSON line (`--stats-every`, and at exit).
@@ -195,6 +227,14 @@ pub struct Summary {
     pub unsigned_rejected: u64,
     /// Signed frames rejected: another key, a replayed, stale or future timestamp.
     pub bad_signature_rejected: u64,
+    /// When the [`TriggeredFault`] started (world time, s) and whether it still lasts.
+    pub fault_started_s: Option<f64>,
+    pub fault_active: bool,
+    /// Frames the link cut swallowed (received, and not sent).
+    pub fault_dropped_rx: u64,
+    pub fault_dropped_tx: u64,
+    /// Forged datagrams sent to the companion.
+    pub forged_sent: u64,
     /// PARAM_SETs of a parameter the mock has (answered).
     pub param_sets: u64,
     /// The offboard-loss failsafe action now (`COM_OBL_RC_ACT`'s, without RC).
@@ -269,6 +309,10 @@ struct Mock {
     streams: Streams,
     endpoint: Endpoint,
     encoder: Encoder,
+    /// The [`TriggeredFault`]'s window (world time, s), once started.
+    fault_window: Option<(f64, f64)>,
+    /// Forged datagrams sent so far (by the forging task).
+    forged: std::sync::Arc<std::sync::atomic::AtomicU64>,
     /// The signing state of [`AutopilotOptions::signing`], shared by the encoder and the
     /// hand-built frames (one running timestamp).
     signing: Option<std::sync::Arc<boatland::link::SigningData>>,
@@ -365,6 +409,8 @@ pub async fn run(
     let mut mock = Mock {
         encoder: Encoder::new(opts.system_id, opts.component_id, signing.clone()),
         signing,
+        fault_window: None,
+        forged: Default::default(),
         flight_start_s: (!v.on_surface).then_some(0.0),
         summary: Summary { scenario: opts.scenario.name.clone(), ..Default::default() },
         opts,
@@ -475,6 +521,10 @@ impl Mock {
     }
 
     fn on_incoming(&mut self, incoming: endpoint::Incoming) {
+        if self.fault_active(FaultKind::LinkCut) {
+            self.summary.fault_dropped_rx += (incoming.frames.len() + incoming.unknown_commands.len()) as u64;
+            return;
+        }
         for f in incoming.frames {
             self.on_frame(f);
         }
@@ -493,7 +543,7 @@ impl Mock {
             let seq = self.reserve_sequence();
             let bytes = raw::command_ack(seq, self.opts.system_id, self.opts.component_id, u.command, 3, (u.source_system, u.source_component));
             let bytes = self.signed(bytes, raw::COMMAND_ACK.1);
-            self.endpoint.send(bytes);
+            self.emit(bytes, Duration::ZERO);
         }
     }
 
@@ -514,7 +564,7 @@ impl Mock {
         let seq = self.reserve_sequence();
         let bytes = raw::frame(seq, self.opts.system_id, self.opts.component_id, id, &payload[..len], extra);
         let bytes = self.signed(bytes, extra);
-        self.endpoint.send(bytes);
+        self.emit(bytes, Duration::ZERO);
     }
 
     /// PARAM_SET of one of [`px4::MAVLINK_PARAMS`]: taken (or refused) and answered with the
@@ -593,7 +643,46 @@ impl Mock {
 
     fn send(&mut self, msg: &MavMessage) {
         let bytes = self.encoder.encode(msg);
-        self.endpoint.send(bytes);
+        self.emit(bytes, Duration::ZERO);
+    }
+
+    /// Every frame the mock sends goes out here (`extra` later than the link latency), unless
+    /// a link cut swallows it.
+    fn emit(&mut self, bytes: Vec<u8>, extra: Duration) {
+        if self.fault_active(FaultKind::LinkCut) {
+            self.summary.fault_dropped_tx += 1;
+            return;
+        }
+        self.endpoint.send_after(bytes, extra);
+    }
+
+    /// Whether a fault of `kind` is in its window now.
+    fn fault_active(&self, kind: FaultKind) -> bool {
+        let t = self.world.time_s();
+        self.opts.fault.is_some_and(|f| f.kind == kind) && self.fault_window.is_some_and(|(a, b)| t >= a && t < b)
+    }
+
+    /// Starts the [`TriggeredFault`] once the vehicle, in OFFBOARD, is at or below its height.
+    fn trigger_fault(&mut self, t: f64) {
+        let Some(f) = self.opts.fault else { return };
+        if self.fault_window.is_some() || !self.px4.mode().is_offboard() {
+            return;
+        }
+        let d = self.world.drone().position_ned_m;
+        let deck = self.world.deck().position_ned_m;
+        if deck.z - d.z > f.at_height_m {
+            return;
+        }
+        self.fault_window = Some((t, t + f.duration_s));
+        self.summary.fault_started_s = Some(t);
+        eprintln!("autopilot: fault {:?} for {} s at {:.2} m above the deck", f.kind, f.duration_s, deck.z - d.z);
+        if matches!(f.kind, FaultKind::ForgeHeartbeat | FaultKind::ForgeTarget | FaultKind::ForgeCommand | FaultKind::ForgeOnGround) {
+            if let Some(to) = self.endpoint.peer() {
+                tokio::spawn(forge(f.kind, to, f.duration_s, std::sync::Arc::clone(&self.forged)));
+            } else {
+                eprintln!("autopilot: no companion address to forge to");
+            }
+        }
     }
 
     /// One physics step and everything scheduled on it.
@@ -614,6 +703,7 @@ impl Mock {
         self.streams_due(t);
         self.frame_due(t);
         self.world.step(dt);
+        self.trigger_fault(t);
         self.check_touchdown();
         self.summary.physics_steps += 1;
     }
@@ -750,6 +840,9 @@ impl Mock {
     /// A rendered frame for the stream, when one is due: the views over the exposure now,
     /// capture time on the boot clock, delivery after the latency (or a drop).
     fn frame_due(&mut self, t: f64) {
+        if self.fault_active(FaultKind::CameraCut) {
+            return;
+        }
         let Some(server) = &self.frames else { return };
         if t + 1e-9 < self.frame_next_s {
             return;
@@ -775,6 +868,9 @@ impl Mock {
     /// A camera frame: capture, pose fit with the controller's camera model (as `episode.rs`),
     /// and a LANDING_TARGET after the camera latency.
     fn camera_frame(&mut self, t: f64) {
+        if self.fault_active(FaultKind::CameraCut) {
+            return;
+        }
         self.corners.clear();
         if !self.world.capture(&mut self.corners) || self.corners.is_empty() {
             return;
@@ -943,7 +1039,7 @@ impl Mock {
                 let result = self.px4.command_set_mode(t, p[0], p[1], p[2], &v);
                 let ack = self.ack(f, command, result);
                 let bytes = self.encoder.encode(&ack);
-                self.endpoint.send_after(bytes, Duration::from_secs_f64(SET_MODE_SECOND_ACK_S));
+                self.emit(bytes, Duration::from_secs_f64(SET_MODE_SECOND_ACK_S));
                 self.after_command(t, was_armed, was_mode);
                 return;
             }
@@ -1010,6 +1106,8 @@ impl Mock {
         s.rejected_frames = d.rejected_total();
         s.signing = self.signing.is_some();
         s.offboard_loss_action = Some(self.px4.params.offboard_loss_action);
+        s.fault_active = self.opts.fault.is_some_and(|f| self.fault_active(f.kind));
+        s.forged_sent = self.forged.load(std::sync::atomic::Ordering::Relaxed);
         s.unsigned_rejected = d.unsigned_rejected;
         s.bad_signature_rejected = d.bad_signature_rejected + d.signature_future_rejected;
         s.rx_dropped_fault = r(&e.rx_dropped_fault);
@@ -1033,6 +1131,50 @@ impl Mock {
 
     fn finish(self) -> Summary {
         self.snapshot()
+    }
+}
+
+/// Sends forged frames of `kind` to `to` from a fresh UDP socket (another port than the
+/// mock's), 20 a second for `duration_s`.
+async fn forge(kind: FaultKind, to: std::net::SocketAddr, duration_s: f64, sent: std::sync::Arc<std::sync::atomic::AtomicU64>) {
+    let bind = if to.is_ipv6() { "[::]:0" } else { "0.0.0.0:0" };
+    let Ok(socket) = tokio::net::UdpSocket::bind(bind).await else { return };
+    let (system, component) = match kind {
+        FaultKind::ForgeTarget => (99, 1),
+        FaultKind::ForgeCommand => (255, 190),
+        _ => (1, 1),
+    };
+    let mut enc = Encoder::new(system, component, None);
+    let end = Instant::now() + Duration::from_secs_f64(duration_s);
+    let mut tick = tokio::time::interval(Duration::from_millis(50));
+    let t0 = Instant::now();
+    while Instant::now() < end {
+        tick.tick().await;
+        let m = match kind {
+            FaultKind::ForgeHeartbeat => telemetry::heartbeat(true, Px4Mode::HOLD),
+            FaultKind::ForgeOnGround => telemetry::extended_sys_state(MavLandedState::MAV_LANDED_STATE_ON_GROUND),
+            FaultKind::ForgeTarget => MavMessage::LANDING_TARGET(LANDING_TARGET_DATA {
+                time_usec: t0.elapsed().as_micros() as u64,
+                frame: MavFrame::MAV_FRAME_LOCAL_NED,
+                x: 20.0,
+                y: 0.0,
+                z: 0.0,
+                distance: 20.0,
+                position_valid: MavBool::MAV_BOOL_TRUE,
+                q: [1.0, 0.0, 0.0, 0.0],
+                ..Default::default()
+            }),
+            _ => MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                command: MavCmd::MAV_CMD_BOATLAND_LANDING,
+                param1: 0.0,
+                target_system: 1,
+                target_component: 191,
+                ..Default::default()
+            }),
+        };
+        if socket.send_to(&enc.encode(&m), to).await.is_ok() {
+            sent.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        }
     }
 }
 
