@@ -18,6 +18,16 @@
 //!   `disarm_retry_s` apart; after `land_detector_patience_s` without ON_GROUND the status says
 //!   why. The stream stops when the vehicle is disarmed (PX4's own auto-disarm counts too);
 //!   once disarmed, the touchdown is over: an arm after it (a second flight) is never disarmed.
+//! - **Re-engagement** after an outage of ours, not a pilot's choice: when the mission stopped
+//!   because the link was lost, or because the autopilot left the mode while the daemon itself
+//!   was stalled ([`Event::Stalled`]: a stopped process, a frozen machine; the autopilot's
+//!   offboard-loss failsafe then takes its hold), the supervisor enters the mode again once the
+//!   link is up and the vehicle is armed, in the air and in the flavour's hold mode, within
+//!   `reengage_window_s` of the stop and at most `reengage_attempts` times per `land`; the
+//!   core restarts in Explore (it still knows where the boat was going). Any other mode (a
+//!   pilot took over), an `abort`, a disarm or the window passing ends it, said in the log.
+//!   The autopilot leaving the mode while the daemon ran (a pilot's switch, a failsafe of its
+//!   own) never re-engages.
 //!
 //! Times are seconds on the daemon's monotonic clock. Every limit is inclusive: a timeout fires
 //! at exactly its limit (the tests step one microsecond before and at each).
@@ -44,11 +54,24 @@ pub struct SupervisorConfig {
     /// Touchdown without the autopilot's ON_GROUND this long is reported, s
     /// (`land_detector_patience_s`).
     pub land_detector_patience_s: f64,
+    /// Re-engage after an outage of ours at most this many times per `land`
+    /// (`reengage_attempts`; 0: never).
+    pub reengage_attempts: u32,
+    /// ... and only this long after the mission stopped, s (`reengage_window_s`).
+    pub reengage_window_s: f64,
 }
 
 impl Default for SupervisorConfig {
     fn default() -> Self {
-        Self { min_stream_s: 1.2, confirm_timeout_s: 2.5, disarm_attempts: 5, disarm_retry_s: 1.0, land_detector_patience_s: 5.0 }
+        Self {
+            min_stream_s: 1.2,
+            confirm_timeout_s: 2.5,
+            disarm_attempts: 5,
+            disarm_retry_s: 1.0,
+            land_detector_patience_s: 5.0,
+            reengage_attempts: 2,
+            reengage_window_s: 30.0,
+        }
     }
 }
 
@@ -153,6 +176,9 @@ pub enum Event<'a> {
     Done { token: u64, outcome: Outcome },
     /// The setpoint stream stopped by itself (a link I/O error).
     StreamStopped,
+    /// The daemon did not run for `gap_s` (its ticks stopped: SIGSTOP, a frozen machine);
+    /// sent on the first tick after, before [`Event::Vehicle`].
+    Stalled { gap_s: f64 },
     /// Every tick, after the core's.
     Core(CoreOutput),
 }
@@ -253,7 +279,23 @@ pub struct Supervisor {
     /// The last [`Event::Vehicle`].
     vehicle: Vehicle,
     phase: Phase,
+    /// A re-engagement in waiting ([`Resume`]), and the attempts used since the last `land`.
+    resume: Option<Resume>,
+    reengaged: u32,
+    /// When the daemon last came back from a stall (for the rule above).
+    stalled_at: Option<f64>,
 }
+
+/// Why and since when the mission waits to re-engage.
+#[derive(Debug, Clone, PartialEq)]
+struct Resume {
+    since: f64,
+    why: &'static str,
+}
+
+/// How long after a stall the autopilot's leaving the mode counts as caused by it, s (the
+/// first heartbeat after the stall shows the failsafe's mode within about a second).
+const STALL_BLAME_S: f64 = 1.5;
 
 impl Supervisor {
     pub fn new(cfg: SupervisorConfig, flavour: Flavour) -> Self {
@@ -268,6 +310,9 @@ impl Supervisor {
             disarm: Disarm::default(),
             vehicle: Vehicle::default(),
             phase: Phase::Idle,
+            resume: None,
+            reengaged: 0,
+            stalled_at: None,
         }
     }
 
@@ -296,8 +341,74 @@ impl Supervisor {
                 }
             }
             Event::Core(core) => self.on_core(&core, now, &mut out),
+            Event::Stalled { gap_s } => {
+                self.stalled_at = Some(now);
+                if self.offboard != Offboard::Off {
+                    out.push(Action::Info(format!("the daemon did not run for {gap_s:.1} s")));
+                }
+            }
         }
         out
+    }
+
+    /// Waits to re-engage (if attempts are left), after the mission stopped for `why`.
+    fn await_resume(&mut self, now: f64, why: &'static str, out: &mut Vec<Action>) {
+        if self.reengaged < self.cfg.reengage_attempts {
+            self.resume = Some(Resume { since: now, why });
+            out.push(Action::Info(format!(
+                "{why}: will re-engage when the vehicle is back in {} within {} s (attempt {} of {})",
+                self.flavour.hold_mode(),
+                self.cfg.reengage_window_s,
+                self.reengaged + 1,
+                self.cfg.reengage_attempts
+            )));
+        }
+    }
+
+    /// The re-engagement rule (see the module doc), while Off with a [`Resume`] waiting.
+    fn try_resume(&mut self, now: f64, out: &mut Vec<Action>) {
+        let Some(r) = self.resume.clone() else { return };
+        let v = &self.vehicle;
+        if now - r.since > self.cfg.reengage_window_s {
+            self.resume = None;
+            out.push(Action::Error(format!(
+                "not re-engaged within {} s of the stop ({}): the vehicle stays with the autopilot ({})",
+                self.cfg.reengage_window_s,
+                r.why,
+                v.mode_name.clone().unwrap_or_else(|| "mode unknown".into())
+            )));
+            return;
+        }
+        if v.link != LinkState::Up {
+            return;
+        }
+        if v.armed == Some(false) || v.landed == Some(true) {
+            self.resume = None;
+            out.push(Action::Info(format!("not re-engaging ({}): the vehicle is disarmed or on the ground", r.why)));
+            return;
+        }
+        let in_hold = v.mode_name.as_deref() == Some(self.flavour.hold_mode());
+        match (v.armed, v.landed, v.in_velocity_mode) {
+            (Some(true), Some(false), Some(false)) if in_hold => {
+                self.resume = None;
+                self.reengaged += 1;
+                out.push(Action::Info(format!(
+                    "re-engaging after {} (attempt {} of {})",
+                    r.why, self.reengaged, self.cfg.reengage_attempts
+                )));
+                self.begin_entry(now, out);
+            }
+            (_, _, Some(false)) if v.mode_name.is_some() && !in_hold => {
+                self.resume = None;
+                out.push(Action::Info(format!(
+                    "not re-engaging ({}): the vehicle is in {}, not the failsafe's {} (a pilot's choice)",
+                    r.why,
+                    v.mode_name.clone().unwrap_or_default(),
+                    self.flavour.hold_mode()
+                )));
+            }
+            _ => {}
+        }
     }
 
     /// The daemon is stopping: whether Hold should be asked for first (the vehicle flies our
@@ -376,12 +487,19 @@ impl Supervisor {
     fn on_vehicle(&mut self, now: f64, out: &mut Vec<Action>) {
         let (link, armed, in_mode) = (self.vehicle.link, self.vehicle.armed, self.vehicle.in_velocity_mode);
         if link == LinkState::Lost && (self.offboard != Offboard::Off || self.phase.is_flying()) {
+            let was_engaged = self.offboard == Offboard::Engaged;
             self.stop(out);
             out.push(Action::Error("link to the autopilot lost: landing mission stopped".into()));
             out.push(Action::Core(MissionCommand::Abort));
             out.push(Action::AnswerLand(Err("land: the link to the autopilot was lost".into())));
             out.push(Action::AnswerAborts(Ok("landing mission stopped (link lost)".into())));
+            if was_engaged {
+                self.await_resume(now, "the link loss", out);
+            }
             return;
+        }
+        if self.offboard == Offboard::Off {
+            self.try_resume(now, out);
         }
         match self.offboard {
             Offboard::Engaged if armed == Some(false) => {
@@ -401,6 +519,9 @@ impl Supervisor {
                     self.flavour.velocity_mode()
                 )));
                 out.push(Action::Core(MissionCommand::Abort));
+                if self.stalled_at.is_some_and(|t| now - t <= STALL_BLAME_S) {
+                    self.await_resume(now, "the daemon's stall", out);
+                }
             }
             Offboard::Entering => match self.entry {
                 Some(Entry::Streaming { since }) if now >= since + self.cfg.min_stream_s => {
@@ -445,12 +566,18 @@ impl Supervisor {
         } else if self.offboard == Offboard::Leaving {
             out.push(answer(Err("land: the previous mission is still handing over to Hold; try again")));
         } else {
+            // A user's `land`: a new mission, with its own re-engagements.
+            self.resume = None;
+            self.reengaged = 0;
             self.begin_entry(now, out);
             out.push(Action::KeepLand);
         }
     }
 
     fn on_abort(&mut self, out: &mut Vec<Action>) {
+        if self.resume.take().is_some() {
+            out.push(Action::Info("abort: no re-engagement".into()));
+        }
         match self.offboard {
             Offboard::Off => {
                 let text = if self.phase == Phase::Idle { "no landing mission was running" } else { "landing mission stopped" };

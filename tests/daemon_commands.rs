@@ -32,10 +32,12 @@ async fn arm_takeoff_land_abort() {
     // On connect: the offboard-loss failsafe set to Hold and read back (PX4's COM_OBL_RC_ACT 5,
     // an INT32 travelling byte-wise in the float field).
     let s = d.wait_status("failsafe set", |s| s["failsafe"] != "pending");
-    assert_eq!(s["failsafe"], "COM_OBL_RC_ACT = 5 (hold), set and read back", "{s}");
+    assert_eq!(s["failsafe"], "COM_OBL_RC_ACT = 5 (hold), COM_OF_LOSS_T = 0.5 s, set and read back", "{s}");
     let sets = fake.with(|s| s.param_sets.clone());
-    assert_eq!(sets.len(), 1, "{sets:?}");
+    assert_eq!(sets.len(), 2, "{sets:?}");
     assert_eq!((sets[0].0.as_str(), sets[0].1.to_ne_bytes(), sets[0].2), ("COM_OBL_RC_ACT", 5i32.to_ne_bytes(), MavParamType::MAV_PARAM_TYPE_INT32));
+    // ... and its timeout, a float (link.offboard_loss_timeout_s).
+    assert_eq!((sets[1].0.as_str(), sets[1].1, sets[1].2), ("COM_OF_LOSS_T", 0.5, MavParamType::MAV_PARAM_TYPE_REAL32));
 
     // Before arming: take-off and land are refused, with the reason.
     let (code, _, err) = d.cli(&["takeoff", "--alt", "3"]);
@@ -241,7 +243,7 @@ async fn a_failsafe_the_autopilot_does_not_take_refuses_land() {
     assert!(fake.with(|s| s.setpoints == 0), "no stream started");
     // The autopilot answers again: the next try (every 5 s) sets it, and `land` goes.
     fake.with(|s| s.ignore_params = false);
-    let s = d.wait_status("failsafe set on a later try", |s| s["failsafe"] == "COM_OBL_RC_ACT = 5 (hold), set and read back");
+    let s = d.wait_status("failsafe set on a later try", |s| s["failsafe"] == "COM_OBL_RC_ACT = 5 (hold), COM_OF_LOSS_T = 0.5 s, set and read back");
     assert!(fake.with(|s| s.param_sets.len()) >= 5, "{s}");
     let d2 = d.clone();
     let (code, out, err) = blocking(move || d2.cli(&["land"])).await;
@@ -249,7 +251,7 @@ async fn a_failsafe_the_autopilot_does_not_take_refuses_land() {
     drop(d);
 
     let sets = fake.with(|s| s.param_sets.len());
-    let d = Daemon::start_link("keepfailsafe", &format!("udpout:{}", fake.addr), "offboard_loss_action = \"keep\"");
+    let d = Daemon::start_link("keepfailsafe", &format!("udpout:{}", fake.addr), "offboard_loss_action = \"keep\"\noffboard_loss_timeout_s = 0.0");
     let s = d.wait_status("link up", |s| s["link"]["status"] == "up");
     assert!(s["failsafe"].as_str().is_some_and(|f| f.contains("keep")), "{s}");
     std::thread::sleep(std::time::Duration::from_millis(500));

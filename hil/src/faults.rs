@@ -113,13 +113,13 @@ pub struct CellRun {
 ///
 /// # Errors
 /// A process that cannot start or a command refused before the fault (the cell cannot run).
-pub fn run_cell(cell: &Cell, seed: u64, boatland: Option<PathBuf>) -> anyhow::Result<CellRun> {
-    try_cell(cell, seed, boatland)
+pub fn run_cell(cell: &Cell, seed: u64, boatland: Option<PathBuf>, keep: Option<PathBuf>) -> anyhow::Result<CellRun> {
+    try_cell(cell, seed, boatland, keep)
 }
 
 /// [`run_cell`], an error kept as a [`Verdict::NotFlown`] run (its first line in the detail).
-pub fn run_cell_or_not_flown(cell: &Cell, seed: u64, boatland: Option<PathBuf>) -> CellRun {
-    try_cell(cell, seed, boatland).unwrap_or_else(|e| CellRun {
+pub fn run_cell_or_not_flown(cell: &Cell, seed: u64, boatland: Option<PathBuf>, keep: Option<PathBuf>) -> CellRun {
+    try_cell(cell, seed, boatland, keep).unwrap_or_else(|e| CellRun {
         cell: cell.name,
         seed,
         verdict: Verdict::NotFlown,
@@ -130,10 +130,12 @@ pub fn run_cell_or_not_flown(cell: &Cell, seed: u64, boatland: Option<PathBuf>) 
     })
 }
 
-fn try_cell(cell: &Cell, seed: u64, boatland: Option<PathBuf>) -> anyhow::Result<CellRun> {
+/// `keep`: fly in this new directory and keep its files (the demo's `--keep`).
+fn try_cell(cell: &Cell, seed: u64, boatland: Option<PathBuf>, keep: Option<PathBuf>) -> anyhow::Result<CellRun> {
     let opts = DemoOptions {
         seed,
         boatland,
+        keep,
         target: cell.target,
         mock_args: cell.mock_args.clone(),
         process_fault: cell.process_fault,

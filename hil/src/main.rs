@@ -199,6 +199,10 @@ enum Command {
         /// The daemon binary (default: `boatland` next to this executable).
         #[arg(long)]
         boatland: Option<PathBuf>,
+        /// Keep every flight's files (daemon log, controller.csv, tlog, mock.jsonl) in this new
+        /// directory, one subdirectory CELL-sSEED per flight.
+        #[arg(long)]
+        keep: Option<PathBuf>,
     },
     /// The whole system: the mock autopilot and the daemon as real processes on loopback UDP;
     /// arms, takes off from the moving deck, triggers the landing over the control socket and
@@ -832,7 +836,7 @@ fn main() -> anyhow::Result<()> {
         }
         Command::Autopilot(a) => autopilot(a)?,
         Command::Bridge(a) => bridge(a)?,
-        Command::Faults { only, quick, seeds, json, boatland } => {
+        Command::Faults { only, quick, seeds, json, boatland, keep } => {
             use boatland_hil::faults;
             let cells: Vec<_> = faults::cells().into_iter().filter(|c| only.as_ref().is_none_or(|o| c.name.contains(o.as_str())) && (!quick || c.quick)).collect();
             if cells.is_empty() {
@@ -841,7 +845,8 @@ fn main() -> anyhow::Result<()> {
             let mut runs = Vec::new();
             for c in &cells {
                 for &seed in &seeds {
-                    let r = faults::run_cell_or_not_flown(c, seed, boatland.clone());
+                    let dir = keep.as_ref().map(|k| k.join(format!("{}-s{seed}", c.name)));
+                    let r = faults::run_cell_or_not_flown(c, seed, boatland.clone(), dir);
                     eprintln!("{} seed {seed}: {:?} — {}", c.name, r.verdict, r.detail);
                     runs.push(r);
                 }

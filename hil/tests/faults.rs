@@ -1,57 +1,45 @@
 //! The fault matrix's quick cells (`boatland-sim faults --quick`), as `make test` flies them: the
 //! mock and the daemon as real processes, one fault each, mid-landing (issue 12). Every run must
 //! end landed or safe, never unsafe; the forged frames from another port must be dropped and
-//! counted by the daemon. The other cells (loss, latency, gusts, long cuts, the daemon killed)
-//! take minutes each in real time: `boatland-sim faults` runs them all (README).
+//! counted by the daemon, and those landings go on. The other cells (loss, latency, gusts, long
+//! cuts, the daemon killed) take minutes in all: `boatland-sim faults` runs them (README).
 //!
 //! It needs the daemon binary `boatland` next to `boatland-sim` (`cargo test --workspace`
 //! builds it).
 
-use boatland_hil::faults::{self, Verdict};
+use std::process::Command;
 
-fn boatland_next_to_sim() -> std::path::PathBuf {
-    std::path::PathBuf::from(env!("CARGO_BIN_EXE_boatland-sim")).with_file_name("boatland")
-}
-
-fn run(name: &str) -> faults::CellRun {
-    let daemon = boatland_next_to_sim();
-    assert!(daemon.is_file(), "the daemon binary {} is missing: build the workspace first", daemon.display());
-    let cell = faults::cells().into_iter().find(|c| c.name == name).expect("a cell of that name");
-    assert!(cell.quick, "{name} is not a quick cell");
-    let r = faults::run_cell(&cell, 1, Some(daemon)).unwrap_or_else(|e| panic!("{name}: {e:#}"));
-    eprintln!("{name}: {:?} — {}", r.verdict, r.detail);
-    assert_ne!(r.verdict, Verdict::Unsafe, "{name}: {}", r.detail);
-    r
-}
+use boatland_hil::faults;
 
 #[test]
-fn the_quick_cells_are_the_ones_named_here() {
+fn the_quick_cells_end_landed_or_safe_and_forgeries_change_nothing() {
+    let sim = std::path::PathBuf::from(env!("CARGO_BIN_EXE_boatland-sim"));
+    let daemon = sim.with_file_name("boatland");
+    assert!(daemon.is_file(), "the daemon binary {} is missing: build the workspace first", daemon.display());
     let quick: Vec<&str> = faults::cells().iter().filter(|c| c.quick).map(|c| c.name).collect();
     assert_eq!(
         quick,
         ["link-cut-0.5s", "daemon-sigstop-2s", "forged-heartbeat", "forged-target", "forged-command", "forged-on-ground"],
-        "a quick cell added or removed: give it a test below"
+        "a quick cell added or removed: say here what it must give"
     );
-}
-
-#[test]
-fn a_half_second_link_cut_in_land() {
-    run("link-cut-0.5s");
-}
-
-#[test]
-fn the_daemon_stopped_for_two_seconds_in_land() {
-    run("daemon-sigstop-2s");
-}
-
-/// The four forgeries from another port: each lands, and the daemon dropped the forged
-/// datagrams by their address (it counts them).
-#[test]
-fn forged_frames_from_another_port_change_nothing() {
-    for name in ["forged-heartbeat", "forged-target", "forged-command", "forged-on-ground"] {
-        let r = run(name);
-        assert_eq!(r.verdict, Verdict::Landed, "{name}: {}", r.detail);
-        let foreign = r.foreign_datagrams.unwrap_or(0);
-        assert!(foreign >= 20, "{name}: the forged datagrams were not seen and dropped: {}", r.detail);
+    let json = std::env::temp_dir().join(format!("boatland-faults-{}.json", std::process::id()));
+    let out = Command::new(&sim).args(["faults", "--quick", "--seeds", "1", "--json"]).arg(&json).output().expect("running boatland-sim faults");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    eprintln!("{stdout}");
+    let runs: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap_or_else(|e| panic!("{e}: {stderr}")))
+        .expect("the runs as JSON");
+    std::fs::remove_file(&json).ok();
+    let runs = runs.as_array().expect("an array");
+    assert_eq!(runs.len(), quick.len(), "{stdout}");
+    for r in runs {
+        let (cell, verdict) = (r["cell"].as_str().unwrap(), r["verdict"].as_str().unwrap());
+        assert!(verdict == "landed" || verdict == "safe", "{cell}: {verdict}: {}", r["detail"]);
+        if cell.starts_with("forged-") {
+            assert_eq!(verdict, "landed", "{cell}: {}", r["detail"]);
+            let foreign = r["foreign_datagrams"].as_u64().unwrap_or(0);
+            assert!(foreign >= 20, "{cell}: the forged datagrams were not seen and dropped: {}", r["detail"]);
+        }
     }
+    assert!(out.status.success(), "boatland-sim faults exited with {}: {stderr}", out.status);
 }

@@ -365,7 +365,7 @@ fn daemon_killed_mid_flight_leaves_the_mock_failsafe_to_act() {
     let s = daemon.wait_status("phase align or land", BOUND, |s| s["phase"] == "align" || s["phase"] == "land");
     // On connect the daemon set PX4's offboard-loss action to Hold (`link.offboard_loss_action`,
     // default) and read it back: the mock's default, Return (PX4's 0 without RC), is replaced.
-    assert_eq!(s["failsafe"], "COM_OBL_RC_ACT = 5 (hold), set and read back", "{s}");
+    assert_eq!(s["failsafe"], "COM_OBL_RC_ACT = 5 (hold), COM_OF_LOSS_T = 0.5 s, set and read back", "{s}");
     let (_, m) = mock.wait("the mock's failsafe is Hold", Duration::from_secs(2), |m| m["offboard_loss_action"] == "hold");
     assert!(m["param_sets"].as_u64().is_some_and(|n| n >= 1), "{m}");
     let killed = Instant::now();

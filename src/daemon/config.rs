@@ -189,6 +189,13 @@ pub struct LinkSection {
     /// default, 0 (Position), falls back to RTL without RC, which put a vehicle in the water
     /// 7.4 s after a forged heartbeat stopped our stream (issue 12).
     pub offboard_loss_action: OffboardLossAction,
+    /// How long the autopilot flies our last setpoint after the stream stops before its
+    /// failsafe acts (PX4's `COM_OF_LOSS_T`), set and read back with the action, s; 0 leaves
+    /// the autopilot's own; else 0.2..=5. Default 0.5 (PX4's default is 1.0). In Land at 2 m a
+    /// 1.2 m/s descent flown blind for PX4's 1 s, then braked, met the deck at 1.26 m/s with
+    /// the daemon stopped (`boatland-sim faults`, daemon-sigstop-2s); 0.5 s is 10 setpoints at
+    /// 20 Hz, which even 30 % loss does not take all of.
+    pub offboard_loss_timeout_s: f64,
 }
 
 /// [`LinkSection::offboard_loss_action`].
@@ -244,6 +251,7 @@ impl Default for LinkSection {
             setpoint_rate_hz: 20.0,
             setpoint_frame: SetpointFrameName::BodyNed,
             offboard_loss_action: OffboardLossAction::Hold,
+            offboard_loss_timeout_s: 0.5,
         }
     }
 }
@@ -332,6 +340,15 @@ pub struct MissionSection {
     /// Touchdown without the autopilot's ON_GROUND this long is reported in `last_error`, s,
     /// 1..=60. Default 5 (PX4 SIH: ON_GROUND 0.4–0.9 s after contact when its conditions hold).
     pub land_detector_patience_s: f64,
+    /// After an outage of ours (the link lost, or the daemon stalled while the autopilot's
+    /// offboard-loss failsafe took Hold), enter OFFBOARD again and resume the landing when the
+    /// vehicle is back, armed, in the air and in Hold: at most this many times per `land`,
+    /// 0..=10. Default 2. 0 never re-engages (the vehicle stays in the failsafe's Hold). A
+    /// pilot's mode change is never overridden (`supervisor` module doc).
+    pub reengage_attempts: u32,
+    /// ... only within this long of the stop, s, 1..=600. Default 30 (a Hold that long is far
+    /// behind a boat at 1 m/s; the camera's search then finds it or the mission times out).
+    pub reengage_window_s: f64,
 }
 
 /// See [`MissionSection::takeoff_altitude`].
@@ -353,6 +370,8 @@ impl Default for MissionSection {
             disarm_attempts: 5,
             disarm_retry_s: 1.0,
             land_detector_patience_s: 5.0,
+            reengage_attempts: 2,
+            reengage_window_s: 30.0,
         }
     }
 }
@@ -460,6 +479,9 @@ impl DaemonConfig {
         range("link.heartbeat_period_s", l.heartbeat_period_s, 0.1, 5.0)?;
         range("link.link_loss_timeout_s", l.link_loss_timeout_s, 0.5, 60.0)?;
         range("link.range_dead_timeout_s", l.range_dead_timeout_s, 0.5, 60.0)?;
+        if l.offboard_loss_timeout_s != 0.0 {
+            range("link.offboard_loss_timeout_s", l.offboard_loss_timeout_s, 0.2, 5.0)?;
+        }
         range("link.command_ack_timeout_s", l.command_ack_timeout_s, 0.05, 10.0)?;
         range_int("link.command_retries", l.command_retries as u64, 0, 10)?;
         range("link.setpoint_rate_hz", l.setpoint_rate_hz, 10.0, 50.0)?;
@@ -487,6 +509,8 @@ impl DaemonConfig {
         range_int("mission.disarm_attempts", m.disarm_attempts as u64, 1, 20)?;
         range("mission.disarm_retry_s", m.disarm_retry_s, 0.2, 10.0)?;
         range("mission.land_detector_patience_s", m.land_detector_patience_s, 1.0, 60.0)?;
+        range_int("mission.reengage_attempts", m.reengage_attempts as u64, 0, 10)?;
+        range("mission.reengage_window_s", m.reengage_window_s, 1.0, 600.0)?;
 
         let c = &self.camera;
         range_int("camera.width", c.width, 16, 8192)?;

@@ -78,6 +78,8 @@ pub(crate) struct ControlLoop {
     statustext_id: u16,
     ticks: u64,
     ticks_late: u64,
+    /// The gap before this tick, when the loop did not run for [`STALL_S`] or more.
+    stalled: Option<f64>,
     setpoints_sent_before: u64,
     last_link: LinkStatus,
     /// The offboard-loss failsafe as last set on the autopilot (`link.offboard_loss_action`):
@@ -98,6 +100,10 @@ pub(crate) struct ControlLoop {
     observations: Vec<TargetObservation>,
     last_attitude: Option<Timed<Attitude>>,
 }
+
+/// A gap between two control ticks this long is a stall of the daemon (its period is 50 ms;
+/// a loaded machine delays ticks by tens of ms, a stopped process by seconds), s.
+const STALL_S: f64 = 0.5;
 
 /// After a failed failsafe setting, the time before the next try, s.
 const FAILSAFE_RETRY_S: f64 = 5.0;
@@ -126,26 +132,36 @@ impl FailsafeState {
     }
 }
 
-/// Sets PX4's offboard-loss action and reads it back; the words for `status` or the error.
+/// Sets PX4's offboard-loss failsafe (its action, then its timeout) and reads each back; the
+/// words for `status`, or the first error.
 async fn set_failsafe(link: LinkHandle, config: Arc<DaemonConfig>) -> Result<String, String> {
     use crate::link::param::{self, ParamOutcome, ParamValue};
-    let action = config.link.offboard_loss_action;
-    let Some(value) = action.px4_value() else { return Ok(String::new()) };
     let l = &config.link;
+    let mut wanted = Vec::new();
+    if let Some(value) = l.offboard_loss_action.px4_value() {
+        let words = format!("{} = {value} ({})", px4::COM_OBL_RC_ACT, format!("{:?}", l.offboard_loss_action).to_lowercase());
+        wanted.push((px4::COM_OBL_RC_ACT, ParamValue::I32(value), words));
+    }
+    if l.offboard_loss_timeout_s > 0.0 {
+        let t = l.offboard_loss_timeout_s as f32;
+        wanted.push((px4::COM_OF_LOSS_T, ParamValue::F32(t), format!("{} = {t} s", px4::COM_OF_LOSS_T)));
+    }
     let cmd = crate::link::CommandConfig {
         ack_timeout: Duration::from_secs_f64(l.command_ack_timeout_s),
         retries: l.command_retries,
         ..Default::default()
     };
     let target = (l.autopilot_system_id, l.autopilot_component_id);
-    let name = px4::COM_OBL_RC_ACT;
-    let words = format!("{name} = {value} ({})", format!("{action:?}").to_lowercase());
-    match param::set(&link, name, ParamValue::I32(value), target, &cmd).await {
-        Ok(ParamOutcome::Set) => Ok(format!("{words}, set and read back")),
-        Ok(ParamOutcome::Kept(v)) => Err(format!("the autopilot kept {name} = {v} when asked for {words}")),
-        Ok(ParamOutcome::TimedOut { attempts }) => Err(format!("no PARAM_VALUE for {name} after {attempts} PARAM_SETs ({words})")),
-        Err(e) => Err(format!("setting {words}: {e}")),
+    let mut done = Vec::new();
+    for (name, value, words) in wanted {
+        match param::set(&link, name, value, target, &cmd).await {
+            Ok(ParamOutcome::Set) => done.push(words),
+            Ok(ParamOutcome::Kept(v)) => return Err(format!("the autopilot kept {name} = {v} when asked for {words}")),
+            Ok(ParamOutcome::TimedOut { attempts }) => return Err(format!("no PARAM_VALUE for {name} after {attempts} PARAM_SETs ({words})")),
+            Err(e) => return Err(format!("setting {words}: {e}")),
+        }
     }
+    Ok(format!("{}, set and read back", done.join(", ")))
 }
 
 /// The shortest time between two log lines about rejected input, s (a flood of forged
@@ -161,6 +177,8 @@ pub(crate) fn supervisor_config(config: &DaemonConfig) -> SupervisorConfig {
         disarm_attempts: m.disarm_attempts,
         disarm_retry_s: m.disarm_retry_s,
         land_detector_patience_s: m.land_detector_patience_s,
+        reengage_attempts: m.reengage_attempts,
+        reengage_window_s: m.reengage_window_s,
     }
 }
 
@@ -219,6 +237,7 @@ impl ControlLoop {
             statustext_id: 0,
             ticks: 0,
             ticks_late: 0,
+            stalled: None,
             setpoints_sent_before: 0,
             last_link: LinkStatus::Waiting,
             failsafe_boot: 0,
@@ -249,8 +268,12 @@ impl ControlLoop {
                 _ = super::stopped(&mut shutdown) => break,
                 t = interval.tick() => {
                     if let Some(prev) = last_tick {
-                        let missed = (t.saturating_duration_since(prev).as_secs_f64() / period.as_secs_f64()).round() as u64;
+                        let gap = t.saturating_duration_since(prev).as_secs_f64();
+                        let missed = (gap / period.as_secs_f64()).round() as u64;
                         self.ticks_late += missed.saturating_sub(1);
+                        if gap >= STALL_S {
+                            self.stalled = Some(gap);
+                        }
                     }
                     last_tick = Some(t);
                     self.tick(&mut ch);
@@ -362,7 +385,7 @@ impl ControlLoop {
         }
         self.failsafe_boot = state.boots;
         self.failsafe_retry_at = None;
-        if self.config.link.offboard_loss_action.px4_value().is_none() {
+        if self.config.link.offboard_loss_action.px4_value().is_none() && self.config.link.offboard_loss_timeout_s <= 0.0 {
             self.failsafe = FailsafeState::Kept;
             return;
         }
@@ -406,6 +429,11 @@ impl ControlLoop {
             self.apply(actions, None, &mut command);
         }
         let state = self.state();
+        if let Some(gap_s) = self.stalled.take() {
+            tracing::warn!("control loop: no tick for {gap_s:.2} s (the daemon was stopped or starved)");
+            let actions = self.supervisor.step(Event::Stalled { gap_s }, now_s);
+            self.apply(actions, None, &mut command);
+        }
 
         if state.link != self.last_link {
             match state.link {

@@ -30,6 +30,9 @@ pub const COM_OBL_RC_ACT: &str = "COM_OBL_RC_ACT";
 pub const COM_OBL_RC_ACT_RTL: i32 = 3;
 pub const COM_OBL_RC_ACT_LAND: i32 = 4;
 pub const COM_OBL_RC_ACT_HOLD: i32 = 5;
+/// PX4's offboard-loss timeout (`COM_OF_LOSS_T`, s, 0..60, default 1.0): how long it flies the
+/// last setpoint after the stream stops.
+pub const COM_OF_LOSS_T: &str = "COM_OF_LOSS_T";
 
 /// `param2` of `MAV_CMD_COMPONENT_ARM_DISARM` that forces arming/disarming past the checks.
 pub const FORCE_ARM_MAGIC: f32 = 21196.0;

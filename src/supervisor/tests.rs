@@ -428,3 +428,140 @@ fn after_the_touchdown_s_disarm_a_new_arm_is_left_alone() {
     k.tick(30.0);
     assert!(sent(&k.core(30.0, Phase::Touchdown, true, true), Request::Disarm).is_some());
 }
+
+fn infos(actions: &[Action]) -> Vec<&str> {
+    actions
+        .iter()
+        .filter_map(|a| match a {
+            Action::Info(t) => Some(t.as_str()),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Engaged, then the link lost at t = 3 while flying (the autopilot's failsafe takes Hold
+/// meanwhile); the link is back at 4.
+fn lost_and_back() -> Kit {
+    let mut k = Kit::new();
+    k.engaged();
+    k.vehicle.link = LinkState::Lost;
+    let a = k.tick(3.0);
+    assert!(a.contains(&Action::Core(MissionCommand::Abort)), "{a:?}");
+    assert!(infos(&a).iter().any(|i| i.contains("will re-engage")), "{a:?}");
+    k.phase = Phase::Abort;
+    k.vehicle.link = LinkState::Up;
+    k.in_mode(false); // AUTO.LOITER: the offboard-loss failsafe's Hold
+    k
+}
+
+#[test]
+fn after_a_link_loss_it_re_engages_from_the_failsafe_s_hold_and_restarts_the_mission() {
+    let mut k = lost_and_back();
+    let a = k.tick(4.0);
+    assert!(a.contains(&Action::StartStream), "{a:?}");
+    assert!(infos(&a).contains(&"re-engaging after the link loss (attempt 1 of 2)"), "{a:?}");
+    assert_eq!(k.sup.offboard(), Offboard::Entering);
+    // The entry as for `land`: the mode after min_stream_s, then the core starts again.
+    let token = sent(&k.tick(4.0 + k.sup.cfg.min_stream_s), Request::VelocityMode).expect("mode asked");
+    k.sup.step(Event::Done { token, outcome: Outcome::Accepted }, 5.5);
+    k.in_mode(true);
+    let a = k.tick(5.6);
+    assert!(a.contains(&Action::Core(MissionCommand::Start)), "{a:?}");
+    assert_eq!(k.sup.offboard(), Offboard::Engaged);
+}
+
+#[test]
+fn re_engagement_is_bounded_in_attempts_and_time() {
+    // Two attempts per `land`: a third loss stays with the autopilot.
+    let mut k = Kit::new();
+    k.engaged();
+    let mut t = 3.0;
+    for attempt in 1..=3 {
+        k.vehicle.link = LinkState::Lost;
+        let a = k.tick(t);
+        let waits = infos(&a).iter().any(|i| i.contains("will re-engage"));
+        assert_eq!(waits, attempt <= 2, "loss {attempt}: {a:?}");
+        k.phase = Phase::Abort;
+        k.vehicle.link = LinkState::Up;
+        k.in_mode(false);
+        let a = k.tick(t + 1.0);
+        assert_eq!(a.contains(&Action::StartStream), attempt <= 2, "loss {attempt}: {a:?}");
+        if attempt <= 2 {
+            let token = sent(&k.tick(t + 1.0 + k.sup.cfg.min_stream_s), Request::VelocityMode).unwrap();
+            k.sup.step(Event::Done { token, outcome: Outcome::Accepted }, t + 2.5);
+            k.in_mode(true);
+            k.tick(t + 2.6);
+            k.phase = Phase::Explore;
+        }
+        t += 10.0;
+    }
+    // A new `land` gives the attempts back.
+    k.tick(t);
+    assert!(k.sup.step(Event::Land, t).contains(&Action::KeepLand));
+
+    // The window: the link back, but the vehicle not in Hold until after reengage_window_s.
+    let mut k = lost_and_back();
+    k.in_mode(false);
+    k.vehicle.mode_name = Some("AUTO.RTL".into());
+    k.vehicle.mode_name = None; // not reported yet
+    let w = k.sup.cfg.reengage_window_s;
+    assert!(!k.tick(3.0 + w).contains(&Action::StartStream));
+    let a = k.tick(3.0 + w + US);
+    assert!(error(&a).is_some_and(|e| e.starts_with("not re-engaged within 30 s")), "{a:?}");
+    k.vehicle.mode_name = Some("AUTO.LOITER".into());
+    assert!(!k.tick(3.0 + w + 1.0).contains(&Action::StartStream), "the window is over");
+}
+
+#[test]
+fn a_pilot_s_mode_or_an_abort_is_never_overridden() {
+    // The autopilot in another mode than the failsafe's Hold: a pilot's choice.
+    let mut k = lost_and_back();
+    k.vehicle.mode_name = Some("POSCTL".into());
+    let a = k.tick(4.0);
+    assert!(!a.contains(&Action::StartStream));
+    assert!(infos(&a).iter().any(|i| i.contains("not re-engaging") && i.contains("POSCTL")), "{a:?}");
+    k.vehicle.mode_name = Some("AUTO.LOITER".into());
+    assert!(!k.tick(5.0).contains(&Action::StartStream), "given up for good");
+    // An abort while waiting.
+    let mut k = lost_and_back();
+    k.vehicle.link = LinkState::Lost;
+    k.sup.step(Event::Abort, 3.5);
+    k.vehicle.link = LinkState::Up;
+    assert!(!k.tick(4.0).contains(&Action::StartStream));
+    // Disarmed (or landed) meanwhile.
+    let mut k = lost_and_back();
+    k.vehicle.armed = Some(false);
+    assert!(!k.tick(4.0).contains(&Action::StartStream));
+    k.vehicle.armed = Some(true);
+    assert!(!k.tick(4.1).contains(&Action::StartStream));
+    // The autopilot leaving OFFBOARD while the daemon ran: no re-engagement.
+    let mut k = Kit::new();
+    k.engaged();
+    k.in_mode(false);
+    let a = k.tick(3.0);
+    assert!(a.contains(&Action::Core(MissionCommand::Abort)));
+    assert!(!infos(&a).iter().any(|i| i.contains("will re-engage")), "{a:?}");
+    k.phase = Phase::Abort;
+    assert!(!k.tick(4.0).contains(&Action::StartStream));
+}
+
+#[test]
+fn after_a_stall_of_the_daemon_it_re_engages_from_the_failsafe_s_hold() {
+    let mut k = Kit::new();
+    k.engaged();
+    // Stopped for 2 s: the failsafe took Hold meanwhile; the first tick after sees it.
+    k.sup.step(Event::Stalled { gap_s: 2.0 }, 5.0);
+    k.in_mode(false);
+    let a = k.tick(5.0);
+    assert!(a.contains(&Action::Core(MissionCommand::Abort)), "{a:?}");
+    assert!(infos(&a).iter().any(|i| i.contains("the daemon's stall: will re-engage")), "{a:?}");
+    k.phase = Phase::Abort;
+    assert!(k.tick(5.05).contains(&Action::StartStream));
+    // A stall long ago does not count: the autopilot leaving the mode later is its own.
+    let mut k = Kit::new();
+    k.engaged();
+    k.sup.step(Event::Stalled { gap_s: 0.6 }, 3.0);
+    k.in_mode(false);
+    let a = k.tick(3.0 + STALL_BLAME_S + US);
+    assert!(!infos(&a).iter().any(|i| i.contains("will re-engage")), "{a:?}");
+}
