@@ -29,6 +29,12 @@
 //! Timestamps that arrive late by design (a `LANDING_TARGET`'s capture time, a frame's) are
 //! mapped with [`ClockSync::map_boot_s`], which does not touch the fit: they would only ever
 //! sit above the envelope, but the telemetry (sent at its `time_boot_ms`) is what defines it.
+//!
+//! The envelope cannot tell a constant link delay from a clock offset: a telemetry radio's
+//! 100–300 ms would make every sample look fresh by that much (issue 12: +50 ms of latency
+//! already stopped a landing). The least delay one way is measured by MAVLink's TIMESYNC
+//! round trip instead ([`ClockSync::set_link_delay`]: half the least round trip, the link
+//! taken as symmetric) and the published model puts capture times that much earlier.
 
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
@@ -99,6 +105,8 @@ pub struct ClockSync {
     /// The intercept at `ref_boot_s` (the newest autopilot time seen).
     model: Option<ClockModel>,
     last_boot_s: Option<f64>,
+    /// The least one-way delay of the link, s (TIMESYNC; 0 until measured).
+    link_delay_s: f64,
     /// Resets after a reboot (or a jump).
     pub resets: u64,
 }
@@ -126,6 +134,9 @@ impl ClockSync {
     /// A sample arriving this long before the fitted line says it was sent means the autopilot's
     /// clock jumped forward, s.
     pub const JUMP_S: f64 = 0.5;
+    /// The largest link delay believed, s (a satellite hop is 0.6 s one way; more is a broken
+    /// measurement).
+    pub const MAX_LINK_DELAY_S: f64 = 1.0;
 
     pub fn new() -> Self {
         Self::default()
@@ -151,17 +162,31 @@ impl ClockSync {
     /// The capture time of a late-by-design stamp (a frame's, a `LANDING_TARGET`'s) on the
     /// current fit, without changing it; the arrival time while there is no fit.
     pub fn map_boot_s(&self, boot_s: f64, received_s: f64) -> f64 {
-        map_with(self.model.as_ref(), boot_s, received_s)
+        map_with(self.model().as_ref(), boot_s, received_s)
     }
 
-    /// The current model (`None` before the first sample and after a reset).
+    /// The current model (`None` before the first sample and after a reset): the envelope's
+    /// line, moved earlier by the measured link delay.
     pub fn model(&self) -> Option<ClockModel> {
-        self.model
+        self.model.map(|m| ClockModel { offset_s: m.offset_s - self.link_delay_s, ..m })
     }
 
     /// The current offset at the newest autopilot time (daemon seconds minus autopilot seconds).
     pub fn offset_s(&self) -> Option<f64> {
-        self.model.map(|m| m.offset_s)
+        self.model().map(|m| m.offset_s)
+    }
+
+    /// The least one-way delay of the link, s (half the least TIMESYNC round trip; see the
+    /// module doc), clamped to 0..=[`ClockSync::MAX_LINK_DELAY_S`]; non-finite is ignored.
+    pub fn set_link_delay(&mut self, one_way_s: f64) {
+        if one_way_s.is_finite() {
+            self.link_delay_s = one_way_s.clamp(0.0, Self::MAX_LINK_DELAY_S);
+        }
+    }
+
+    /// The link delay in use, s.
+    pub fn link_delay_s(&self) -> f64 {
+        self.link_delay_s
     }
 
     /// The fitted skew (see [`ClockModel::skew`]).
@@ -281,6 +306,29 @@ mod tests {
         // Microsecond stamps (the frame stream) go through the same model.
         let t = c.capture_time_boot_s(200.300_250, 100.400);
         assert!((t - 100.310_25).abs() < 1e-9, "{t}");
+    }
+
+    #[test]
+    fn a_measured_link_delay_puts_capture_times_earlier() {
+        // Every sample 300 ms late (a radio), the least one too: the envelope alone calls them
+        // fresh; with the TIMESYNC one-way delay they are placed at their true capture.
+        let mut c = ClockSync::new();
+        for k in 0..20 {
+            let boot = 200.0 + 0.05 * k as f64;
+            c.capture_time_boot_s(boot, boot - 100.0 + 0.300);
+        }
+        assert!((c.map_boot_s(200.5, 101.0) - 100.8).abs() < 1e-9, "fresh by the envelope alone");
+        c.set_link_delay(0.300);
+        assert!((c.map_boot_s(200.5, 101.0) - 100.5).abs() < 1e-9, "{}", c.map_boot_s(200.5, 101.0));
+        assert!((c.model().unwrap().offset_s + 100.0).abs() < 1e-9);
+        assert_eq!(c.link_delay_s(), 0.3);
+        // Bounded, and garbage ignored.
+        c.set_link_delay(f64::NAN);
+        assert_eq!(c.link_delay_s(), 0.3);
+        c.set_link_delay(7.0);
+        assert_eq!(c.link_delay_s(), ClockSync::MAX_LINK_DELAY_S);
+        c.set_link_delay(-1.0);
+        assert_eq!(c.link_delay_s(), 0.0);
     }
 
     #[test]

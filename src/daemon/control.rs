@@ -612,6 +612,7 @@ impl ControlLoop {
                 bad_signature_rejected: stats.bad_signature_rejected,
                 signature_future_rejected: stats.signature_future_rejected,
                 clock_skew_ppm: ch.clock.get().map(|m| m.skew * 1e6),
+                round_trip_ms: state.round_trip_s.map(|r| r * 1000.0),
             },
             failsafe: self.failsafe.text(),
             armed: state.armed,

@@ -183,6 +183,10 @@ async fn telemetry(link: LinkHandle, tx: mpsc::Sender<Sample>, shared: clock::Sh
             }
         }
         let s: VehicleState = state.borrow_and_update().clone();
+        if let Some(rtt) = s.round_trip_s {
+            // The link taken as symmetric: half the least round trip each way.
+            clock.set_link_delay(rtt / 2.0);
+        }
         if let Some(a) = s.attitude.filter(|a| Some(a.received) != att) {
             att = Some(a.received);
             let t = clock.capture_time(a.time_boot_ms, link.seconds(a.received));

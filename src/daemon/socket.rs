@@ -473,7 +473,17 @@ pub(crate) async fn handle(line: &str, shared: &Shared) -> String {
             let what = format!("takeoff to {alt} m");
             let start_z = shared.link.state().borrow().position_ned_m.map(|p| p.value.z);
             if let Err(text) = run_command(shared, &what, companion::takeoff(param7)).await {
-                return reply_err(&text);
+                // A lost ack: the autopilot took an earlier attempt, and refuses the re-send now
+                // that the vehicle is off the ground (the mock, on 30 % loss). Its mode says so.
+                let taking_off = {
+                    let s = shared.link.state();
+                    let s = s.borrow();
+                    s.armed == Some(true) && s.px4_mode == Some(crate::link::Px4Mode::TAKEOFF)
+                };
+                if !taking_off {
+                    return reply_err(&text);
+                }
+                tracing::info!("{what}: the autopilot is in AUTO.TAKEOFF: an earlier attempt was taken ({text})");
             }
             match climbed(shared, start_z, alt).await {
                 Ok(text) => {

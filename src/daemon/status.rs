@@ -47,6 +47,9 @@ pub struct LinkReport {
     /// (`clock::ClockSync`; PX4 SIH: about +4,000 to +12,000 on an idle machine, i.e. its clock
     /// 0.4-1.2 % slow, and far more on a busy one).
     pub clock_skew_ppm: Option<f64>,
+    /// The least TIMESYNC round trip to the autopilot over the last minute, ms; half of it is
+    /// taken off every autopilot timestamp's arrival as the link's delay (`clock::ClockSync`).
+    pub round_trip_ms: Option<f64>,
 }
 
 /// The daemon's state for `status`.

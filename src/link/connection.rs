@@ -18,7 +18,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use boatland_dialect::boatland::{
-    MavAutopilot, MavModeFlag, MavState, MavType, COMMAND_ACK_DATA, HEARTBEAT_DATA,
+    MavAutopilot, MavModeFlag, MavState, MavType, COMMAND_ACK_DATA, HEARTBEAT_DATA, TIMESYNC_DATA,
 };
 use boatland_dialect::{MavHeader, MavMessage};
 use tokio::sync::{broadcast, watch};
@@ -224,6 +224,7 @@ impl Link {
         let mut tasks = JoinSet::new();
         tasks.spawn(receive_task(handle.clone(), reader, decoder, tracker, state_tx));
         tasks.spawn(heartbeat_task(handle.clone()));
+        tasks.spawn(timesync_task(handle.clone()));
         if !handle.inner.config.streams.is_empty() {
             tasks.spawn(streams_task(handle.clone(), events_rx));
         }
@@ -475,6 +476,23 @@ async fn heartbeat_task(link: LinkHandle) -> Result<(), LinkError> {
     }
 }
 
+/// Between two TIMESYNC requests.
+const TIMESYNC_PERIOD: Duration = Duration::from_secs(1);
+
+/// Asks the autopilot for a TIMESYNC once a second (`tc1 = 0`, `ts1` = our clock in ns since
+/// the link's epoch); its answer (`tc1` its clock, `ts1` ours back) gives the round trip
+/// ([`VehicleState::round_trip_s`]), from which the daemon takes the link's one-way delay
+/// (`clock::ClockSync::set_link_delay`). PX4 answers TIMESYNC (AUTOPILOTS.md), so does the mock.
+async fn timesync_task(link: LinkHandle) -> Result<(), LinkError> {
+    let mut iv = tokio::time::interval(TIMESYNC_PERIOD);
+    iv.set_missed_tick_behavior(MissedTickBehavior::Delay);
+    loop {
+        iv.tick().await;
+        let ts1 = (link.seconds(Instant::now()) * 1e9) as i64;
+        link.send(&MavMessage::TIMESYNC(TIMESYNC_DATA { tc1: 0, ts1 })).await?;
+    }
+}
+
 async fn streams_task(link: LinkHandle, mut events: broadcast::Receiver<LinkEvent>) -> Result<(), LinkError> {
     loop {
         match events.recv().await {
@@ -565,6 +583,14 @@ fn on_frame(link: &LinkHandle, tracker: &mut StateTracker, history: &mut landing
             MavMessage::ATTITUDE(m) => {
                 if let Some(a) = tracker.state().attitude {
                     history.push_attitude(m.time_boot_ms, a.value);
+                }
+            }
+            // The answer to our TIMESYNC: our `ts1` back (a request of its own has tc1 = 0).
+            MavMessage::TIMESYNC(t) if t.tc1 != 0 && t.ts1 > 0 => {
+                let rtt = link.seconds(now) - t.ts1 as f64 / 1e9;
+                if rtt < 10.0 * TIMESYNC_PERIOD.as_secs_f64() {
+                    tracker.on_round_trip(rtt);
+                    changed = true;
                 }
             }
             MavMessage::LOCAL_POSITION_NED(m) => {

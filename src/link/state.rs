@@ -90,6 +90,8 @@ impl Px4Mode {
     pub const LAND: Px4Mode = Px4Mode { main: Self::MAIN_AUTO, sub: Self::SUB_AUTO_LAND };
     /// AUTO.RTL (PX4's offboard-loss failsafe with no RC).
     pub const RTL: Px4Mode = Px4Mode { main: Self::MAIN_AUTO, sub: Self::SUB_AUTO_RTL };
+    /// AUTO.TAKEOFF (where `MAV_CMD_NAV_TAKEOFF` puts the vehicle).
+    pub const TAKEOFF: Px4Mode = Px4Mode { main: Self::MAIN_AUTO, sub: Self::SUB_AUTO_TAKEOFF };
 
     /// Decodes `custom_mode`.
     pub fn from_custom_mode(custom_mode: u32) -> Self {
@@ -199,7 +201,15 @@ pub struct VehicleState {
     pub range: Option<Stamped<Range>>,
     /// Boots of the autopilot seen: 1 after the first heartbeat, +1 per detected reboot.
     pub boots: u32,
+    /// The least TIMESYNC round trip to the autopilot over the last
+    /// [`ROUND_TRIP_WINDOW`] answers, s (`None` until one is answered).
+    pub round_trip_s: Option<f64>,
 }
+
+/// How many TIMESYNC answers the least round trip is taken over (the link sends one request a
+/// second: a minute of them follows a radio whose delay changes, and one fast answer, which is
+/// the truth for the least delay, is kept that long).
+pub const ROUND_TRIP_WINDOW: usize = 60;
 
 /// Tolerance before a smaller `time_boot_ms` counts as a reboot: messages of different streams
 /// can arrive slightly out of order over UDP.
@@ -216,16 +226,38 @@ pub struct StateTracker {
     pub loss_timeout: Duration,
     state: VehicleState,
     last_boot_ms: Option<u32>,
+    /// The last TIMESYNC round trips, s, newest last.
+    round_trips: std::collections::VecDeque<f64>,
 }
 
 impl StateTracker {
     pub fn new(target_system: u8, target_component: u8, loss_timeout: Duration) -> Self {
-        Self { target_system, target_component, loss_timeout, state: VehicleState::default(), last_boot_ms: None }
+        Self {
+            target_system,
+            target_component,
+            loss_timeout,
+            state: VehicleState::default(),
+            last_boot_ms: None,
+            round_trips: std::collections::VecDeque::with_capacity(ROUND_TRIP_WINDOW),
+        }
     }
 
     /// The current state.
     pub fn state(&self) -> &VehicleState {
         &self.state
+    }
+
+    /// A TIMESYNC round trip of `rtt_s` was measured: the state's `round_trip_s` becomes the
+    /// least of the last [`ROUND_TRIP_WINDOW`] (non-finite or negative ones are dropped).
+    pub fn on_round_trip(&mut self, rtt_s: f64) {
+        if !(rtt_s.is_finite() && rtt_s >= 0.0) {
+            return;
+        }
+        if self.round_trips.len() == ROUND_TRIP_WINDOW {
+            self.round_trips.pop_front();
+        }
+        self.round_trips.push_back(rtt_s);
+        self.state.round_trip_s = self.round_trips.iter().copied().reduce(f64::min);
     }
 
     /// The autopilot's system id.
