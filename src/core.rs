@@ -145,6 +145,30 @@ pub struct Controller {
     last_setpoint: Setpoint,
     last_height_m: Option<f64>,
     last_status: Status,
+    /// The link's one-way delay beyond the design's, s ([`Controller::set_link_delay`]).
+    extra_delay_s: f64,
+}
+
+/// The one-way link delay the loop was designed with, s: the mock's 12 ms telemetry latency
+/// and scheduling (PX4 SIH on loopback: about 1 ms). Only the delay beyond it lowers the gains.
+pub const DESIGN_LINK_DELAY_S: f64 = 0.02;
+/// The extra one-way delay that halves the gains, s ([`delay_gain_factor`]).
+pub const DELAY_HALVING_S: f64 = 0.1;
+
+/// The factor on the horizontal loop's gain for an extra one-way link delay `extra_s` (each way):
+/// `1 / (1 + extra_s / DELAY_HALVING_S)`. Kp and the velocity-error feedback gain take it, Ki its
+/// square (the integral's crossover moves with Kp's), Kd stays. With PX4 SIH's fitted plant
+/// (`scripts/loop-margin.py`, K 0.8, τ 0.6 s, L 0.19 s, Kp 2 Ki 1 Kd 0.6 k_v 1: 42° and 6.1 dB at
+/// no extra delay) an extra 0.1 / 0.2 / 0.3 s each way (plant, telemetry and prediction delays
+/// all longer by it) left 10.8° / −20° / −52° and 1.2 / −2 / −5 dB unscaled (the Align ↔ Explore
+/// limit cycle of `boatland-sim faults` latency-100), and 61° / 72° / 78° with 6.5 / 6.4 / 6.2
+/// dB scaled: the design's gain margin is kept, at the price of a slower loop.
+pub fn delay_gain_factor(extra_s: f64) -> f64 {
+    if extra_s.is_finite() && extra_s > 0.0 {
+        1.0 / (1.0 + extra_s / DELAY_HALVING_S)
+    } else {
+        1.0
+    }
 }
 
 impl std::fmt::Debug for Controller {
@@ -171,7 +195,15 @@ impl Controller {
             last_setpoint: Setpoint::default(),
             last_height_m: None,
             last_status: Status::default(),
+            extra_delay_s: 0.0,
         }
+    }
+
+    /// The link's measured one-way delay (half the TIMESYNC round trip), s: beyond
+    /// [`DESIGN_LINK_DELAY_S`] it lowers the horizontal loop's gains ([`delay_gain_factor`]).
+    /// The simulator's core never gets one (its delays are the world's, designed for).
+    pub fn set_link_delay(&mut self, one_way_s: f64) {
+        self.extra_delay_s = if one_way_s.is_finite() { (one_way_s - DESIGN_LINK_DELAY_S).clamp(0.0, 1.0) } else { 0.0 };
     }
 
     /// The configuration in use.
@@ -212,6 +244,8 @@ impl Controller {
         let boat_speed = est.boat_velocity_ned_mps.map(|v| v.x.hypot(v.y)).filter(|s| s.is_finite());
         let h_sched = self.last_height_m.unwrap_or(0.0);
         let gains = self.schedule.gains(h_sched, boat_speed.unwrap_or(0.0)).sanitized(&self.config.gains);
+        let f = delay_gain_factor(self.extra_delay_s);
+        let gains = Gains { kp: gains.kp * f, ki: gains.ki * f * f, ..gains };
 
         let horizontal_error = est.relative_level_m.map(|p| p.x.hypot(p.y)).filter(|e| e.is_finite());
         let situation = Situation {
@@ -236,6 +270,7 @@ impl Controller {
             dt_s: dt,
             estimate: &est,
             gains,
+            feedback_factor: f,
         });
         // The step is bounded by the acceleration limits, from the last setpoint (dt clamped as
         // the controllers clamp it, so a late tick cannot release a jump). The result lies
@@ -548,6 +583,29 @@ mod tests {
                 Gains { kp: 1.0 + height_m, ..Gains::default() }
             }
         }
+    }
+
+    #[test]
+    fn a_long_link_delay_lowers_the_gains_and_the_design_s_does_not() {
+        assert_eq!(delay_gain_factor(0.0), 1.0);
+        assert_eq!(delay_gain_factor(f64::NAN), 1.0);
+        assert_eq!(delay_gain_factor(-1.0), 1.0);
+        assert!((delay_gain_factor(0.1) - 0.5).abs() < 1e-12);
+        assert!((delay_gain_factor(0.3) - 0.25).abs() < 1e-12);
+        let mut c = Controller::new(ControllerConfig::default(), Box::new(ConstantSchedule::new(Gains { kp: 2.0, ki: 1.0, kd: 0.6, beta_s: 2.15 })));
+        let tick = |c: &mut Controller, t: f64| c.tick(&Inputs { now_s: t, attitude: &[], velocity_ned_mps: &[], position_ned_m: &[], range_m: &[], landed: None, observations: &[], command: None });
+        tick(&mut c, 0.0);
+        assert_eq!(c.last_status.gains.kp, 2.0);
+        c.set_link_delay(DESIGN_LINK_DELAY_S);
+        tick(&mut c, 0.05);
+        assert_eq!(c.last_status.gains.kp, 2.0, "the design's delay changes nothing");
+        c.set_link_delay(DESIGN_LINK_DELAY_S + 0.1);
+        tick(&mut c, 0.1);
+        let g = c.last_status.gains;
+        assert!((g.kp - 1.0).abs() < 1e-12 && (g.ki - 0.25).abs() < 1e-12 && g.kd == 0.6, "{g:?}");
+        c.set_link_delay(f64::INFINITY);
+        tick(&mut c, 0.15);
+        assert_eq!(c.last_status.gains.kp, 2.0, "a broken measurement is ignored");
     }
 
     #[test]

@@ -853,30 +853,18 @@ fn fly(
         }
         alive(guard)?;
         if opts.touchdown_window.is_some_and(|w| land_at.elapsed() > w) {
-            return Ok(Flown {
-                success: false,
-                touchdown: serde_json::Value::Null,
-                summary: last_summary,
-                touchdown_seen: Instant::now(),
-                daemon_cpu_at_touchdown_s: None,
-                phases,
-                takeoff_s,
-                land_s,
-                land_height_m,
-                boat_speed_estimate_mps,
-                started_in_air: in_air,
-                last_status,
-                process_fault_done: opts.process_fault.is_some() && pending_fault.is_none(),
-            });
+            // No touchdown in the window: the flight ends here, without one.
+            break (last_summary.clone(), Instant::now(), None);
         }
         if Instant::now() > deadline {
             bail!("no touchdown within {:?}: last status {last_status}", opts.timeout);
         }
         std::thread::sleep(step);
     };
+    let touched_down = !summary["touchdown"].is_null();
     // A few more polls for the phases after the touchdown (Touchdown, then Idle once disarmed).
     let until = (Instant::now() + Duration::from_secs(3)).min(deadline);
-    while !daemon_killed && Instant::now() < until {
+    while touched_down && !daemon_killed && Instant::now() < until {
         let s = status(&mut conn)?;
         note(&s, &mut phases);
         if s["phase"] == "idle" && phases.iter().any(|p| p == "touchdown") {
@@ -886,7 +874,10 @@ fn fly(
     }
     if let Some(h) = land {
         if h.is_finished() {
-            h.join().map_err(|_| anyhow!("the land request panicked"))??;
+            let done = h.join().map_err(|_| anyhow!("the land request panicked"))?;
+            if !daemon_killed {
+                done?;
+            }
         }
     }
     Ok(Flown {

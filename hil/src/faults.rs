@@ -67,7 +67,7 @@ pub fn cells() -> Vec<Cell> {
         cell("latency-100", "100 ms more link latency each way", args(&["--latency-ms", "100"]), lt, false),
         cell("latency-300", "300 ms more link latency each way", args(&["--latency-ms", "300"]), lt, false),
         cell("frames-drop-30", "30 % of camera frames dropped", args(&["--frame-drop", "0.3"]), cam, false),
-        cell("occlusion-2s", "the camera dark for 2 s at 2 m", mock_fault("camera-cut", 2.0), cam, false),
+        cell("occlusion-2s", "the camera covered for 2 s at 2 m (dark frames, no board)", mock_fault("occlusion", 2.0), cam, false),
         cell("gusts-8", "gusts up to 8 m/s", args(&["--gust-max-mps", "8"]), lt, false),
         cell("link-cut-0.5s", "the link cut both ways for 0.5 s at 2 m", mock_fault("link-cut", 0.5), lt, true),
         cell("link-cut-5s", "the link cut both ways for 5 s at 2 m", mock_fault("link-cut", 5.0), lt, false),

@@ -159,8 +159,8 @@ pub struct LinkSection {
     pub tlog_max_files: u32,
     /// Period of our HEARTBEAT, s, 0.1..=5. Default 1 (MAVLink's 1 Hz).
     pub heartbeat_period_s: f64,
-    /// No autopilot heartbeat for this long = link lost (the mission stops), s, 0.5..=60.
-    /// Default 3 (three missed beats). Lower detects a dead link sooner, and false-alarms on a
+    /// Nothing from the autopilot for this long = link lost (the mission stops), s, 0.5..=60.
+    /// Default 3 (three heartbeats, some 300 ATTITUDEs). Lower detects a dead link sooner, and false-alarms on a
     /// lossy radio.
     pub link_loss_timeout_s: f64,
     /// The range sensor (`DISTANCE_SENSOR`, the LiDAR the autopilot forwards), once heard, silent

@@ -438,7 +438,7 @@ impl ControlLoop {
         if state.link != self.last_link {
             match state.link {
                 LinkStatus::Up => tracing::info!("link: autopilot heard ({})", self.config.link.address),
-                LinkStatus::Lost => tracing::warn!("link: no heartbeat for {} s", self.config.link.link_loss_timeout_s),
+                LinkStatus::Lost => tracing::warn!("link: nothing from the autopilot for {} s", self.config.link.link_loss_timeout_s),
                 LinkStatus::Waiting => {}
             }
             self.last_link = state.link;
@@ -530,6 +530,9 @@ impl ControlLoop {
             }
         }
         let landed_flag = landed(&state);
+        // The link's delay (half the TIMESYNC round trip) lowers the loop's gains beyond the
+        // design's (`core::delay_gain_factor`).
+        self.core.set_link_delay(state.round_trip_s.map_or(0.0, |r| r / 2.0));
         let out = self.core.tick(&Inputs {
             now_s,
             attitude: &self.attitude,

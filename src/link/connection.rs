@@ -72,7 +72,8 @@ pub struct LinkConfig {
     pub target_component: u8,
     /// Period of our HEARTBEAT. Default 1 s (MAVLink's 1 Hz).
     pub heartbeat_period: Duration,
-    /// No autopilot heartbeat for this long = link lost. Default 3 s (three missed beats).
+    /// Nothing from the autopilot for this long = link lost (found and regained by a heartbeat).
+    /// Default 3 s.
     /// Lower detects faster but false alarms on a lossy radio.
     pub link_loss_timeout: Duration,
     /// Command protocol timing.

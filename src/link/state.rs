@@ -228,6 +228,8 @@ pub struct StateTracker {
     last_boot_ms: Option<u32>,
     /// The last TIMESYNC round trips, s, newest last.
     round_trips: std::collections::VecDeque<f64>,
+    /// When anything from the autopilot last arrived (the link-loss timer).
+    last_heard: Option<Instant>,
 }
 
 impl StateTracker {
@@ -239,6 +241,7 @@ impl StateTracker {
             state: VehicleState::default(),
             last_boot_ms: None,
             round_trips: std::collections::VecDeque::with_capacity(ROUND_TRIP_WINDOW),
+            last_heard: None,
         }
     }
 
@@ -278,6 +281,7 @@ impl StateTracker {
         if !self.is_autopilot(header) {
             return (events, false);
         }
+        self.last_heard = Some(now);
         let s = &mut self.state;
         let boot_ms = match msg {
             MavMessage::HEARTBEAT(hb) => {
@@ -364,11 +368,14 @@ impl StateTracker {
         (events, true)
     }
 
-    /// Checks the link-loss timer at `now`: the link is lost when the last heartbeat is at least
-    /// `loss_timeout` old.
+    /// Checks the link-loss timer at `now`: the link is lost when nothing from the autopilot
+    /// arrived for `loss_timeout` (it is found, and regained, by a heartbeat). Not the heartbeat
+    /// alone: at 1 Hz, three in a row are lost 3 % of the time at 30 % loss, which stopped a
+    /// landing while ATTITUDE came in at 100 Hz (`boatland-sim faults`, loss-30).
     pub fn on_tick(&mut self, now: Instant) -> Option<LinkEvent> {
-        let hb = self.state.heartbeat?;
-        if self.state.link == LinkStatus::Up && hb.age(now) >= self.loss_timeout {
+        self.state.heartbeat?;
+        let heard = self.last_heard?;
+        if self.state.link == LinkStatus::Up && now.saturating_duration_since(heard) >= self.loss_timeout {
             self.state.link = LinkStatus::Lost;
             return Some(LinkEvent::Lost);
         }

@@ -50,6 +50,8 @@ pub struct GuidanceInput<'a> {
     pub estimate: &'a TargetEstimate,
     /// The scheduled gains (already sanitized).
     pub gains: Gains,
+    /// The factor on the velocity-error feedback gain (`core::delay_gain_factor`; 1 by design).
+    pub feedback_factor: f64,
 }
 
 /// The controllers of the mission and their composition (see the module doc).
@@ -265,7 +267,7 @@ impl Guidance {
                 // with k fading from k_v at zero error to 0 at the feedback zone's edge.
                 let zone = m.velocity_feedback_zone_m;
                 let fade = if zone > 0.0 { (1.0 - e[0].hypot(e[1]) / zone).clamp(0.0, 1.0) } else { 0.0 };
-                let k = m.velocity_feedback_gain * fade;
+                let k = m.velocity_feedback_gain * fade * inp.feedback_factor.clamp(0.0, 1.0);
                 let (s, c) = est.yaw_rad.sin_cos();
                 let v_level = [c * v.x + s * v.y, -s * v.x + c * v.y];
                 [horizontal[0] + k * (horizontal[0] - v_level[0]), horizontal[1] + k * (horizontal[1] - v_level[1])]
@@ -324,7 +326,7 @@ mod tests {
         est.boat_velocity_level_mps = boat.map(|b| Vector3::new(b[0], b[1], 0.0));
         est.height_m = Some(6.0);
         let gains = Gains { kp: 2.0, ki: 1.0, kd: 0.6, beta_s: 2.15 };
-        let sp = g.setpoint(&GuidanceInput { phase: Phase::Explore, time_in_phase_s: 1.0, dt_s: 0.05, estimate: &est, gains });
+        let sp = g.setpoint(&GuidanceInput { phase: Phase::Explore, time_in_phase_s: 1.0, dt_s: 0.05, estimate: &est, gains, feedback_factor: 1.0 });
         [sp.velocity_level_mps[0], sp.velocity_level_mps[1]]
     }
 

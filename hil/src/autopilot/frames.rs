@@ -55,6 +55,9 @@ impl FrameStreamOptions {
     }
 }
 
+/// The gray level of an occluded frame (a [`Capture`] without views).
+pub const OCCLUDED_GRAY: u8 = 24;
+
 /// One camera instant, handed from the loop to the render thread.
 #[derive(Debug, Clone)]
 pub struct Capture {
@@ -63,7 +66,8 @@ pub struct Capture {
     pub capture_time_us: u64,
     /// When to deliver it (capture + latency), on the wall clock.
     pub deliver_at: Instant,
-    /// The views over the exposure (one: no motion blur).
+    /// The views over the exposure (one: no motion blur); none: the lens is covered (an
+    /// occlusion), the frame is uniformly dark.
     pub views: Vec<View>,
 }
 
@@ -238,7 +242,12 @@ fn render_loop(renderer: Renderer, rx: Receiver<Capture>, clients: &Clients, sta
             Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => return,
         };
         let t0 = Instant::now();
-        renderer.render_blurred(&c.views, c.sequence as u64, &mut image);
+        if c.views.is_empty() {
+            // Occluded (the mock's `occlusion` fault): a covered lens, dark and uniform.
+            image.pixels.fill(OCCLUDED_GRAY);
+        } else {
+            renderer.render_blurred(&c.views, c.sequence as u64, &mut image);
+        }
         stats.render_us.fetch_add(t0.elapsed().as_micros() as u64, Ordering::Relaxed);
         stats.rendered.fetch_add(1, Ordering::Relaxed);
         let header = FrameHeader::gray8(image.width, image.height, c.sequence, c.capture_time_us);

@@ -178,6 +178,9 @@ pub enum FaultKind {
     LinkCut,
     /// The camera goes dark: no rendered frame and no LANDING_TARGET.
     CameraCut,
+    /// The camera is covered: frames keep coming, uniformly dark, with no board in them (and
+    /// no LANDING_TARGET).
+    Occlusion,
     /// Forged from another UDP port to the companion, 20 a second: a HEARTBEAT as this
     /// autopilot (system/component 1/1) in AUTO.LOITER (issue 12: one made the daemon stop
     /// streaming and the vehicle went into the water) ...
@@ -859,7 +862,11 @@ impl Mock {
             return;
         }
         let r = server_render_config(self.opts.frames.as_ref());
-        let views = crate::render::exposure_views(&self.world, r.exposure_time_s, r.blur_samples);
+        let views = if self.fault_active(FaultKind::Occlusion) {
+            Vec::new()
+        } else {
+            crate::render::exposure_views(&self.world, r.exposure_time_s, r.blur_samples)
+        };
         let deliver_at = self.epoch.0 + Duration::from_secs_f64((t - self.epoch.1 + self.frame_latency_s).max(0.0));
         let capture_time_us = (self.boot_s(t) * 1e6).round() as u64;
         server.capture(frames::Capture { sequence, capture_time_us, deliver_at: deliver_at.into_std(), views });
@@ -868,7 +875,7 @@ impl Mock {
     /// A camera frame: capture, pose fit with the controller's camera model (as `episode.rs`),
     /// and a LANDING_TARGET after the camera latency.
     fn camera_frame(&mut self, t: f64) {
-        if self.fault_active(FaultKind::CameraCut) {
+        if self.fault_active(FaultKind::CameraCut) || self.fault_active(FaultKind::Occlusion) {
             return;
         }
         self.corners.clear();
