@@ -227,11 +227,11 @@ async fn a_failsafe_the_autopilot_does_not_take_refuses_land() {
     let fake = FakeAutopilot::start().await;
     fake.with(|s| s.ignore_params = true);
     let d = std::sync::Arc::new(Daemon::start("nofailsafe", &format!("udpout:{}", fake.addr), ""));
-    // Four PARAM_SETs 0.3 s apart (command_ack_timeout_s, command_retries 3), then FAILED.
+    // Ten PARAM_SETs 0.3 s apart (command_ack_timeout_s; at least 9 re-sends), then FAILED.
     let s = d.wait_status("failsafe failed", |s| s["failsafe"].as_str().is_some_and(|f| f.starts_with("FAILED")));
-    assert_eq!(s["failsafe"], "FAILED: no PARAM_VALUE for COM_OBL_RC_ACT after 4 PARAM_SETs (COM_OBL_RC_ACT = 5 (hold))", "{s}");
+    assert_eq!(s["failsafe"], "FAILED: no PARAM_VALUE for COM_OBL_RC_ACT after 10 PARAM_SETs (COM_OBL_RC_ACT = 5 (hold))", "{s}");
     assert!(s["last_error"].as_str().is_some_and(|e| e.contains("failsafe") && e.contains("refused")), "{s}");
-    assert_eq!(fake.with(|s| s.param_sets.len()), 4);
+    assert_eq!(fake.with(|s| s.param_sets.len()), 10);
     fake.wait_for("the STATUSTEXT", |s| s.statustexts.iter().any(|t| t.2.contains("failsafe"))).await;
     assert_eq!(d.cli(&["arm"]).0, 0);
     assert_eq!(d.cli(&["takeoff"]).0, 0);
@@ -244,7 +244,7 @@ async fn a_failsafe_the_autopilot_does_not_take_refuses_land() {
     // The autopilot answers again: the next try (every 5 s) sets it, and `land` goes.
     fake.with(|s| s.ignore_params = false);
     let s = d.wait_status("failsafe set on a later try", |s| s["failsafe"] == "COM_OBL_RC_ACT = 5 (hold), COM_OF_LOSS_T = 0.5 s, set and read back");
-    assert!(fake.with(|s| s.param_sets.len()) >= 5, "{s}");
+    assert!(fake.with(|s| s.param_sets.len()) >= 11, "{s}");
     let d2 = d.clone();
     let (code, out, err) = blocking(move || d2.cli(&["land"])).await;
     assert_eq!(code, 0, "{out}{err}");

@@ -105,6 +105,9 @@ pub(crate) struct ControlLoop {
 /// a loaded machine delays ticks by tens of ms, a stopped process by seconds), s.
 const STALL_S: f64 = 0.5;
 
+/// The failsafe's PARAM_SETs are re-sent at least this many times.
+const FAILSAFE_MIN_RETRIES: u8 = 9;
+
 /// After a failed failsafe setting, the time before the next try, s.
 const FAILSAFE_RETRY_S: f64 = 5.0;
 
@@ -146,9 +149,11 @@ async fn set_failsafe(link: LinkHandle, config: Arc<DaemonConfig>) -> Result<Str
         let t = l.offboard_loss_timeout_s as f32;
         wanted.push((px4::COM_OF_LOSS_T, ParamValue::F32(t), format!("{} = {t} s", px4::COM_OF_LOSS_T)));
     }
+    // More patient than a command: nobody waits on it, and `land` is refused until it is set
+    // (at 30 % loss each way four attempts all failed 7 % of the time; ten, 0.1 %).
     let cmd = crate::link::CommandConfig {
         ack_timeout: Duration::from_secs_f64(l.command_ack_timeout_s),
-        retries: l.command_retries,
+        retries: l.command_retries.max(FAILSAFE_MIN_RETRIES),
         ..Default::default()
     };
     let target = (l.autopilot_system_id, l.autopilot_component_id);
