@@ -19,9 +19,11 @@
 //!   why. The stream stops when the vehicle is disarmed (PX4's own auto-disarm counts too);
 //!   once disarmed, the touchdown is over: an arm after it (a second flight) is never disarmed.
 //! - **Re-engagement** after an outage of ours, not a pilot's choice: when the mission stopped
-//!   because the link was lost, or because the autopilot left the mode while the daemon itself
-//!   was stalled ([`Event::Stalled`]: a stopped process, a frozen machine; the autopilot's
-//!   offboard-loss failsafe then takes its hold), the supervisor enters the mode again once the
+//!   because the link was lost, or because the autopilot left the mode right after the daemon
+//!   itself was stalled ([`Event::Stalled`]: a stopped process, a frozen machine) or heard
+//!   nothing from the autopilot for a moment ([`Event::LinkGap`]: a cut shorter than the
+//!   link-loss timeout but longer than the autopilot's offboard-loss one; the autopilot's
+//!   failsafe then takes its hold), the supervisor enters the mode again once the
 //!   link is up and the vehicle is armed, in the air and in the flavour's hold mode, within
 //!   `reengage_window_s` of the stop and at most `reengage_attempts` times per `land`; the
 //!   core restarts in Explore (it still knows where the boat was going). Any other mode (a
@@ -179,6 +181,9 @@ pub enum Event<'a> {
     /// The daemon did not run for `gap_s` (its ticks stopped: SIGSTOP, a frozen machine);
     /// sent on the first tick after, before [`Event::Vehicle`].
     Stalled { gap_s: f64 },
+    /// Nothing came from the autopilot for `gap_s` (a link cut too short for the link-loss
+    /// timeout, long enough for the autopilot's offboard-loss one); sent when it comes back.
+    LinkGap { gap_s: f64 },
     /// Every tick, after the core's.
     Core(CoreOutput),
 }
@@ -282,8 +287,8 @@ pub struct Supervisor {
     /// A re-engagement in waiting ([`Resume`]), and the attempts used since the last `land`.
     resume: Option<Resume>,
     reengaged: u32,
-    /// When the daemon last came back from a stall (for the rule above).
-    stalled_at: Option<f64>,
+    /// When the daemon last came back from a stall or a gap in the link (for the rule above).
+    outage_at: Option<(f64, &'static str)>,
 }
 
 /// Why and since when the mission waits to re-engage.
@@ -312,7 +317,7 @@ impl Supervisor {
             phase: Phase::Idle,
             resume: None,
             reengaged: 0,
-            stalled_at: None,
+            outage_at: None,
         }
     }
 
@@ -342,9 +347,15 @@ impl Supervisor {
             }
             Event::Core(core) => self.on_core(&core, now, &mut out),
             Event::Stalled { gap_s } => {
-                self.stalled_at = Some(now);
+                self.outage_at = Some((now, "the daemon's stall"));
                 if self.offboard != Offboard::Off {
                     out.push(Action::Info(format!("the daemon did not run for {gap_s:.1} s")));
+                }
+            }
+            Event::LinkGap { gap_s } => {
+                self.outage_at = Some((now, "a gap in the link"));
+                if self.offboard != Offboard::Off {
+                    out.push(Action::Info(format!("nothing from the autopilot for {gap_s:.1} s")));
                 }
             }
         }
@@ -519,8 +530,10 @@ impl Supervisor {
                     self.flavour.velocity_mode()
                 )));
                 out.push(Action::Core(MissionCommand::Abort));
-                if self.stalled_at.is_some_and(|t| now - t <= STALL_BLAME_S) {
-                    self.await_resume(now, "the daemon's stall", out);
+                if let Some((t, why)) = self.outage_at {
+                    if now - t <= STALL_BLAME_S {
+                        self.await_resume(now, why, out);
+                    }
                 }
             }
             Offboard::Entering => match self.entry {

@@ -80,6 +80,8 @@ pub(crate) struct ControlLoop {
     ticks_late: u64,
     /// The gap before this tick, when the loop did not run for [`STALL_S`] or more.
     stalled: Option<f64>,
+    /// When the autopilot's newest ATTITUDE arrived (its gaps are link gaps).
+    attitude_arrival: Option<Instant>,
     setpoints_sent_before: u64,
     last_link: LinkStatus,
     /// The offboard-loss failsafe as last set on the autopilot (`link.offboard_loss_action`):
@@ -107,6 +109,10 @@ const STALL_S: f64 = 0.5;
 
 /// The failsafe's PARAM_SETs are re-sent at least this many times.
 const FAILSAFE_MIN_RETRIES: u8 = 9;
+
+/// A gap between two ATTITUDE arrivals this long is a gap in the link, s (PX4 streams ATTITUDE
+/// at 100 Hz, the mock at 50; 30 % loss leaves gaps of a few tens of ms).
+const LINK_GAP_S: f64 = 0.3;
 
 /// After a failed failsafe setting, the time before the next try, s.
 const FAILSAFE_RETRY_S: f64 = 5.0;
@@ -243,6 +249,7 @@ impl ControlLoop {
             ticks: 0,
             ticks_late: 0,
             stalled: None,
+            attitude_arrival: None,
             setpoints_sent_before: 0,
             last_link: LinkStatus::Waiting,
             failsafe_boot: 0,
@@ -438,6 +445,15 @@ impl ControlLoop {
             tracing::warn!("control loop: no tick for {gap_s:.2} s (the daemon was stopped or starved)");
             let actions = self.supervisor.step(Event::Stalled { gap_s }, now_s);
             self.apply(actions, None, &mut command);
+        } else if let Some(a) = state.attitude.filter(|a| Some(a.received) != self.attitude_arrival) {
+            // ATTITUDE streams at 50-100 Hz: a gap of LINK_GAP_S is the link's, not a lost message.
+            let gap_s = self.attitude_arrival.map_or(0.0, |p| a.received.saturating_duration_since(p).as_secs_f64());
+            self.attitude_arrival = Some(a.received);
+            if gap_s >= LINK_GAP_S {
+                tracing::warn!("link: nothing from the autopilot for {gap_s:.2} s");
+                let actions = self.supervisor.step(Event::LinkGap { gap_s }, now_s);
+                self.apply(actions, None, &mut command);
+            }
         }
 
         if state.link != self.last_link {

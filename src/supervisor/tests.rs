@@ -565,3 +565,17 @@ fn after_a_stall_of_the_daemon_it_re_engages_from_the_failsafe_s_hold() {
     let a = k.tick(3.0 + STALL_BLAME_S + US);
     assert!(!infos(&a).iter().any(|i| i.contains("will re-engage")), "{a:?}");
 }
+
+#[test]
+fn after_a_gap_in_the_link_it_re_engages_from_the_failsafe_s_hold() {
+    // A cut of 0.6 s: shorter than the link-loss timeout, longer than COM_OF_LOSS_T; the
+    // autopilot's failsafe took Hold, which the first heartbeat after the gap shows.
+    let mut k = Kit::new();
+    k.engaged();
+    k.sup.step(Event::LinkGap { gap_s: 0.6 }, 5.0);
+    k.in_mode(false);
+    let a = k.tick(5.1);
+    assert!(infos(&a).iter().any(|i| i.contains("a gap in the link: will re-engage")), "{a:?}");
+    k.phase = Phase::Abort;
+    assert!(k.tick(5.15).contains(&Action::StartStream));
+}
