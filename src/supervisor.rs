@@ -298,8 +298,9 @@ struct Resume {
     why: &'static str,
 }
 
-/// How long after a stall the autopilot's leaving the mode counts as caused by it, s (the
-/// first heartbeat after the stall shows the failsafe's mode within about a second).
+/// How long after a stall or a gap in the link the autopilot's leaving the mode counts as
+/// caused by it, s (the first heartbeat after it shows the failsafe's mode within about a
+/// second).
 const STALL_BLAME_S: f64 = 1.5;
 
 impl Supervisor {

@@ -369,7 +369,7 @@ impl ControlLoop {
 
     /// Sets the offboard-loss failsafe once per autopilot boot (when it is first heard, and
     /// again after a reboot), and takes the setter's result; after a failure (a lossy link can
-    /// lose all four PARAM_SETs or their answers) it tries again every
+    /// lose every PARAM_SET or its answer) it tries again every
     /// [`FAILSAFE_RETRY_S`] while the link is up.
     fn keep_failsafe(&mut self, state: &VehicleState, now_s: f64) {
         if let Some(rx) = self.failsafe_rx.as_mut() {
@@ -441,19 +441,23 @@ impl ControlLoop {
             self.apply(actions, None, &mut command);
         }
         let state = self.state();
+        // ATTITUDE streams at 50-100 Hz: a gap of LINK_GAP_S between two is the link's, not a
+        // lost message; unless the daemon itself stalled (then nothing was read meanwhile).
+        let mut link_gap_s = None;
+        if let Some(a) = state.attitude.filter(|a| Some(a.received) != self.attitude_arrival) {
+            link_gap_s = self.attitude_arrival.map(|p| a.received.saturating_duration_since(p).as_secs_f64()).filter(|g| *g >= LINK_GAP_S);
+            self.attitude_arrival = Some(a.received);
+        }
         if let Some(gap_s) = self.stalled.take() {
             tracing::warn!("control loop: no tick for {gap_s:.2} s (the daemon was stopped or starved)");
+            // The link's backlog read after the stall is not a gap of the link.
+            self.attitude_arrival = None;
             let actions = self.supervisor.step(Event::Stalled { gap_s }, now_s);
             self.apply(actions, None, &mut command);
-        } else if let Some(a) = state.attitude.filter(|a| Some(a.received) != self.attitude_arrival) {
-            // ATTITUDE streams at 50-100 Hz: a gap of LINK_GAP_S is the link's, not a lost message.
-            let gap_s = self.attitude_arrival.map_or(0.0, |p| a.received.saturating_duration_since(p).as_secs_f64());
-            self.attitude_arrival = Some(a.received);
-            if gap_s >= LINK_GAP_S {
-                tracing::warn!("link: nothing from the autopilot for {gap_s:.2} s");
-                let actions = self.supervisor.step(Event::LinkGap { gap_s }, now_s);
-                self.apply(actions, None, &mut command);
-            }
+        } else if let Some(gap_s) = link_gap_s {
+            tracing::warn!("link: nothing from the autopilot for {gap_s:.2} s");
+            let actions = self.supervisor.step(Event::LinkGap { gap_s }, now_s);
+            self.apply(actions, None, &mut command);
         }
 
         if state.link != self.last_link {
