@@ -108,7 +108,10 @@ async fn link_notices_the_mock_going_silent_and_coming_back() {
     let link = link_to(addr, |c| c.link_loss_timeout = Duration::from_millis(1500)).await;
     let mut events = link.events();
     wait_state(&link, "the first heartbeat", Duration::from_secs(5), |s| s.link == LinkStatus::Up).await;
-    tokio::time::sleep(Duration::from_millis(1500)).await; // time_boot_ms grows past the reboot tolerance
+    // The old mock's clock well past the reboot tolerance (1 s) plus what the new one's will
+    // show when first heard (its start-up; seconds on a loaded machine): a behaviour bound, not
+    // a sleep.
+    wait_state(&link, "the boot clock at 5 s", Duration::from_secs(15), |s| s.attitude.is_some_and(|a| a.time_boot_ms.is_some_and(|t| t >= 5_000))).await;
     mock.kill();
     let killed = Instant::now();
     wait_state(&link, "link lost", Duration::from_secs(4), |s| s.link == LinkStatus::Lost).await;
