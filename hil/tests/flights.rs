@@ -370,8 +370,8 @@ fn daemon_killed_mid_flight_leaves_the_mock_failsafe_to_act() {
     assert!(m["param_sets"].as_u64().is_some_and(|n| n >= 1), "{m}");
     let killed = Instant::now();
     daemon.kill();
-    // PX4: after COM_OF_LOSS_T (1 s, the mock's default) without setpoints it leaves OFFBOARD
-    // for its failsafe, now Hold.
+    // PX4: after COM_OF_LOSS_T without setpoints it leaves OFFBOARD for its failsafe: both set
+    // by the daemon on connect (0.5 s, link.offboard_loss_timeout_s; Hold).
     let (seen, m) = mock.wait("the offboard-loss failsafe", Duration::from_secs(5), |m| m["mode"] != "OFFBOARD");
     let after = seen.duration_since(killed).as_secs_f64();
     eprintln!("daemon killed: the mock switched to {} {after:.2} s later", m["mode"]);
@@ -379,8 +379,9 @@ fn daemon_killed_mid_flight_leaves_the_mock_failsafe_to_act() {
     assert_eq!(m["armed"], true, "{m}");
     // Not before the loss time (less the 50 ms between setpoints: the last one may have left just
     // before the kill), and within it plus the summary period and scheduling slack.
-    assert!(after >= 1.0 - 0.06, "failsafe after {after} s, before COM_OF_LOSS_T");
-    assert!(after <= 1.0 + STATS_EVERY_S + 0.5, "failsafe only after {after} s");
+    let loss_t = 0.5;
+    assert!(after >= loss_t - 0.06, "failsafe after {after} s, before COM_OF_LOSS_T");
+    assert!(after <= loss_t + STATS_EVERY_S + 0.5, "failsafe only after {after} s");
     let still_offboard = mock.history.iter().filter(|(t, v)| *t > killed && v["mode"] == "OFFBOARD").count();
     assert!(still_offboard > 0, "the mock left OFFBOARD at once, not after the loss time");
     // Hold stays where the failsafe began (RTL, the old default, flew towards the launch point
