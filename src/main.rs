@@ -189,20 +189,8 @@ fn main() -> ExitCode {
 }
 
 fn keygen(file: &Path) -> Result<(), Failure> {
-    use std::io::{Read, Write};
-    use std::os::unix::fs::OpenOptionsExt;
-    let mut secret = [0u8; 32];
-    std::fs::File::open("/dev/urandom")
-        .and_then(|mut r| r.read_exact(&mut secret))
-        .map_err(|e| fail(1, format!("reading /dev/urandom: {e}")))?;
-    let key = boatland::link::SigningKey::new(secret);
-    let mut f = std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .mode(0o600)
-        .open(file)
-        .map_err(|e| fail(1, format!("creating {}: {e}", file.display())))?;
-    f.write_all(format!("{}\n", key.to_hex()).as_bytes()).map_err(|e| fail(1, format!("writing {}: {e}", file.display())))?;
+    let key = boatland::link::SigningKey::generate().map_err(|e| fail(1, format!("reading /dev/urandom: {e}")))?;
+    key.write_new(file).map_err(|e| fail(1, format!("creating {}: {e}", file.display())))?;
     println!("signing key written to {} (mode 0600)", file.display());
     Ok(())
 }

@@ -462,17 +462,6 @@ pub fn daemon_config(port: u16, frames: Option<std::net::SocketAddr>, dir: &Path
     Ok(toml::to_string(&v)?)
 }
 
-/// A new random signing key (the kernel's random source) in `path`, mode 0600.
-fn write_signing_key(path: &Path) -> anyhow::Result<()> {
-    use std::io::Read;
-    use std::os::unix::fs::OpenOptionsExt;
-    let mut secret = [0u8; 32];
-    std::fs::File::open("/dev/urandom").and_then(|mut r| r.read_exact(&mut secret)).context("reading /dev/urandom")?;
-    let mut f = std::fs::OpenOptions::new().write(true).create_new(true).mode(0o600).open(path).with_context(|| format!("creating {}", path.display()))?;
-    f.write_all(boatland::link::SigningKey::new(secret).to_hex().as_bytes())?;
-    Ok(())
-}
-
 /// Flies the demo; see the module's documentation.
 ///
 /// # Errors
@@ -544,7 +533,8 @@ pub fn run_flight(opts: &DemoOptions) -> anyhow::Result<Flight> {
     cmd.args(&opts.mock_args);
     let key_file = dir.join("signing.key");
     if opts.signing {
-        write_signing_key(&key_file)?;
+        let key = boatland::link::SigningKey::generate().context("reading /dev/urandom")?;
+        key.write_new(&key_file).with_context(|| format!("creating {}", key_file.display()))?;
         cmd.arg("--signing-key").arg(&key_file);
     }
     let mut mock = cmd

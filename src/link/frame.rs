@@ -267,6 +267,29 @@ impl SigningKey {
         self.secret.iter().map(|b| format!("{b:02x}")).collect()
     }
 
+    /// A new random key: 32 bytes of the kernel's random source (`/dev/urandom`).
+    ///
+    /// # Errors
+    /// The random source cannot be read.
+    pub fn generate() -> std::io::Result<Self> {
+        use std::io::Read;
+        let mut secret = [0u8; 32];
+        std::fs::File::open("/dev/urandom")?.read_exact(&mut secret)?;
+        Ok(Self::new(secret))
+    }
+
+    /// Writes the key to a new file in [`SigningKey::load`]'s format (64 hex digits and a
+    /// newline), readable by its owner only (0600). An existing file is never overwritten.
+    ///
+    /// # Errors
+    /// The file exists, or cannot be created or written.
+    pub fn write_new(&self, path: &std::path::Path) -> std::io::Result<()> {
+        use std::io::Write;
+        use std::os::unix::fs::OpenOptionsExt;
+        let mut f = std::fs::OpenOptions::new().write(true).create_new(true).mode(0o600).open(path)?;
+        f.write_all(format!("{}\n", self.to_hex()).as_bytes())
+    }
+
     /// The key as `mavlink-core` signs and verifies with it (a fresh timestamp state).
     pub fn signing_data(&self) -> SigningData {
         // sign_outgoing = true: a configured key signs everything we send.

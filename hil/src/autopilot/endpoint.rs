@@ -87,14 +87,27 @@ struct Reader {
 }
 
 impl Reader {
+    /// A reader verifying with the key in `key` (and any that replaces it there).
+    fn new(stats: Arc<LinkStats>, mut key: watch::Receiver<Option<SigningKey>>) -> Self {
+        let first = key.borrow_and_update().clone();
+        let decoder = Decoder::new(stats, None).accept_unsigned_ids(super::px4::UNSIGNED_ACCEPTED);
+        let mut r = Self { decoder, key, signed: false };
+        r.use_key(first);
+        r
+    }
+
+    fn use_key(&mut self, key: Option<SigningKey>) {
+        self.signed = key.is_some();
+        self.decoder.set_signing(key.map(|k| (Arc::new(k.signing_data()), false)));
+    }
+
     /// Takes a new key if there is one, then decodes `bytes` (a datagram or a stream chunk).
     /// With a key, commands of unknown ids count only when signed (they cannot be verified
     /// without decoding, but an unsigned one is surely not from the key's holder).
     fn decode(&mut self, bytes: &[u8], datagram: bool) -> (Vec<Frame>, Vec<super::raw::UnknownCommand>) {
         if self.key.has_changed().unwrap_or(false) {
             let key = self.key.borrow_and_update().clone();
-            self.signed = key.is_some();
-            self.decoder.set_signing(key.map(|k| (Arc::new(k.signing_data()), false)));
+            self.use_key(key);
         }
         let mut frames = Vec::new();
         if datagram {
@@ -131,12 +144,7 @@ impl Endpoint {
         // for the unsigned exceptions (`super::px4::UNSIGNED_ACCEPTED`). The key can change
         // (SETUP_SIGNING): the reader takes it from `signing_tx`.
         let (signing_tx, signing_rx) = watch::channel(signing.cloned());
-        let decoder = || Reader {
-            decoder: Decoder::new(Arc::clone(&decoder_stats), signing.map(|k| (Arc::new(k.signing_data()), false)))
-                .accept_unsigned_ids(super::px4::UNSIGNED_ACCEPTED),
-            key: signing_rx.clone(),
-            signed: signing.is_some(),
-        };
+        let decoder = || Reader::new(Arc::clone(&decoder_stats), signing_rx.clone());
         let stats = Arc::new(EndpointStats::default());
         let (in_tx, in_rx) = mpsc::channel::<Incoming>(4096);
         let (out_tx, out_rx) = mpsc::channel::<(Instant, Vec<u8>)>(4096);

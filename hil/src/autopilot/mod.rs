@@ -536,10 +536,6 @@ impl Mock {
                 self.summary.commands_not_for_us += 1;
                 continue;
             }
-            if self.signing.is_some() && !u.signed {
-                // A signed link rejects it (the decoder has counted it as unsigned).
-                continue;
-            }
             self.summary.commands += 1;
             self.summary.acks += 1;
             self.summary.unsupported_commands += 1;
