@@ -257,7 +257,9 @@ fn scripted_landing(scenario: &str, north_m: f64) -> Value {
     daemon.send_to(&Encoder::new(1, 191, None).encode(&heartbeat()), daemon_addr).unwrap();
     // The fake daemon reads all along (a socket left unread overflows in the burst), keeping what
     // the bridge injected: from the autopilot's system, component 100.
+    // It also keeps the autopilot's DISTANCE_SENSORs as they arrive (sequence, reading).
     let (injected_tx, injected) = mpsc::channel::<MavMessage>();
+    let (range_tx, ranges) = mpsc::channel::<(u8, u16)>();
     {
         let daemon = daemon.try_clone().unwrap();
         std::thread::spawn(move || {
@@ -265,9 +267,17 @@ fn scripted_landing(scenario: &str, north_m: f64) -> Value {
             let t0 = Instant::now();
             while t0.elapsed() < 2 * BOUND {
                 let Ok(n) = daemon.recv(&mut buf) else { continue };
-                for f in frames_of(&buf[..n]).into_iter().filter(|f| (f.header.system_id, f.header.component_id) == (1, 100)) {
-                    if injected_tx.send(f.message).is_err() {
-                        return;
+                for f in frames_of(&buf[..n]) {
+                    match (f.header.system_id, f.header.component_id, f.message) {
+                        (1, 1, MavMessage::DISTANCE_SENSOR(d)) => {
+                            let _ = range_tx.send((f.header.sequence, d.current_distance));
+                        }
+                        (1, 100, m) => {
+                            if injected_tx.send(m).is_err() {
+                                return;
+                            }
+                        }
+                        _ => {}
                     }
                 }
             }
@@ -278,8 +288,28 @@ fn scripted_landing(scenario: &str, north_m: f64) -> Value {
     sitl.send_to(&ap.encode(&ack(100, MavResult::MAV_RESULT_ACCEPTED)), sitl_addr).unwrap();
     let landed = |ap: &mut Encoder, s: MavLandedState| ap.encode(&MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA { landed_state: s, ..Default::default() }));
     let mut t = 100.0;
-    let send = |m: MavMessage, ap: &mut Encoder| {
+    // Each truth sample comes with the SIH-like range of its height: measured from the vehicle
+    // origin, 0 cm on the ground (min 5 cm, max 40 m, as start_px4.sh --lidarlite), and its
+    // sequence number kept (the reading in cm by sequence).
+    let mut sent_ranges: Vec<(u8, u16)> = Vec::new();
+    let mut send = |m: MavMessage, ap: &mut Encoder| {
+        let h_cm = match &m {
+            MavMessage::HIL_STATE_QUATERNION(q) => Some(((q.alt - 488_000) as f64 / 10.0).round() as u16),
+            _ => None,
+        };
         sitl.send_to(&ap.encode(&m), sitl_addr).unwrap();
+        if let Some(cm) = h_cm {
+            let range = MavMessage::DISTANCE_SENSOR(DISTANCE_SENSOR_DATA {
+                min_distance: 5,
+                max_distance: 4000,
+                current_distance: cm,
+                orientation: MavSensorOrientation::MAV_SENSOR_ROTATION_PITCH_270,
+                ..Default::default()
+            });
+            let bytes = ap.encode(&range);
+            sent_ranges.push((frames_of(&bytes)[0].header.sequence, cm));
+            sitl.send_to(&bytes, sitl_addr).unwrap();
+        }
         // Loopback keeps up with 50 Hz in a burst only if the bridge reads: pace lightly.
         std::thread::sleep(Duration::from_micros(300));
     };
@@ -325,6 +355,26 @@ fn scripted_landing(scenario: &str, north_m: f64) -> Value {
     }
     let td = touchdown.expect("no BOATLAND_TOUCHDOWN towards the daemon");
     let mut r: Value = serde_json::from_str(&line).unwrap();
+    // The ranges went on with their sequence numbers, moved to the world's sensor mount: the
+    // world's LiDAR-Lite sits 5 cm below the centre, the centre 12 cm above the feet (the Iris),
+    // so 7 cm more than the SIH reading, which read 0 at rest. The first few, before the bridge
+    // knew the pose, as they came.
+    let summary = br.stop();
+    assert_eq!(summary["range_at_rest_m"], 0.0, "{summary}");
+    let got: Vec<(u8, u16)> = ranges.try_iter().collect();
+    assert!(got.len() > 300, "only {} ranges reached the daemon", got.len());
+    // Matched in order (the sequence number wraps at 256).
+    let mut cursor = 0;
+    let mut moved = 0;
+    for (seq, cm) in &got {
+        if let Some(k) = sent_ranges[cursor..].iter().position(|(s, _)| s == seq) {
+            cursor += k;
+            moved += usize::from(*cm == sent_ranges[cursor].1 + 7);
+            cursor += 1;
+        }
+    }
+    assert!(moved > got.len() - 20, "{moved} of {} ranges moved by 7 cm: {:?}", got.len(), &got[..20]);
+    assert!(summary["range_rewritten"].as_u64().is_some_and(|n| n >= moved as u64), "{summary}");
     assert_eq!(td.on_deck == 1, r["touchdown"]["on_deck"] == true);
     r["landing_targets"] = serde_json::json!(targets.len());
     if let Some(lt) = targets.iter().max_by(|a, b| a.z.total_cmp(&b.z)) {

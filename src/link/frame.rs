@@ -505,6 +505,15 @@ pub fn sign_frame(unsigned: &[u8], extra_crc: u8, signing: &SigningData) -> Vec<
     raw.raw_bytes().to_vec()
 }
 
+/// The unsigned MAVLink 2 frame of `message` under another sender's `header` (its system,
+/// component and sequence number kept): for a man in the middle that rewrites one message of
+/// a stream, as `boatland-sim bridge` does, so the receiver's sequence counting is undisturbed.
+pub fn encode_as(header: MavHeader, message: &MavMessage) -> Vec<u8> {
+    let mut raw = MAVLinkV2MessageRaw::new();
+    raw.serialize_message(header, message);
+    raw.raw_bytes().to_vec()
+}
+
 /// Serialises messages as MAVLink 2 frames from one system/component, with a running sequence
 /// number, signed when a key is configured.
 pub struct Encoder {

@@ -6,7 +6,10 @@
 //! ```
 //!
 //! The bridge sits between an autopilot's SITL and the daemon and **forwards every datagram
-//! untouched** in both directions. Only two things are its own:
+//! untouched** in both directions, but for the autopilot's downward `DISTANCE_SENSOR`, whose
+//! reading it moves to the world airframe's sensor mount ([`range`]: PX4 SIH measures from the
+//! vehicle origin and reads 0 cm on its ground, the world's LiDAR-Lite reads 7 cm there; the
+//! frame keeps its sender and sequence number). Only two things are its own:
 //! - one request to the SITL, `MAV_CMD_SET_MESSAGE_INTERVAL` for `HIL_STATE_QUATERNION` (PX4
 //!   SIH's ground truth, off by default on the onboard link), sent with the bridge's own
 //!   system/component ids ([`BridgeOptions::system_id`], [`BridgeOptions::component_id`], 1 and
@@ -54,6 +57,7 @@
 
 pub mod deck;
 pub mod pose;
+pub mod range;
 
 use std::future::Future;
 use std::net::SocketAddr;
@@ -61,7 +65,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime};
 
 use boatland::link::dialect::*;
-use boatland::link::frame::{Decoder, Encoder, Frame, LinkStats};
+use boatland::link::frame::{encode_as, Decoder, Encoder, Frame, LinkStats};
 use boatland::link::{Address, MavMessage};
 use boatland::vision::pose::{estimate_board_pose, BoardPose, PoseOptions, TagCorners};
 use nalgebra::{UnitQuaternion, Vector3};
@@ -77,6 +81,7 @@ use crate::world::camera::GeometricCamera;
 use crate::world::{Boat, Touchdown};
 use deck::{Confirmation, VirtualDeck};
 use pose::{Pose, PoseSource, Track};
+use range::RangeMount;
 
 /// `HIL_STATE_QUATERNION`'s message id.
 pub const HIL_STATE_QUATERNION_ID: u32 = 115;
@@ -283,6 +288,12 @@ pub struct Summary {
     pub estimate_samples: u64,
     /// Our COMMAND_ACKs cut out of the SITL's stream.
     pub swallowed_acks: u64,
+    /// The SITL's range reading at rest on its ground, m (what [`range::RangeMount`] takes off).
+    pub range_at_rest_m: Option<f64>,
+    /// Downward DISTANCE_SENSOR frames rewritten to the world's sensor mount / forwarded as
+    /// they came (no reading at rest known yet, signed, "nothing seen", or no attitude).
+    pub range_rewritten: u64,
+    pub range_untouched: u64,
     pub landing_targets: u64,
     pub lifted_off: bool,
     pub boat_time_s: f64,
@@ -424,6 +435,7 @@ struct Bridge {
     summary: Summary,
     touchdown_reported: bool,
     frames_buf: Vec<Frame>,
+    range_mount: RangeMount,
 }
 
 /// Runs the bridge until `shutdown` (or `opts.duration`); `on_event` gets what it reports.
@@ -498,6 +510,7 @@ pub async fn run(opts: BridgeOptions, shutdown: impl Future<Output = ()>, mut on
         camera,
         touchdown_reported: false,
         frames_buf: Vec::with_capacity(16),
+        range_mount: RangeMount::new(gear, cfg.range.offset_body_m),
         opts,
     };
     b.run(shutdown, &mut on_event).await;
@@ -563,22 +576,32 @@ impl Bridge {
         if !frames.is_empty() {
             self.sitl_first_heard.get_or_insert_with(Instant::now);
         }
-        // Our acks are cut out; every other byte goes on as it came.
-        let ours = |f: &Frame| matches!(&f.message, MavMessage::COMMAND_ACK(a) if a.target_system == self.opts.system_id && a.target_component == self.opts.component_id);
-        let warning = if frames.iter().any(ours) {
-            let mut rest = Vec::with_capacity(bytes.len());
+        // Our acks are cut out, the range is moved to the world's mount; every other byte goes
+        // on as it came.
+        let mut edits: Vec<(usize, Vec<u8>)> = Vec::new();
+        for (i, f) in frames.iter().enumerate() {
+            if matches!(&f.message, MavMessage::COMMAND_ACK(a) if a.target_system == self.opts.system_id && a.target_component == self.opts.component_id) {
+                edits.push((i, Vec::new()));
+                self.summary.swallowed_acks += 1;
+            } else if let Some(bytes) = self.range_rewrite(f) {
+                edits.push((i, bytes));
+            }
+        }
+        let warning = if edits.is_empty() {
+            self.daemon.send(bytes, false)
+        } else {
+            let mut out = Vec::with_capacity(bytes.len());
             let mut pos = 0;
-            for f in frames.iter().filter(|f| ours(f)) {
-                if let Some(off) = find(&bytes[pos..], &f.raw) {
-                    rest.extend_from_slice(&bytes[pos..pos + off]);
-                    pos += off + f.raw.len();
-                    self.summary.swallowed_acks += 1;
+            for (i, replacement) in &edits {
+                let raw = &frames[*i].raw;
+                if let Some(off) = find(&bytes[pos..], raw) {
+                    out.extend_from_slice(&bytes[pos..pos + off]);
+                    out.extend_from_slice(replacement);
+                    pos += off + raw.len();
                 }
             }
-            rest.extend_from_slice(&bytes[pos..]);
-            if rest.is_empty() { None } else { self.daemon.send(&rest, false) }
-        } else {
-            self.daemon.send(bytes, false)
+            out.extend_from_slice(&bytes[pos..]);
+            if out.is_empty() { None } else { self.daemon.send(&out, false) }
         };
         if let Some(w) = warning {
             on_event(Event::Warning(w));
@@ -588,6 +611,39 @@ impl Bridge {
         }
         self.frames_buf = frames;
         self.advance(on_event);
+    }
+
+    /// The bytes that replace an autopilot's downward DISTANCE_SENSOR frame, its reading moved to
+    /// the world's sensor mount ([`range`]); `None` for any other frame, or to forward it as it
+    /// came. With the vehicle still on its ground before the lift-off, the reading is also
+    /// taken as the SITL's reading at rest.
+    fn range_rewrite(&mut self, f: &Frame) -> Option<Vec<u8>> {
+        let MavMessage::DISTANCE_SENSOR(m) = &f.message else { return None };
+        if !self.is_autopilot(f) || m.orientation != MavSensorOrientation::MAV_SENSOR_ROTATION_PITCH_270 {
+            return None;
+        }
+        let latest = self.track().and_then(Track::latest);
+        let reading_m = m.current_distance as f64 / 100.0;
+        if m.current_distance <= m.max_distance && self.deck.liftoff_s().is_none() {
+            let at_rest = latest.as_ref().is_some_and(|p| {
+                p.velocity_ned_mps.norm() < deck::STILL_SPEED_MPS / 3.0 && self.deck.height(&p.position_ned_m).is_some_and(|h| h.abs() < 0.02)
+            });
+            if at_rest {
+                self.range_mount.at_rest(reading_m);
+                self.summary.range_at_rest_m = self.range_mount.rest_reading_m();
+            }
+        }
+        let corrected = (m.current_distance <= m.max_distance && !f.signed)
+            .then(|| latest.and_then(|p| self.range_mount.corrected_m(reading_m, &p.rotation_ned_body)))
+            .flatten();
+        let Some(c) = corrected else {
+            self.summary.range_untouched += 1;
+            return None;
+        };
+        let mut moved = m.clone();
+        moved.current_distance = ((c * 100.0).round() as u16).min(m.max_distance);
+        self.summary.range_rewritten += 1;
+        Some(encode_as(f.header, &MavMessage::DISTANCE_SENSOR(moved)))
     }
 
     fn is_autopilot(&self, f: &Frame) -> bool {
