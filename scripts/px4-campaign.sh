@@ -21,6 +21,9 @@
 # HOVER_M (default 3.8): the height the take-off must reach before `land`.
 # EXTRA_CONFIG (TOML, `\n` for newlines) is appended to every flight's daemon config, for a
 # side-by-side of one setting (e.g. EXTRA_CONFIG='[controller.estimate]\nkalman_coupling_sigma = 0.0').
+# STALL_S (PX4 flights only): SIGSTOP the daemon for that long once its status shows Land at
+# STALL_AT_M (default 2) m or lower, as `boatland-sim faults`' daemon-sigstop cell does on the mock;
+# what was done is in the flight's stall.out.
 # Needs target/release/{boatland,boatland-sim} (cargo build --release --workspace). PX4 flights
 # are real time: run nothing else heavy on the machine meanwhile.
 set -euo pipefail
@@ -32,6 +35,8 @@ START_PX4=${START_PX4:-$ROOT/../shared/peers/start_px4.sh}
 FLIGHT_S=${FLIGHT_S:-150}
 EXTRA_CONFIG=${EXTRA_CONFIG:-}
 HOVER_M=${HOVER_M:-3.8}
+STALL_S=${STALL_S:-}
+STALL_AT_M=${STALL_AT_M:-2}
 SEEDS="1 2 3"
 ONLY=""
 INSTANCE=0
@@ -90,6 +95,23 @@ wait_height() {
 	return 1
 }
 
+# The daemon (pid $2, config $1) stopped for STALL_S s once in Land at STALL_AT_M m or lower.
+stall_daemon() {
+	local i s h
+	for ((i = 0; i < FLIGHT_S * 10; i++)); do
+		s=$("$BIN/boatland" status --json --config "$1" 2>/dev/null) || { sleep 0.1; continue; }
+		h=$(sed -n 's/.*"height_m":\([0-9.]*\).*/\1/p' <<<"$s")
+		if grep -q '"phase":"land"' <<<"$s" && [ -n "$h" ] && awk -v h="$h" -v m="$STALL_AT_M" 'BEGIN { exit !(h <= m) }'; then
+			echo "$(date -u +%H:%M:%S.%N) SIGSTOP at height $h m for $STALL_S s"
+			kill -STOP "$2"; sleep "$STALL_S"; kill -CONT "$2"
+			echo "$(date -u +%H:%M:%S.%N) SIGCONT"
+			return 0
+		fi
+		sleep 0.1
+	done
+	echo "never in Land at $STALL_AT_M m"
+}
+
 fly_mock() { # boat camera seed dir
 	local target=camera
 	[ "$2" = landing-target ] && target=landing-target
@@ -117,10 +139,12 @@ fly_px4() { # boat camera seed dir
 	sed -e "s|udpout:127.0.0.1:14540|udpout:$daemon_addr|" -e "s|/tmp/boatland|$dir/bl|g" "$ROOT/$src" >"$cfg"
 	if [ -n "$EXTRA_CONFIG" ]; then printf '\n%b\n' "$EXTRA_CONFIG" >>"$cfg"; fi
 	"$BIN/boatland" run --config "$cfg" >"$dir/daemon.out" 2>&1 &
-	PIDS+=($!)
+	local daemon_pid=$!
+	PIDS+=($daemon_pid)
 	local i
 	for ((i = 0; i < 100; i++)); do [ -S "$dir/bl/boatland.sock" ] && break; sleep 0.1; done
 	sleep 2 # the link up and the first telemetry in
+	[ -n "$STALL_S" ] && { stall_daemon "$cfg" "$daemon_pid" >"$dir/stall.out" 2>&1 & PIDS+=($!); }
 	{
 		"$BIN/boatland" arm --config "$cfg" &&
 		"$BIN/boatland" takeoff --alt 4 --config "$cfg" &&

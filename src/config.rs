@@ -223,6 +223,25 @@ pub struct DescentConfig {
     /// and Land dropped at 0.5 m/s while it still saw the board). Range 0..=2, default 0.1
     /// (three frames at 30 fps).
     pub blind_after_s: f64,
+    /// The stall bound (our addition; `control::descent::StallBound`): Land never descends faster
+    /// than a speed from which the autopilot, left without setpoints (the daemon frozen or
+    /// killed, the link cut), still reaches the deck at most `stall_touchdown_mps`: it flies the
+    /// last setpoint for `stall_time_s`, then its Hold brakes jerk-limited at `stall_jerk_mps3`.
+    /// Default on. Measured on PX4 SIH (2026-12-22): the daemon frozen 1.6 m above the deck at
+    /// 1.3 m/s down (the height tracking above the profile), PX4 took Hold 0.5 s later at 1.0 m
+    /// and touched its ground at 1.13 m/s.
+    pub stall_bound: bool,
+    /// ... how long the autopilot flies the last setpoint before it brakes, s. Range 0..=5,
+    /// default 0.95: `COM_OF_LOSS_T` as the daemon sets it (`link.offboard_loss_timeout_s`, 0.5),
+    /// 0.15 for the last setpoint's age and the commander's check, and 0.3 for the descent's
+    /// acceleration PX4's Hold starts from and must undo first (+1.2 m/s² measured, at 4 m/s³).
+    /// `check-config` refuses a value below the link's loss timeout plus 0.15.
+    pub stall_time_s: f64,
+    /// ... the autopilot's braking jerk, m/s³. Range 0.5..=50, default 4 (`MPC_JERK_AUTO`).
+    pub stall_jerk_mps3: f64,
+    /// ... the deck speed the bound allows, m/s. Range 0.1..=1, default 0.8 (a touchdown above
+    /// 1 m/s is a hard one).
+    pub stall_touchdown_mps: f64,
 }
 
 impl Default for DescentConfig {
@@ -236,6 +255,10 @@ impl Default for DescentConfig {
             height_integral_max_mps: 0.25,
             blind_drop_mps: 0.5,
             blind_after_s: 0.1,
+            stall_bound: true,
+            stall_time_s: 0.95,
+            stall_jerk_mps3: 4.0,
+            stall_touchdown_mps: 0.8,
         }
     }
 }
@@ -813,6 +836,9 @@ impl ControllerConfig {
         range("descent.height_integral_max_mps", d.height_integral_max_mps, 0.0, 1.0)?;
         range("descent.blind_drop_mps", d.blind_drop_mps, 0.0, 1.5)?;
         range("descent.blind_after_s", d.blind_after_s, 0.0, 2.0)?;
+        range("descent.stall_time_s", d.stall_time_s, 0.0, 5.0)?;
+        range("descent.stall_jerk_mps3", d.stall_jerk_mps3, 0.5, 50.0)?;
+        range("descent.stall_touchdown_mps", d.stall_touchdown_mps, 0.1, 1.0)?;
 
         range("ramp.accel_mps2", self.ramp.accel_mps2, 0.01, 20.0)?;
         range("ramp.deadband_mps", self.ramp.deadband_mps, 0.0, 2.0)?;

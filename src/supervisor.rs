@@ -24,8 +24,9 @@
 //!   nothing from the autopilot for a moment ([`Event::LinkGap`]: a cut shorter than the
 //!   link-loss timeout but longer than the autopilot's offboard-loss one; the autopilot's
 //!   failsafe then takes its hold), the supervisor enters the mode again once the
-//!   link is up and the vehicle is armed, in the air and in the flavour's hold mode, within
-//!   `reengage_window_s` of the stop and at most `reengage_attempts` times per `land`; the
+//!   link is up and the vehicle is armed, in the air, in the flavour's hold mode and measured
+//!   at least `reengage_min_height_m` high (the land detector lags a touchdown by seconds;
+//!   without a fresh range it waits), within `reengage_window_s` of the stop and at most `reengage_attempts` times per `land`; the
 //!   core restarts in Explore (it still knows where the boat was going). Any other mode (a
 //!   pilot took over), an `abort`, a disarm or the window passing ends it, said in the log.
 //!   The autopilot leaving the mode while the daemon ran (a pilot's switch, a failsafe of its
@@ -61,6 +62,8 @@ pub struct SupervisorConfig {
     pub reengage_attempts: u32,
     /// ... and only this long after the mission stopped, s (`reengage_window_s`).
     pub reengage_window_s: f64,
+    /// ... and only with the vehicle measured at least this high, m (`reengage_min_height_m`).
+    pub reengage_min_height_m: f64,
 }
 
 impl Default for SupervisorConfig {
@@ -73,6 +76,7 @@ impl Default for SupervisorConfig {
             land_detector_patience_s: 5.0,
             reengage_attempts: 2,
             reengage_window_s: 30.0,
+            reengage_min_height_m: 0.5,
         }
     }
 }
@@ -135,6 +139,9 @@ pub struct Vehicle {
     pub in_velocity_mode: Option<bool>,
     /// The heartbeat's mode in words (for messages).
     pub mode_name: Option<String>,
+    /// The measured height above what is below (the downward range, fresh), m; `Some(0.0)`
+    /// below the sensor's minimum; None without a fresh reading.
+    pub height_m: Option<f64>,
 }
 
 /// What the supervisor asks the autopilot (the daemon turns it into the flavour's command).
@@ -296,6 +303,8 @@ pub struct Supervisor {
 struct Resume {
     since: f64,
     why: &'static str,
+    /// "Too low to re-engage" was said.
+    low_said: bool,
 }
 
 /// How long after a stall or a gap in the link the autopilot's leaving the mode counts as
@@ -366,7 +375,7 @@ impl Supervisor {
     /// Waits to re-engage (if attempts are left), after the mission stopped for `why`.
     fn await_resume(&mut self, now: f64, why: &'static str, out: &mut Vec<Action>) {
         if self.reengaged < self.cfg.reengage_attempts {
-            self.resume = Some(Resume { since: now, why });
+            self.resume = Some(Resume { since: now, why, low_said: false });
             out.push(Action::Info(format!(
                 "{why}: will re-engage when the vehicle is back in {} within {} s (attempt {} of {})",
                 self.flavour.hold_mode(),
@@ -400,7 +409,23 @@ impl Supervisor {
             return;
         }
         let in_hold = v.mode_name.as_deref() == Some(self.flavour.hold_mode());
+        // Not near the deck: PX4's land detector says ON_GROUND only seconds after a touchdown
+        // (measured: a re-engagement on its ground, before it did).
+        let high = v.height_m.is_some_and(|h| h >= self.cfg.reengage_min_height_m);
         match (v.armed, v.landed, v.in_velocity_mode) {
+            (Some(true), Some(false), Some(false)) if in_hold && !high => {
+                if !r.low_said {
+                    out.push(Action::Info(format!(
+                        "not re-engaging yet ({}): the vehicle is {} (re-engages at {} m or higher)",
+                        r.why,
+                        v.height_m.map_or("at an unmeasured height".to_string(), |h| format!("{h:.2} m high")),
+                        self.cfg.reengage_min_height_m
+                    )));
+                    if let Some(w) = self.resume.as_mut() {
+                        w.low_said = true;
+                    }
+                }
+            }
             (Some(true), Some(false), Some(false)) if in_hold => {
                 self.resume = None;
                 self.reengaged += 1;

@@ -334,10 +334,11 @@ fn abort_during_align_holds_the_vehicle() {
     assert_eq!(s["armed"], true, "{s}");
     // Hold for 3 s: the mock stays in Hold, armed and airborne, holds the height it had and its
     // position. Bounds: Land would have descended > 1 m in those 3 s from ~3 m (its tanh
-    // descent), Hold's height loop (MPC_Z_P) keeps it within centimetres (measured ≤ 0.09 m), so
-    // 0.3 m separates the two with margin; horizontally PX4's hold pulls back to where the mode
-    // began at MPC_XY_P 0.95/s while gusts of up to 2 m/s and the velocity at the switch push it
-    // (measured ≤ 0.38 m): decimetres, not the metres a drifting vehicle would cover.
+    // descent); Hold brakes from the velocity and acceleration it had (PX4's jerk-limited
+    // trajectory: here the end of the take-off's climb) and then holds (measured 0.11 m below),
+    // so 0.3 m separates the two with margin; horizontally PX4's hold brakes and holds while
+    // gusts of up to 2 m/s push it (measured ≤ 0.48 m): decimetres, not the metres a drifting
+    // vehicle would cover.
     let (h0, p0) = (height(&at_abort), v3(&at_abort["drone_ned_m"]));
     let until = Instant::now() + Duration::from_secs(3);
     let mut worst_drop: f64 = 0.0;

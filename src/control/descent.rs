@@ -38,6 +38,65 @@ impl TanhDescent {
     }
 }
 
+/// The fastest descent that stays safe if the setpoints stop (`DescentConfig::stall_bound`).
+///
+/// Left without setpoints the autopilot flies the last one for `hold_after_s`, then brakes
+/// (PX4's Hold: a jerk-limited stop at `jerk_mps3`, `MPC_JERK_AUTO`, from zero acceleration; the
+/// acceleration it may start with is in `hold_after_s`). From a descent `v` it slows to the
+/// allowed deck speed `touch` in `τ = √(2 (v − touch) / J)` over `v τ − J τ³ / 6`, so at height
+/// `h` the bound is the largest `v` with `v · hold_after_s + v τ − J τ³ / 6 ≤ h`; never below
+/// `touch` itself (flown on, that reaches the deck at `touch`). Assumes the autopilot's
+/// acceleration limit is not reached while it slows by `v − touch` (3 m/s², `MPC_ACC_DOWN_MAX`:
+/// up to 1.1 m/s of slowing at 4 m/s³): the bound never allows more than that above `touch`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StallBound {
+    pub hold_after_s: f64,
+    pub jerk_mps3: f64,
+    pub touch_mps: f64,
+}
+
+/// The autopilot's braking acceleration the bound assumes is not reached, m/s² (`MPC_ACC_DOWN_MAX`).
+const STALL_ACCEL_MPS2: f64 = 3.0;
+
+impl From<&DescentConfig> for Option<StallBound> {
+    fn from(c: &DescentConfig) -> Self {
+        c.stall_bound.then_some(StallBound { hold_after_s: c.stall_time_s, jerk_mps3: c.stall_jerk_mps3, touch_mps: c.stall_touchdown_mps })
+    }
+}
+
+impl StallBound {
+    /// Height used up from descent `v` until the autopilot is down to the deck speed, m.
+    pub fn height_needed_m(&self, v: f64) -> f64 {
+        let j = self.jerk_mps3;
+        let slow = (v - self.touch_mps).max(0.0);
+        let tau = (2.0 * slow / j).sqrt();
+        v * self.hold_after_s + v * tau - j * tau.powi(3) / 6.0
+    }
+
+    /// The largest descent speed at height `h` above the deck, m/s (down); `touch_mps` at or
+    /// below the height that speed itself needs, and for an unknown height.
+    pub fn max_speed_mps(&self, height_m: f64) -> f64 {
+        let top = self.touch_mps + STALL_ACCEL_MPS2 * STALL_ACCEL_MPS2 / (2.0 * self.jerk_mps3);
+        if !height_m.is_finite() || self.height_needed_m(self.touch_mps) >= height_m {
+            return self.touch_mps;
+        }
+        if self.height_needed_m(top) <= height_m {
+            return top;
+        }
+        // height_needed_m rises with v: bisect.
+        let (mut lo, mut hi) = (self.touch_mps, top);
+        for _ in 0..40 {
+            let mid = 0.5 * (lo + hi);
+            if self.height_needed_m(mid) <= height_m {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        lo
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -60,6 +119,38 @@ mod tests {
         check(-5.0, 0.75 * (1.0 - 0.995_054_753_7) + 0.1);
         check(f64::INFINITY, 1.6);
         assert_eq!(TanhDescent::from(&DescentConfig::default()).next(f64::NAN), 0.0);
+    }
+
+    #[test]
+    fn stall_bound_by_hand() {
+        let b = StallBound { hold_after_s: 0.95, jerk_mps3: 4.0, touch_mps: 0.8 };
+        // 1.3 m/s: τ = √(2·0.5/4) = 0.5 s; 1.3·0.95 + 1.3·0.5 − 4·0.125/6 = 1.235 + 0.65 − 0.0833.
+        assert!((b.height_needed_m(1.3) - 1.801_667).abs() < 1e-5);
+        assert!((b.max_speed_mps(1.801_667) - 1.3).abs() < 1e-4);
+        // Low down only the deck speed itself; never below it; an unknown height gets it too.
+        assert_eq!(b.max_speed_mps(0.3), 0.8);
+        assert_eq!(b.max_speed_mps(f64::NAN), 0.8);
+        // High up at most 1.125 m/s above it (the autopilot's 3 m/s² at 4 m/s³).
+        assert!((b.max_speed_mps(50.0) - 1.925).abs() < 1e-12);
+        // Monotonic in height.
+        let mut last = 0.0;
+        for k in 0..100 {
+            let v = b.max_speed_mps(k as f64 * 0.05);
+            assert!(v >= last, "{k}");
+            last = v;
+        }
+    }
+
+    #[test]
+    fn the_default_profile_is_inside_the_stall_bound() {
+        // The paper's profile alone (no height tracking) never needs the bound: it binds only
+        // when the tracking pushes the descent above it.
+        let c = DescentConfig::default();
+        let (d, b) = (TanhDescent::from(&c), Option::<StallBound>::from(&c).unwrap());
+        for k in 0..100 {
+            let h = k as f64 * 0.05;
+            assert!(d.next(h) <= b.max_speed_mps(h), "{h} m: {} > {}", d.next(h), b.max_speed_mps(h));
+        }
     }
 
     #[test]

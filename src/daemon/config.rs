@@ -349,6 +349,11 @@ pub struct MissionSection {
     /// ... only within this long of the stop, s, 1..=600. Default 30 (a Hold that long is far
     /// behind a boat at 1 m/s; the camera's search then finds it or the mission times out).
     pub reengage_window_s: f64,
+    /// ... only with the downward range at least this high, m, 0..=20. Default 0.5. Below it
+    /// (or with no fresh range) the vehicle stays in Hold until it is, or the window ends. On
+    /// PX4 SIH the daemon re-engaged a vehicle that had reached its ground after a stall, before
+    /// the land detector said ON_GROUND (2026-12-22).
+    pub reengage_min_height_m: f64,
 }
 
 /// See [`MissionSection::takeoff_altitude`].
@@ -372,6 +377,7 @@ impl Default for MissionSection {
             land_detector_patience_s: 5.0,
             reengage_attempts: 2,
             reengage_window_s: 30.0,
+            reengage_min_height_m: 0.5,
         }
     }
 }
@@ -481,6 +487,15 @@ impl DaemonConfig {
         range("link.range_dead_timeout_s", l.range_dead_timeout_s, 0.5, 60.0)?;
         if l.offboard_loss_timeout_s != 0.0 {
             range("link.offboard_loss_timeout_s", l.offboard_loss_timeout_s, 0.2, 5.0)?;
+            // The stall bound must assume at least the loss timeout the autopilot is given.
+            let d = &self.controller.descent;
+            if d.stall_bound && d.stall_time_s < l.offboard_loss_timeout_s + 0.15 {
+                return Err(bad(
+                    "controller.descent.stall_time_s",
+                    d.stall_time_s,
+                    format!("must be at least link.offboard_loss_timeout_s ({}) + 0.15 s: the autopilot flies the last setpoint that long before it brakes", l.offboard_loss_timeout_s),
+                ));
+            }
         }
         range("link.command_ack_timeout_s", l.command_ack_timeout_s, 0.05, 10.0)?;
         range_int("link.command_retries", l.command_retries as u64, 0, 10)?;
@@ -511,6 +526,7 @@ impl DaemonConfig {
         range("mission.land_detector_patience_s", m.land_detector_patience_s, 1.0, 60.0)?;
         range_int("mission.reengage_attempts", m.reengage_attempts as u64, 0, 10)?;
         range("mission.reengage_window_s", m.reengage_window_s, 1.0, 600.0)?;
+        range("mission.reengage_min_height_m", m.reengage_min_height_m, 0.0, 20.0)?;
 
         let c = &self.camera;
         range_int("camera.width", c.width, 16, 8192)?;

@@ -190,11 +190,24 @@ pub(crate) fn supervisor_config(config: &DaemonConfig) -> SupervisorConfig {
         land_detector_patience_s: m.land_detector_patience_s,
         reengage_attempts: m.reengage_attempts,
         reengage_window_s: m.reengage_window_s,
+        reengage_min_height_m: m.reengage_min_height_m,
     }
 }
 
-/// The vehicle as the supervisor sees it (PX4: the velocity mode is OFFBOARD).
-fn vehicle(state: &VehicleState) -> supervisor::Vehicle {
+/// How old a range reading may be to count as the vehicle's height for the supervisor, s.
+const SUPERVISOR_RANGE_AGE_S: f64 = 1.0;
+
+/// The vehicle as the supervisor sees it (PX4: the velocity mode is OFFBOARD). Its height: the
+/// downward range (fresh, levelled, less the mount's `offset_m`; 0 below the sensor's minimum).
+fn vehicle(state: &VehicleState, now: Instant, range_offset_m: f64) -> supervisor::Vehicle {
+    let level = state.attitude.as_ref().map_or(1.0, |a| (a.value.roll_rad.cos() * a.value.pitch_rad.cos()).max(0.0));
+    let height_m = state.range.as_ref().filter(|r| r.age(now).as_secs_f64() <= SUPERVISOR_RANGE_AGE_S).map(|r| {
+        if r.value.below_min {
+            0.0
+        } else {
+            (r.value.distance_m * level - range_offset_m).max(0.0)
+        }
+    });
     supervisor::Vehicle {
         link: match state.link {
             LinkStatus::Waiting => supervisor::LinkState::Waiting,
@@ -205,6 +218,7 @@ fn vehicle(state: &VehicleState) -> supervisor::Vehicle {
         landed: landed(state),
         in_velocity_mode: state.px4_mode.map(|m| m.is_offboard()),
         mode_name: state.px4_mode.map(|m| m.name()),
+        height_m,
     }
 }
 
@@ -469,7 +483,7 @@ impl ControlLoop {
             self.last_link = state.link;
         }
         self.keep_failsafe(&state, now_s);
-        let seen = vehicle(&state);
+        let seen = vehicle(&state, now, self.config.controller.range.offset_m);
         let actions = self.supervisor.step(Event::Vehicle { vehicle: &seen, phase: self.core.phase() }, now_s);
         self.apply(actions, None, &mut command);
         if std::mem::take(&mut self.stream_failed) || self.stream.as_ref().is_some_and(|s| !s.is_running()) {

@@ -16,7 +16,9 @@
 //! - Land: feed-forward + PID(e), no ramp; v_z from the tanh descent along a reference height,
 //!   with a PI term on the measured height above it (`descent.height_gain_per_s`; 0 without a
 //!   height); below the commit height with the target unseen (no observation arrived for
-//!   `descent.blind_after_s`), at least `descent.blind_drop_mps`.
+//!   `descent.blind_after_s`), at least `descent.blind_drop_mps`; never above the stall bound
+//!   (`descent.stall_bound`: a speed from which the autopilot, left without setpoints, still
+//!   reaches the deck at `descent.stall_touchdown_mps`).
 //! - Yaw (Align, Land): `yaw_gain_per_s` × the board's yaw relative to the heading; 0 without a
 //!   fresh board pose.
 //!
@@ -33,6 +35,7 @@
 
 use super::{Phase, Transition};
 use crate::config::{ControllerConfig, MissionConfig, RampConfig};
+use crate::control::descent::StallBound;
 use crate::control::{Gains, HorizontalPid, PidLimits, Ramp, RampParams, TanhDescent};
 use crate::estimate::TargetEstimate;
 use crate::types::Setpoint;
@@ -68,6 +71,8 @@ pub struct Guidance {
     ramp_holds_integrator: bool,
     /// Land's blind drop: (speed, after how long unseen) (`descent.blind_drop_mps`).
     blind_drop: (f64, f64),
+    /// Land's bound for a stall (`descent.stall_bound`).
+    stall: Option<StallBound>,
     /// The feed-forward of the last tick, level frame, m/s (Align's ramp restarts from the
     /// command minus it).
     last_ff: [f64; 2],
@@ -150,6 +155,7 @@ impl Guidance {
             dt_max_s: cfg.control.dt_max_s,
             ramp_holds_integrator: cfg.control.ramp_holds_integrator,
             blind_drop: (cfg.descent.blind_drop_mps, cfg.descent.blind_after_s),
+            stall: Option::<StallBound>::from(&cfg.descent),
             last_ff: [0.0; 2],
         }
     }
@@ -258,7 +264,13 @@ impl Guidance {
                 let (drop, after) = self.blind_drop;
                 let blind = est.target_unseen_s.is_none_or(|a| a > after);
                 let committed = est.height_m.is_some_and(|h| h <= m.commit_height_m);
-                (v, if blind && committed { down.max(drop) } else { down })
+                let down = if blind && committed { down.max(drop) } else { down };
+                // Never faster than a stall could survive (`descent.stall_bound`).
+                let down = match (self.stall, est.height_m) {
+                    (Some(b), Some(h)) => down.min(b.max_speed_mps(h)),
+                    _ => down,
+                };
+                (v, down)
             }
         };
         let horizontal = match (inp.phase, est.drone_velocity_ned_mps, err) {

@@ -22,6 +22,7 @@ impl Kit {
                 landed: Some(false),
                 in_velocity_mode: Some(false),
                 mode_name: Some("AUTO.LOITER".into()),
+                height_m: Some(2.0),
             },
             phase: Phase::Idle,
         }
@@ -468,6 +469,32 @@ fn after_a_link_loss_it_re_engages_from_the_failsafe_s_hold_and_restarts_the_mis
     let a = k.tick(5.6);
     assert!(a.contains(&Action::Core(MissionCommand::Start)), "{a:?}");
     assert_eq!(k.sup.offboard(), Offboard::Engaged);
+}
+
+#[test]
+fn it_does_not_re_engage_near_the_deck_nor_without_a_height() {
+    let mut k = lost_and_back();
+    let min = k.sup.cfg.reengage_min_height_m;
+    k.vehicle.height_m = Some(min - 0.01);
+    let a = k.tick(4.0);
+    assert!(!a.contains(&Action::StartStream), "{a:?}");
+    assert!(infos(&a).iter().any(|i| i.contains("not re-engaging yet") && i.contains("0.49 m high")), "{a:?}");
+    // Said once; an unmeasured height waits too.
+    k.vehicle.height_m = None;
+    assert!(k.tick(4.5).is_empty());
+    // The land detector then says ON_GROUND: over.
+    k.vehicle.landed = Some(true);
+    assert!(infos(&k.tick(5.0)).iter().any(|i| i.contains("on the ground")));
+    k.vehicle.landed = Some(false);
+    k.vehicle.height_m = Some(2.0);
+    assert!(!k.tick(5.5).contains(&Action::StartStream));
+
+    // At exactly the minimum it re-engages.
+    let mut k = lost_and_back();
+    k.vehicle.height_m = Some(min - 0.01);
+    assert!(!k.tick(4.0).contains(&Action::StartStream));
+    k.vehicle.height_m = Some(min);
+    assert!(k.tick(4.5).contains(&Action::StartStream));
 }
 
 #[test]

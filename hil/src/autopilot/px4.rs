@@ -20,6 +20,15 @@
 //! | land descent rate | `MPC_LAND_SPEED` | 0.7 m/s |
 //! | horizontal position gain (hold, land, RTL) | `MPC_XY_P` | 0.95 /s |
 //! | RTL cruise speed | `MPC_XY_CRUISE` | 5 m/s |
+//! | Hold's braking: jerk, horizontal / vertical acceleration | `MPC_JERK_AUTO`, `MPC_ACC_HOR`, `MPC_ACC_DOWN_MAX` | 4 m/s³, 3, 3 m/s² |
+//!
+//! Hold does not stop at once: PX4's auto flight task starts its jerk-limited trajectory from
+//! the vehicle's estimated velocity and acceleration (leaving OFFBOARD; `FlightTaskAuto::
+//! activate`) and brakes along it ([`Brake`]), holding where it comes to rest. Measured on PX4
+//! SIH (a companion frozen in its final descent, 2026-12-22): Hold entered at 1.3 m/s down took
+//! 1.2 s and 1.16 m to stop, and the vehicle touched its ground at 1.13 m/s from 1.0 m up. A
+//! mock that stopped at once (its earlier Hold: a P gain on the point of entry) made a frozen
+//! companion look safe where PX4 hits the deck.
 //!
 //! Observed on PX4 SIH (AUTOPILOTS.md) and imitated: `NAV_TAKEOFF` param7 is an altitude above
 //! mean sea level (NaN: `MIS_TAKEOFF_ALT` above the vehicle); one at or below the vehicle's own
@@ -242,6 +251,11 @@ pub struct Px4 {
     mode_since_s: f64,
     /// Where hold / land / takeoff hold their horizontal position (and hold its height).
     hold_ned: Vector3<f64>,
+    /// Hold's braking trajectory since the mode began (PX4's auto smoothing).
+    brake: Option<Brake>,
+    /// The vehicle's acceleration, from its velocity between updates (PX4's estimate of it).
+    accel_ned_mps2: Vector3<f64>,
+    last_velocity: Option<(f64, Vector3<f64>)>,
     /// Take-off target NED z.
     takeoff_z: f64,
     home_ned: Vector3<f64>,
@@ -274,6 +288,9 @@ impl Px4 {
             mode: Px4Mode::HOLD,
             mode_since_s: 0.0,
             hold_ned: view.position_ned_m,
+            brake: None,
+            accel_ned_mps2: Vector3::zeros(),
+            last_velocity: None,
             takeoff_z: view.position_ned_m.z,
             home_ned: view.position_ned_m,
             took_off_since_arming: false,
@@ -371,6 +388,13 @@ impl Px4 {
         self.mode = mode;
         self.mode_since_s = now_s;
         self.hold_ned = view.position_ned_m;
+        // PX4's trajectory starts from the last flight task's setpoint, and where it has none
+        // (OFFBOARD is no flight task: `FlightModeManager::switchTask` passes an empty one) from
+        // the vehicle's estimated velocity and acceleration (`FlightTaskAuto::activate`). The
+        // mock takes the vehicle's own for every mode. (The take-off's own approach ends at its
+        // altitude: Hold then holds that.)
+        self.brake = (mode == Px4Mode::HOLD && !self.landed && from != takeoff_mode())
+            .then(|| Brake::new(view.position_ned_m, view.velocity_ned_mps, self.accel_ned_mps2));
         self.ramp_start_s = None;
         if mode == takeoff_mode() {
             self.takeoff_z = view.position_ned_m.z - self.params.takeoff_height_m;
@@ -386,6 +410,21 @@ impl Px4 {
         self.hold_ned = view.position_ned_m;
         self.ramp_start_s = None;
         self.events.push(Event::Armed);
+    }
+
+    /// The vehicle's acceleration from its velocity between updates, low-passed over 50 ms.
+    fn track_acceleration(&mut self, now_s: f64, view: &VehicleView) {
+        if let Some((t, v)) = self.last_velocity {
+            let dt = now_s - t;
+            if dt > 1e-6 {
+                let a = (view.velocity_ned_mps - v) / dt;
+                let k = (dt / 0.05).min(1.0);
+                if a.iter().all(|x| x.is_finite()) {
+                    self.accel_ned_mps2 += (a - self.accel_ned_mps2) * k;
+                }
+            }
+        }
+        self.last_velocity = Some((now_s, view.velocity_ned_mps));
     }
 
     fn disarm_now(&mut self, reason: &'static str) {
@@ -526,6 +565,7 @@ impl Px4 {
 
     /// Runs the rules at `now_s` and returns what the velocity controller flies.
     pub fn update(&mut self, now_s: f64, view: &VehicleView) -> Control {
+        self.track_acceleration(now_s, view);
         self.land_detector(now_s, view);
         // Offboard loss. Only armed: disarmed, PX4 keeps OFFBOARD selected without a stream (and
         // refuses to arm into it), as observed on its SITL.
@@ -593,8 +633,18 @@ impl Px4 {
                 v.z = if d < 1.0 { p.land_speed_mps } else { p.z_p_per_s * (self.hold_ned.z - view.position_ned_m.z) };
                 Control { velocity_ned_mps: v, yaw_rate_radps: 0.0 }
             }
+            Px4Mode::HOLD if self.brake.is_some() && !self.landed => {
+                // Along the braking trajectory, the position error fed back (PX4's position
+                // controller: MPC_XY_P, MPC_Z_P); held where it came to rest.
+                let b = self.brake.as_mut().expect("checked");
+                b.advance(now_s - self.mode_since_s);
+                let e = b.position - view.position_ned_m;
+                let v = b.velocity + Vector3::new(p.xy_p_per_s * e.x, p.xy_p_per_s * e.y, p.z_p_per_s * e.z);
+                Control { velocity_ned_mps: v, yaw_rate_radps: 0.0 }
+            }
             _ => {
-                // Hold (and the unmodelled modes): hold the position where the mode began.
+                // The unmodelled modes (and Hold on the ground): hold the position where the
+                // mode began.
                 let mut v = hold_xy(&self.hold_ned);
                 v.z = p.z_p_per_s * (self.hold_ned.z - view.position_ned_m.z);
                 Control { velocity_ned_mps: v, yaw_rate_radps: 0.0 }
@@ -670,6 +720,77 @@ impl Px4 {
             }
             self.events.push(Event::InAir);
         }
+    }
+}
+
+/// PX4's auto-mode trajectory when Hold begins: per axis, from the velocity and acceleration it
+/// started with, a jerk-limited stop (`MPC_JERK_AUTO` 4 m/s³; acceleration at most `MPC_ACC_HOR`
+/// 3 m/s² horizontally, `MPC_ACC_DOWN_MAX` 3 m/s² vertically), then rest at the point reached.
+/// Each axis steers its acceleration towards the largest it can still undo by the jerk limit
+/// before the velocity reaches zero, `−sign(v)·min(A, √(2 J |v|))`, moving it by at most J per
+/// second. PX4's generator plans the three axes together and time-optimally; this per-axis one
+/// takes the same time and distance for one axis (a braking descent: from 1.3 m/s and 0 m/s²
+/// it stops in 1.1 s over 0.74 m; PX4 SIH, which started with +1.2 m/s² of the descent still
+/// on, took 1.2 s and 1.16 m, and this does 1.5 s and 1.34 m from that start).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Brake {
+    pub position: Vector3<f64>,
+    pub velocity: Vector3<f64>,
+    pub acceleration: Vector3<f64>,
+    /// Trajectory time reached, s (since the mode began).
+    time_s: f64,
+}
+
+/// `MPC_JERK_AUTO`, m/s³.
+pub const BRAKE_JERK_MPS3: f64 = 4.0;
+/// `MPC_ACC_HOR` and `MPC_ACC_DOWN_MAX`, m/s².
+pub const BRAKE_ACCEL_XY_MPS2: f64 = 3.0;
+pub const BRAKE_ACCEL_Z_MPS2: f64 = 3.0;
+/// Integration step of the trajectory, s.
+const BRAKE_STEP_S: f64 = 0.002;
+
+impl Brake {
+    pub fn new(position: Vector3<f64>, velocity: Vector3<f64>, acceleration: Vector3<f64>) -> Self {
+        let finite = |v: Vector3<f64>| if v.iter().all(|x| x.is_finite()) { v } else { Vector3::zeros() };
+        let a = finite(acceleration);
+        let lim = Vector3::new(BRAKE_ACCEL_XY_MPS2, BRAKE_ACCEL_XY_MPS2, BRAKE_ACCEL_Z_MPS2);
+        Self { position, velocity: finite(velocity), acceleration: a.zip_map(&lim, |x, l| x.clamp(-l, l)), time_s: 0.0 }
+    }
+
+    /// Whether every axis has come to rest.
+    pub fn at_rest(&self) -> bool {
+        self.velocity == Vector3::zeros() && self.acceleration == Vector3::zeros()
+    }
+
+    /// Advances the trajectory to `t_s` since the mode began (earlier times change nothing).
+    pub fn advance(&mut self, t_s: f64) {
+        while self.time_s + BRAKE_STEP_S <= t_s && !self.at_rest() {
+            self.step(BRAKE_STEP_S);
+        }
+        if t_s > self.time_s && self.at_rest() {
+            self.time_s = t_s;
+        }
+    }
+
+    fn step(&mut self, dt: f64) {
+        let j = BRAKE_JERK_MPS3 * dt;
+        for i in 0..3 {
+            let limit = if i == 2 { BRAKE_ACCEL_Z_MPS2 } else { BRAKE_ACCEL_XY_MPS2 };
+            let (v, a) = (self.velocity[i], self.acceleration[i]);
+            let want = -v.signum() * limit.min((2.0 * BRAKE_JERK_MPS3 * v.abs()).sqrt());
+            let a_next = a + (want - a).clamp(-j, j);
+            let v_next = v + 0.5 * (a + a_next) * dt;
+            self.position[i] += 0.5 * (v + v_next) * dt;
+            if v_next == 0.0 || v_next.signum() != v.signum() && v != 0.0 {
+                // Through zero: at rest on this axis.
+                self.velocity[i] = 0.0;
+                self.acceleration[i] = 0.0;
+            } else {
+                self.velocity[i] = v_next;
+                self.acceleration[i] = a_next;
+            }
+        }
+        self.time_s += dt;
     }
 }
 
@@ -895,6 +1016,85 @@ mod tests {
         p.update(3.651, &g);
         assert_eq!(p.command_arm(3.651, false, false, &g), MavResult::MAV_RESULT_ACCEPTED);
         assert!(!p.armed());
+    }
+
+    /// Time and distance a braking trajectory takes to rest, per axis z.
+    fn brake_to_rest(v: f64, a: f64) -> (f64, f64) {
+        let mut b = Brake::new(Vector3::zeros(), Vector3::new(0.0, 0.0, v), Vector3::new(0.0, 0.0, a));
+        let mut t = 0.0;
+        while !b.at_rest() {
+            t += 0.01;
+            b.advance(t);
+            assert!(t < 10.0, "never at rest: {b:?}");
+        }
+        (t, b.position.z)
+    }
+
+    #[test]
+    fn hold_brakes_like_px4s_jerk_limited_trajectory() {
+        // From 1.3 m/s down and no acceleration: 2 sqrt(v/J) = 1.14 s, v t / 2 = 0.74 m.
+        let (t, d) = brake_to_rest(1.3, 0.0);
+        assert!((1.08..1.2).contains(&t) && (0.70..0.78).contains(&d), "{t} s {d} m");
+        // PX4 SIH's start (+1.2 m/s² of the descent still on): longer than PX4's 1.2 s / 1.16 m.
+        let (t, d) = brake_to_rest(1.3, 1.22);
+        assert!((1.4..1.6).contains(&t) && (1.25..1.45).contains(&d), "{t} s {d} m");
+        // Upwards the same, mirrored; a still axis stays still.
+        let (t2, d2) = brake_to_rest(-1.3, -1.22);
+        assert!((t2 - t).abs() < 0.011 && (d2 + d).abs() < 1e-9, "{t2} {d2}");
+        assert_eq!(brake_to_rest(0.0, 0.0), (0.0, 0.0));
+    }
+
+    #[test]
+    fn offboard_loss_into_hold_keeps_descending_while_it_brakes() {
+        let g = ground();
+        let mut air = g;
+        air.on_surface = false;
+        let mut params = Px4Params::default();
+        params.offboard_loss_action = LossAction::Hold;
+        params.offboard_loss_timeout_s = 0.5;
+        let mut p = Px4::new(params, &g);
+        p.command_arm(0.0, true, false, &g);
+        p.update(0.5, &air);
+        let descend = |p: &mut Px4, t: f64| p.on_setpoint(t, &sp(MavFrame::MAV_FRAME_LOCAL_NED, [0.0, 0.0, 1.3]), true, 0.0);
+        let mut t = 1.0;
+        while t < 2.5 {
+            descend(&mut p, t);
+            t += 0.05;
+        }
+        assert_eq!(p.command_set_mode(t, 1.0, 6.0, 0.0, &air), MavResult::MAV_RESULT_ACCEPTED);
+        descend(&mut p, t);
+        let last = t;
+        // The vehicle descends at 1.3 m/s (kinematic view) until PX4 takes Hold.
+        let mut v = air;
+        v.velocity_ned_mps.z = 1.3;
+        let mut hold_at = None;
+        let mut z_rest = None;
+        let dt = 0.01;
+        let mut now = last;
+        while now < last + 4.0 {
+            now += dt;
+            let c = p.update(now, &v);
+            if p.mode() == Px4Mode::HOLD && hold_at.is_none() {
+                hold_at = Some(now);
+            }
+            if let Some(h) = hold_at {
+                let since = now - h;
+                if (0.15..0.25).contains(&since) {
+                    assert!(c.velocity_ned_mps.z > 1.1, "{since:.2} s into Hold: {:?}", c.velocity_ned_mps);
+                }
+                if since > 1.6 && z_rest.is_none() {
+                    z_rest = Some(v.position_ned_m.z);
+                }
+            }
+            v.velocity_ned_mps = c.velocity_ned_mps;
+            v.position_ned_m += c.velocity_ned_mps * dt;
+        }
+        let h = hold_at.expect("Hold after COM_OF_LOSS_T");
+        assert!((h - last - 0.5).abs() < 0.02, "Hold {h} after the last setpoint at {last}");
+        // At rest about the trajectory's 0.74 m below where Hold began (1.3 m/s · 0.5 s above it).
+        let fallen = z_rest.unwrap() - (air.position_ned_m.z + 1.3 * (h - last));
+        assert!((0.6..1.0).contains(&fallen), "{fallen} m");
+        assert!(v.velocity_ned_mps.z.abs() < 0.05, "{:?}", v.velocity_ned_mps);
     }
 
     /// Ground → a hover 4 m up through AUTO.TAKEOFF, in the world at 250 Hz: `(seconds from the
