@@ -728,6 +728,13 @@ mod tests {
         assert_eq!(e, "f.toml: controller.control.rate_hz = 1000: must be within 5..=200");
         let e = err("[controller.descent]\nv_max = 1.0\n");
         assert!(e.starts_with("f.toml:2:1: controller.descent.v_max: unknown field"), "{e}");
+        // The stall bound must assume the autopilot's loss timeout; off, it needs nothing.
+        let e = err("[link]\noffboard_loss_timeout_s = 1.0\n");
+        assert!(e.starts_with("f.toml: controller.descent.stall_time_s = 0.95: must be at least link.offboard_loss_timeout_s (1) + 0.15 s"), "{e}");
+        DaemonConfig::from_toml_str("[link]\noffboard_loss_timeout_s = 1.0\n[controller.descent]\nstall_time_s = 1.15\n", "f").unwrap();
+        DaemonConfig::from_toml_str("[link]\noffboard_loss_timeout_s = 1.0\n[controller.descent]\nstall_bound = false\n", "f").unwrap();
+        let e = err("[mission]\nreengage_min_height_m = -1.0\n");
+        assert_eq!(e, "f.toml: mission.reengage_min_height_m = -1: must be within 0..=20");
         // Unknown section.
         let e = err("[linc]\naddress = \"x\"\n");
         assert!(e.contains("linc"), "{e}");

@@ -253,6 +253,9 @@ pub struct Px4 {
     hold_ned: Vector3<f64>,
     /// Hold's braking trajectory since the mode began (PX4's auto smoothing).
     brake: Option<Brake>,
+    /// The offboard-loss failsafe's mode while it holds the vehicle for a user who chose
+    /// OFFBOARD: PX4 goes back to OFFBOARD once the setpoints return.
+    offboard_fallback: Option<Px4Mode>,
     /// The vehicle's acceleration, from its velocity between updates (PX4's estimate of it).
     accel_ned_mps2: Vector3<f64>,
     last_velocity: Option<(f64, Vector3<f64>)>,
@@ -289,6 +292,7 @@ impl Px4 {
             mode_since_s: 0.0,
             hold_ned: view.position_ned_m,
             brake: None,
+            offboard_fallback: None,
             accel_ned_mps2: Vector3::zeros(),
             last_velocity: None,
             takeoff_z: view.position_ned_m.z,
@@ -387,6 +391,7 @@ impl Px4 {
         let from = self.mode;
         self.mode = mode;
         self.mode_since_s = now_s;
+        self.offboard_fallback = None;
         self.hold_ned = view.position_ned_m;
         // PX4's trajectory starts from the last flight task's setpoint, and where it has none
         // (OFFBOARD is no flight task: `FlightModeManager::switchTask` passes an empty one) from
@@ -476,6 +481,8 @@ impl Px4 {
         if self.armed && !self.can_run(mode, now_s) {
             return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
         }
+        // The user's choice, even of the mode the failsafe already flies.
+        self.offboard_fallback = None;
         self.set_mode(now_s, mode, view, "commanded");
         MavResult::MAV_RESULT_ACCEPTED
     }
@@ -578,6 +585,19 @@ impl Px4 {
                     LossAction::Land => Px4Mode::LAND,
                 };
                 self.set_mode(now_s, to, view, "offboard lost");
+                self.offboard_fallback = Some(to);
+            }
+        }
+        // PX4's offboard loss is a mode fallback, evaluated every cycle: once the setpoints are
+        // fresh again the vehicle is back in OFFBOARD, the mode its user chose (measured on SIH:
+        // Hold after COM_OF_LOSS_T, OFFBOARD again as a frozen companion resumed its stream).
+        // Any other mode change (a command, a disarm) ends it.
+        if let Some(fallback) = self.offboard_fallback {
+            let fresh = self.last_setpoint_s.is_some_and(|t| now_s - t <= self.params.offboard_loss_timeout_s);
+            if !self.armed || self.mode != fallback {
+                self.offboard_fallback = None;
+            } else if fresh {
+                self.set_mode(now_s, Px4Mode::OFFBOARD, view, "offboard regained");
             }
         }
         // Auto-disarm.
@@ -1095,6 +1115,53 @@ mod tests {
         let fallen = z_rest.unwrap() - (air.position_ned_m.z + 1.3 * (h - last));
         assert!((0.6..1.0).contains(&fallen), "{fallen} m");
         assert!(v.velocity_ned_mps.z.abs() < 0.05, "{:?}", v.velocity_ned_mps);
+    }
+
+    #[test]
+    fn the_offboard_loss_hold_returns_to_offboard_when_the_setpoints_do() {
+        let g = ground();
+        let mut air = g;
+        air.on_surface = false;
+        let mut params = Px4Params::default();
+        params.offboard_loss_action = LossAction::Hold;
+        params.offboard_loss_timeout_s = 0.5;
+        let hover = |p: &mut Px4, t: f64| p.on_setpoint(t, &sp(MavFrame::MAV_FRAME_LOCAL_NED, [0.0, 0.0, 0.0]), true, 0.0);
+        let into_offboard = |p: &mut Px4| {
+            p.command_arm(0.0, true, false, &g);
+            p.update(0.5, &air);
+            let mut t = 1.0;
+            while t < 2.5 {
+                hover(p, t);
+                t += 0.05;
+            }
+            assert_eq!(p.command_set_mode(t, 1.0, 6.0, 0.0, &air), MavResult::MAV_RESULT_ACCEPTED);
+            hover(p, t);
+            p.update(t, &air);
+            assert!(p.mode().is_offboard());
+            t
+        };
+        // The stream stops: Hold after the timeout; it resumes: OFFBOARD again at once.
+        let mut p = Px4::new(params.clone(), &g);
+        let t = into_offboard(&mut p);
+        p.update(t + 0.49, &air);
+        assert!(p.mode().is_offboard());
+        p.update(t + 0.51, &air);
+        assert_eq!(p.mode(), Px4Mode::HOLD);
+        p.update(t + 2.0, &air);
+        assert_eq!(p.mode(), Px4Mode::HOLD, "no setpoint yet");
+        hover(&mut p, t + 2.0);
+        p.update(t + 2.01, &air);
+        assert!(p.mode().is_offboard(), "{:?}", p.mode());
+        // A mode chosen meanwhile (here Hold asked for in the fallback) ends it.
+        let mut p = Px4::new(params, &g);
+        let t = into_offboard(&mut p);
+        p.update(t + 0.6, &air);
+        assert_eq!(p.mode(), Px4Mode::HOLD);
+        p.command_set_mode(t + 0.7, 1.0, 4.0, 3.0, &air);
+        p.update(t + 0.7, &air);
+        hover(&mut p, t + 1.0);
+        p.update(t + 1.01, &air);
+        assert_eq!(p.mode(), Px4Mode::HOLD, "a chosen Hold stays");
     }
 
     /// Ground → a hover 4 m up through AUTO.TAKEOFF, in the world at 250 Hz: `(seconds from the
