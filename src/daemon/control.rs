@@ -194,6 +194,10 @@ pub(crate) fn supervisor_config(config: &DaemonConfig) -> SupervisorConfig {
     }
 }
 
+/// The autopilot counts as talking while its ATTITUDE is younger than this, s (the dead-sensor
+/// rules; the link-loss rule owns a silent link).
+const TALKING_AGE_S: f64 = 0.5;
+
 /// How old a range reading may be to count as the vehicle's height for the supervisor, s.
 const SUPERVISOR_RANGE_AGE_S: f64 = 1.0;
 
@@ -506,12 +510,15 @@ impl ControlLoop {
         }
 
         // A dead range sensor stops the mission (`link.range_dead_timeout_s`), once it was heard,
-        // while the autopilot still talks (its ATTITUDE younger than the limit): a silent link
-        // is the link-loss rule's, and must not be reported as a dead sensor.
+        // while the autopilot still talks (its ATTITUDE, 50 Hz on PX4, fresh): a silent link is
+        // the link-loss rule's, and must not be reported as a dead sensor. (An ATTITUDE merely
+        // younger than the limit was not enough: in a 5 s link cut the range, at 10 Hz, passed
+        // the limit a few ms before the attitude did, and the mission stopped as an abort
+        // instead of waiting to re-engage.)
         if let (Some(r), Some(a)) = (&state.range, &state.attitude) {
             let dead_s = r.age(now).as_secs_f64();
             let limit = self.config.link.range_dead_timeout_s;
-            let talking = a.age(now).as_secs_f64() < limit;
+            let talking = a.age(now).as_secs_f64() < TALKING_AGE_S;
             if self.core.phase().is_flying() && talking && dead_s >= limit && command.is_none() {
                 self.fail(format!("range: no DISTANCE_SENSOR for {dead_s:.1} s (link.range_dead_timeout_s {limit} s): landing mission stopped"));
                 command = Some(MissionCommand::Abort);

@@ -24,10 +24,13 @@
 //!
 //! Hold does not stop at once: PX4's auto flight task starts its jerk-limited trajectory from
 //! the vehicle's estimated velocity and acceleration (leaving OFFBOARD; `FlightTaskAuto::
-//! activate`) and brakes along it ([`Brake`]), holding where it comes to rest. Measured on PX4
-//! SIH (a companion frozen in its final descent, 2026-12-22): Hold entered at 1.3 m/s down took
-//! 1.2 s and 1.16 m to stop, and the vehicle touched its ground at 1.13 m/s from 1.0 m up. A
-//! mock that stopped at once (its earlier Hold: a P gain on the point of entry) made a frozen
+//! activate`) and brakes along it ([`Brake`]; its acceleration fed forward as a 0.3 s velocity
+//! lead, since the world's drone follows velocities only), holding where it comes to rest.
+//! Measured on PX4 SIH (a companion frozen in its final descent, 2026-12-22): Hold entered at
+//! 1.2-1.3 m/s down came to rest 0.67-1.02 s and 0.56-0.91 m later (9 flights; one entered with
+//! +1.2 m/s² of the descent still on took 1.2 s and 1.16 m, and touched its ground at 1.13 m/s
+//! from 1.0 m up); the world's drone under this Hold: 0.90 s and 0.77 m from 1.22 m/s. A mock
+//! that stopped at once (its earlier Hold: a P gain on the point of entry) made a frozen
 //! companion look safe where PX4 hits the deck.
 //!
 //! Observed on PX4 SIH (AUTOPILOTS.md) and imitated: `NAV_TAKEOFF` param7 is an altitude above
@@ -659,7 +662,9 @@ impl Px4 {
                 let b = self.brake.as_mut().expect("checked");
                 b.advance(now_s - self.mode_since_s);
                 let e = b.position - view.position_ned_m;
-                let v = b.velocity + Vector3::new(p.xy_p_per_s * e.x, p.xy_p_per_s * e.y, p.z_p_per_s * e.z);
+                let v = b.velocity
+                    + b.acceleration * BRAKE_ACCEL_LEAD_S
+                    + Vector3::new(p.xy_p_per_s * e.x, p.xy_p_per_s * e.y, p.z_p_per_s * e.z);
                 Control { velocity_ned_mps: v, yaw_rate_radps: 0.0 }
             }
             _ => {
@@ -766,6 +771,12 @@ pub const BRAKE_JERK_MPS3: f64 = 4.0;
 /// `MPC_ACC_HOR` and `MPC_ACC_DOWN_MAX`, m/s².
 pub const BRAKE_ACCEL_XY_MPS2: f64 = 3.0;
 pub const BRAKE_ACCEL_Z_MPS2: f64 = 3.0;
+/// The trajectory's acceleration, fed forward as a velocity lead, s: PX4's position controller
+/// takes the trajectory's acceleration as a feed-forward to its thrust and attitude, while the
+/// world's drone only follows a velocity (PX4's offboard velocity response, 0.5 s and more of lag).
+/// Fitted so that the world's drone stops a descent in Hold as PX4 SIH did (the test
+/// `hold_stops_a_descent_in_the_world_as_fast_as_px4_sih`).
+pub const BRAKE_ACCEL_LEAD_S: f64 = 0.3;
 /// Integration step of the trajectory, s.
 const BRAKE_STEP_S: f64 = 0.002;
 
@@ -1064,14 +1075,19 @@ mod tests {
         assert_eq!(brake_to_rest(0.0, 0.0), (0.0, 0.0));
     }
 
-    #[test]
-    fn offboard_loss_into_hold_keeps_descending_while_it_brakes() {
+    /// On the ground, in the air, and PX4's parameters as the daemon sets them (offboard loss:
+    /// Hold after 0.5 s).
+    fn hold_after_half_a_second() -> (VehicleView, VehicleView, Px4Params) {
         let g = ground();
         let mut air = g;
         air.on_surface = false;
-        let mut params = Px4Params::default();
-        params.offboard_loss_action = LossAction::Hold;
-        params.offboard_loss_timeout_s = 0.5;
+        let params = Px4Params { offboard_loss_action: LossAction::Hold, offboard_loss_timeout_s: 0.5, ..Px4Params::default() };
+        (g, air, params)
+    }
+
+    #[test]
+    fn offboard_loss_into_hold_keeps_descending_while_it_brakes() {
+        let (g, air, params) = hold_after_half_a_second();
         let mut p = Px4::new(params, &g);
         p.command_arm(0.0, true, false, &g);
         p.update(0.5, &air);
@@ -1100,7 +1116,9 @@ mod tests {
             if let Some(h) = hold_at {
                 let since = now - h;
                 if (0.15..0.25).contains(&since) {
-                    assert!(c.velocity_ned_mps.z > 1.1, "{since:.2} s into Hold: {:?}", c.velocity_ned_mps);
+                    // Still descending (the command leads the trajectory by 0.3 s of its
+                    // acceleration, BRAKE_ACCEL_LEAD_S).
+                    assert!(c.velocity_ned_mps.z > 0.9, "{since:.2} s into Hold: {:?}", c.velocity_ned_mps);
                 }
                 if since > 1.6 && z_rest.is_none() {
                     z_rest = Some(v.position_ned_m.z);
@@ -1111,20 +1129,17 @@ mod tests {
         }
         let h = hold_at.expect("Hold after COM_OF_LOSS_T");
         assert!((h - last - 0.5).abs() < 0.02, "Hold {h} after the last setpoint at {last}");
-        // At rest about the trajectory's 0.74 m below where Hold began (1.3 m/s · 0.5 s above it).
+        // At rest below where Hold began (1.3 m/s · 0.5 s above it): the trajectory's 0.74 m,
+        // less what the lead takes off on a vehicle that follows its command at once (0.59 m;
+        // the world's drone, which lags, in `hold_stops_a_descent_in_the_world_...`).
         let fallen = z_rest.unwrap() - (air.position_ned_m.z + 1.3 * (h - last));
-        assert!((0.6..1.0).contains(&fallen), "{fallen} m");
+        assert!((0.5..0.8).contains(&fallen), "{fallen} m");
         assert!(v.velocity_ned_mps.z.abs() < 0.05, "{:?}", v.velocity_ned_mps);
     }
 
     #[test]
     fn the_offboard_loss_hold_returns_to_offboard_when_the_setpoints_do() {
-        let g = ground();
-        let mut air = g;
-        air.on_surface = false;
-        let mut params = Px4Params::default();
-        params.offboard_loss_action = LossAction::Hold;
-        params.offboard_loss_timeout_s = 0.5;
+        let (g, air, params) = hold_after_half_a_second();
         let hover = |p: &mut Px4, t: f64| p.on_setpoint(t, &sp(MavFrame::MAV_FRAME_LOCAL_NED, [0.0, 0.0, 0.0]), true, 0.0);
         let into_offboard = |p: &mut Px4| {
             p.command_arm(0.0, true, false, &g);
@@ -1167,18 +1182,9 @@ mod tests {
     /// Ground → a hover 4 m up through AUTO.TAKEOFF, in the world at 250 Hz: `(seconds from the
     /// take-off command to within 0.1 m and 0.1 m/s of the altitude, highest point above it)`.
     fn takeoff_to_4m() -> (f64, f64) {
-        use crate::world::{BoatMotion, World, WorldConfig};
-        let mut cfg = WorldConfig::default();
-        cfg.boat.motion = BoatMotion::Static { heading_deg: 0.0 };
-        cfg.start.on_deck = true;
-        let mut w = World::new(&cfg, &boatland::vision::board::BoardLayout::dual(), 3).unwrap();
+        let mut w = static_world(|c| c.start.on_deck = true);
         let dt = 0.004;
-        let view = |w: &World| VehicleView {
-            position_ned_m: w.drone().position_ned_m,
-            velocity_ned_mps: w.drone().velocity_ned_mps,
-            yaw_rad: w.drone().attitude.yaw_rad,
-            on_surface: !matches!(w.phase(), crate::world::Phase::Airborne),
-        };
+        let view = world_view;
         let v0 = view(&w);
         let mut p = Px4::new(Px4Params::default(), &v0);
         assert_eq!(p.command_arm(0.0, true, false, &v0), MavResult::MAV_RESULT_ACCEPTED);
@@ -1198,6 +1204,81 @@ mod tests {
             }
         }
         (done.expect("reached 4 m"), over)
+    }
+
+    /// The default world over a still boat, `edit`ed, seed 3.
+    fn static_world(edit: impl FnOnce(&mut crate::world::WorldConfig)) -> crate::world::World {
+        let mut cfg = crate::world::WorldConfig::default();
+        cfg.boat.motion = crate::world::BoatMotion::Static { heading_deg: 0.0 };
+        edit(&mut cfg);
+        crate::world::World::new(&cfg, &boatland::vision::board::BoardLayout::dual(), 3).unwrap()
+    }
+
+    /// What the autopilot knows of the world's drone (its truth).
+    fn world_view(w: &crate::world::World) -> VehicleView {
+        VehicleView {
+            position_ned_m: w.drone().position_ned_m,
+            velocity_ned_mps: w.drone().velocity_ned_mps,
+            yaw_rad: w.drone().attitude.yaw_rad,
+            on_surface: !matches!(w.phase(), crate::world::Phase::Airborne),
+        }
+    }
+
+    /// The world's drone descending at `v` m/s in OFFBOARD, 8 m up, then no more setpoints
+    /// (PX4's parameters as the daemon sets them): `(speed down when Hold began, seconds and
+    /// metres from then until the descent is below 0.05 m/s)`.
+    fn hold_from_a_descent_in_the_world(v: f64) -> (f64, f64, f64) {
+        let mut w = static_world(|c| {
+            c.start.height_above_deck_m = 8.0;
+            c.wind.still = true;
+        });
+        let dt = 0.004;
+        let view = world_view;
+        let (_, _, params) = hold_after_half_a_second();
+        let mut p = Px4::new(params, &view(&w));
+        p.command_arm(0.0, true, true, &view(&w));
+        let (mut hold, mut stop) = (None, None);
+        for k in 0..(12.0 / dt) as usize {
+            let t = k as f64 * dt;
+            let vw = view(&w);
+            // Setpoints at 20 Hz until 4 s; OFFBOARD asked for at 1.5 s.
+            if t < 4.0 && k % 12 == 0 {
+                let down = if t < 1.5 { 0.0 } else { v };
+                p.on_setpoint(t, &sp(MavFrame::MAV_FRAME_LOCAL_NED, [0.0, 0.0, down as f32]), true, 0.0);
+            }
+            if k == (1.5 / dt) as usize {
+                assert_eq!(p.command_set_mode(t, 1.0, 6.0, 0.0, &vw), MavResult::MAV_RESULT_ACCEPTED);
+            }
+            let c = p.update(t, &vw);
+            w.set_setpoint(c.velocity_ned_mps, c.yaw_rate_radps);
+            w.step(dt);
+            let d = w.drone();
+            if hold.is_none() && p.mode() == Px4Mode::HOLD && t > 2.0 {
+                hold = Some((t, d.velocity_ned_mps.z, d.position_ned_m.z));
+            }
+            if let Some((_, _, _)) = hold {
+                if stop.is_none() && d.velocity_ned_mps.z < 0.05 {
+                    stop = Some((t, d.position_ned_m.z));
+                }
+            }
+        }
+        let (t0, v0, z0) = hold.expect("Hold after the loss");
+        let (t1, z1) = stop.expect("stopped");
+        (v0, t1 - t0, z1 - z0)
+    }
+
+    #[test]
+    fn hold_stops_a_descent_in_the_world_as_fast_as_px4_sih() {
+        // PX4 SIH, a companion frozen in its descent (9 flights of 2026-12-22, vehicle_status and
+        // vehicle_local_position): from 1.20-1.31 m/s down at Hold, at rest 0.67-1.02 s and
+        // 0.56-0.91 m later. The world's drone with the lead of 0.3 s: 0.90 s, 0.77 m from 1.22
+        // m/s; 0.93 s, 0.86 m from 1.32 (without it 1.13 s and 1.00 m from 1.22).
+        for v in [1.2, 1.3] {
+            let (v0, t, d) = hold_from_a_descent_in_the_world(v);
+            eprintln!("Hold at {v0:.2} m/s down: at rest {t:.2} s and {d:.2} m later");
+            assert!((v0 - v).abs() < 0.1, "{v0}");
+            assert!((0.6..=1.1).contains(&t) && (0.5..=1.0).contains(&d), "{t} s, {d} m");
+        }
     }
 
     #[test]
