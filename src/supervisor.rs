@@ -26,8 +26,8 @@
 //!   failsafe then takes its hold), the supervisor enters the mode again once the
 //!   link is up and the vehicle is armed, in the air, in the flavour's hold mode and measured
 //!   at least `reengage_min_height_m` high (the land detector lags a touchdown by seconds;
-//!   without a fresh range it waits), within `reengage_window_s` of the stop and at most `reengage_attempts` times per `land`; the
-//!   core restarts in Explore (it still knows where the boat was going). Any other mode (a
+//!   without a fresh range it waits), within `reengage_window_s` of the stop and at most
+//!   `reengage_attempts` times per `land`; the core restarts in Explore (it still knows where the boat was going). Any other mode (a
 //!   pilot took over), an `abort`, a disarm or the window passing ends it, said in the log.
 //!   The autopilot leaving the mode while the daemon ran (a pilot's switch, a failsafe of its
 //!   own) never re-engages.
