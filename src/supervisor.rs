@@ -26,7 +26,7 @@
 //!   failsafe then takes its hold), the supervisor enters the mode again once the
 //!   link is up and the vehicle is armed, in the air, in the flavour's hold mode and measured
 //!   at least `reengage_min_height_m` high (the land detector lags a touchdown by seconds;
-//!   without a fresh range it waits), within `reengage_window_s` of the stop and at most
+//!   without a height it waits), within `reengage_window_s` of the stop and at most
 //!   `reengage_attempts` times per `land`; the core restarts in Explore (it still knows where the boat was going). Any other mode (a
 //!   pilot took over), an `abort`, a disarm or the window passing ends it, said in the log.
 //!   The autopilot leaving the mode while the daemon ran (a pilot's switch, a failsafe of its
@@ -139,8 +139,9 @@ pub struct Vehicle {
     pub in_velocity_mode: Option<bool>,
     /// The heartbeat's mode in words (for messages).
     pub mode_name: Option<String>,
-    /// The measured height above what is below (the downward range, fresh), m; `Some(0.0)`
-    /// below the sensor's minimum; None without a fresh reading.
+    /// The measured height above what is below, m (the daemon gives its core's estimate: the
+    /// levelled range less its mount, 0 below the sensor's minimum, else the board's depth);
+    /// None without one.
     pub height_m: Option<f64>,
 }
 

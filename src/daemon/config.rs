@@ -349,8 +349,9 @@ pub struct MissionSection {
     /// ... only within this long of the stop, s, 1..=600. Default 30 (a Hold that long is far
     /// behind a boat at 1 m/s; the camera's search then finds it or the mission times out).
     pub reengage_window_s: f64,
-    /// ... only with the downward range at least this high, m, 0..=20. Default 0.5. Below it
-    /// (or with no fresh range) the vehicle stays in Hold until it is, or the window ends. On
+    /// ... only with the height estimate (the levelled range less `controller.range.offset_m`,
+    /// else the board's depth) at least this high, m, 0..=20. Default 0.5. Below it (or with no
+    /// height) the vehicle stays in Hold until it is, or the window ends. On
     /// PX4 SIH the daemon re-engaged a vehicle that had reached its ground after a stall, before
     /// the land detector said ON_GROUND (2026-12-22).
     pub reengage_min_height_m: f64,

@@ -84,6 +84,8 @@ pub(crate) struct ControlLoop {
     attitude_arrival: Option<Instant>,
     setpoints_sent_before: u64,
     last_link: LinkStatus,
+    /// The core's height estimate at the last tick (the supervisor's re-engagement height).
+    last_height_m: Option<f64>,
     /// The offboard-loss failsafe as last set on the autopilot (`link.offboard_loss_action`):
     /// for which boot, the setter still running, and what came of it (for `status`).
     failsafe_boot: u32,
@@ -198,20 +200,10 @@ pub(crate) fn supervisor_config(config: &DaemonConfig) -> SupervisorConfig {
 /// rules; the link-loss rule owns a silent link).
 const TALKING_AGE_S: f64 = 0.5;
 
-/// How old a range reading may be to count as the vehicle's height for the supervisor, s.
-const SUPERVISOR_RANGE_AGE_S: f64 = 1.0;
-
-/// The vehicle as the supervisor sees it (PX4: the velocity mode is OFFBOARD). Its height: the
-/// downward range (fresh, levelled, less the mount's `offset_m`; 0 below the sensor's minimum).
-fn vehicle(state: &VehicleState, now: Instant, range_offset_m: f64) -> supervisor::Vehicle {
-    let level = state.attitude.as_ref().map_or(1.0, |a| (a.value.roll_rad.cos() * a.value.pitch_rad.cos()).max(0.0));
-    let height_m = state.range.as_ref().filter(|r| r.age(now).as_secs_f64() <= SUPERVISOR_RANGE_AGE_S).map(|r| {
-        if r.value.below_min {
-            0.0
-        } else {
-            (r.value.distance_m * level - range_offset_m).max(0.0)
-        }
-    });
+/// The vehicle as the supervisor sees it (PX4: the velocity mode is OFFBOARD), with `height_m`
+/// the core's height estimate of the last tick (the levelled range less its mount, else the
+/// board's depth).
+fn vehicle(state: &VehicleState, height_m: Option<f64>) -> supervisor::Vehicle {
     supervisor::Vehicle {
         link: match state.link {
             LinkStatus::Waiting => supervisor::LinkState::Waiting,
@@ -270,6 +262,7 @@ impl ControlLoop {
             attitude_arrival: None,
             setpoints_sent_before: 0,
             last_link: LinkStatus::Waiting,
+            last_height_m: None,
             failsafe_boot: 0,
             failsafe_rx: None,
             failsafe: FailsafeState::Pending,
@@ -487,7 +480,7 @@ impl ControlLoop {
             self.last_link = state.link;
         }
         self.keep_failsafe(&state, now_s);
-        let seen = vehicle(&state, now, self.config.controller.range.offset_m);
+        let seen = vehicle(&state, self.last_height_m);
         let actions = self.supervisor.step(Event::Vehicle { vehicle: &seen, phase: self.core.phase() }, now_s);
         self.apply(actions, None, &mut command);
         if std::mem::take(&mut self.stream_failed) || self.stream.as_ref().is_some_and(|s| !s.is_running()) {
@@ -590,6 +583,7 @@ impl ControlLoop {
             command,
         });
         self.ticks += 1;
+        self.last_height_m = out.status.height_m;
         if let Some(t) = out.transition {
             tracing::info!(
                 "phase {:?} -> {:?} ({:?}) at height {}",

@@ -768,9 +768,8 @@ pub struct Brake {
 
 /// `MPC_JERK_AUTO`, m/s³.
 pub const BRAKE_JERK_MPS3: f64 = 4.0;
-/// `MPC_ACC_HOR` and `MPC_ACC_DOWN_MAX`, m/s².
-pub const BRAKE_ACCEL_XY_MPS2: f64 = 3.0;
-pub const BRAKE_ACCEL_Z_MPS2: f64 = 3.0;
+/// The acceleration limit per NED axis, m/s²: `MPC_ACC_HOR` (north, east), `MPC_ACC_DOWN_MAX`.
+pub const BRAKE_ACCEL_MPS2: [f64; 3] = [3.0, 3.0, 3.0];
 /// The trajectory's acceleration, fed forward as a velocity lead, s: PX4's position controller
 /// takes the trajectory's acceleration as a feed-forward to its thrust and attitude, while the
 /// world's drone only follows a velocity (PX4's offboard velocity response, 0.5 s and more of lag).
@@ -784,8 +783,8 @@ impl Brake {
     pub fn new(position: Vector3<f64>, velocity: Vector3<f64>, acceleration: Vector3<f64>) -> Self {
         let finite = |v: Vector3<f64>| if v.iter().all(|x| x.is_finite()) { v } else { Vector3::zeros() };
         let a = finite(acceleration);
-        let lim = Vector3::new(BRAKE_ACCEL_XY_MPS2, BRAKE_ACCEL_XY_MPS2, BRAKE_ACCEL_Z_MPS2);
-        Self { position, velocity: finite(velocity), acceleration: a.zip_map(&lim, |x, l| x.clamp(-l, l)), time_s: 0.0 }
+        let acceleration = a.zip_map(&Vector3::from(BRAKE_ACCEL_MPS2), |x, l| x.clamp(-l, l));
+        Self { position, velocity: finite(velocity), acceleration, time_s: 0.0 }
     }
 
     /// Whether every axis has come to rest.
@@ -805,8 +804,7 @@ impl Brake {
 
     fn step(&mut self, dt: f64) {
         let j = BRAKE_JERK_MPS3 * dt;
-        for i in 0..3 {
-            let limit = if i == 2 { BRAKE_ACCEL_Z_MPS2 } else { BRAKE_ACCEL_XY_MPS2 };
+        for (i, limit) in BRAKE_ACCEL_MPS2.into_iter().enumerate() {
             let (v, a) = (self.velocity[i], self.acceleration[i]);
             let want = -v.signum() * limit.min((2.0 * BRAKE_JERK_MPS3 * v.abs()).sqrt());
             let a_next = a + (want - a).clamp(-j, j);

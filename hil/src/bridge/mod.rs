@@ -624,16 +624,16 @@ impl Bridge {
         }
         let latest = self.track().and_then(Track::latest);
         let reading_m = m.current_distance as f64 / 100.0;
-        if m.current_distance <= m.max_distance && self.deck.liftoff_s().is_none() {
+        let in_range = m.current_distance <= m.max_distance;
+        if in_range && self.deck.liftoff_s().is_none() {
             let at_rest = latest.as_ref().is_some_and(|p| {
                 p.velocity_ned_mps.norm() < deck::STILL_SPEED_MPS / 3.0 && self.deck.height(&p.position_ned_m).is_some_and(|h| h.abs() < 0.02)
             });
             if at_rest {
                 self.range_mount.at_rest(reading_m);
-                self.summary.range_at_rest_m = self.range_mount.rest_reading_m();
             }
         }
-        let corrected = (m.current_distance <= m.max_distance && !f.signed)
+        let corrected = (in_range && !f.signed)
             .then(|| latest.and_then(|p| self.range_mount.corrected_m(reading_m, &p.rotation_ned_body)))
             .flatten();
         let Some(c) = corrected else {
@@ -926,6 +926,7 @@ impl Bridge {
         s.daemon = self.daemon.summary();
         let latest = self.track().and_then(Track::latest);
         s.lifted_off = self.deck.liftoff_s().is_some();
+        s.range_at_rest_m = self.range_mount.rest_reading_m();
         let t = latest.map_or(0.0, |p| p.time_s);
         s.boat_time_s = self.deck.boat_time(t);
         s.deck_ned_m = self.deck.deck(t).position_ned_m.into();
