@@ -484,6 +484,18 @@ pub struct MissionConfig {
     /// "target valid" limit. Range 0.05..=10, default 0.5 (15 frames at 30 fps). Raising it rides
     /// out longer occlusions on the prediction.
     pub lost_timeout_s: f64,
+    /// Align's height reference is at least this, m (see `align_height_gain_per_s`). Range
+    /// 0..=50, default 1.0: low down the board fills the view and leaves it on the first offset
+    /// (lost at 0.64 m in the flight below); at 1 m there is room to track it.
+    pub align_min_height_m: f64,
+    /// Align's floor: once the height falls more than [`ALIGN_SINK_BAND_M`] below
+    /// `max(the height Align began at, align_min_height_m)`, it climbs back at this gain × the
+    /// shortfall, 1/s (at most `search_climb_mps`). Range 0..=5, default 0.5; 0 flies the paper's
+    /// constant height (v_z = 0) whatever happens. Our addition: entered from Land at 1.5 m/s
+    /// over a 300 ms link (0.6 s before the stop arrives and is seen), the drone sank from 2.4 to
+    /// 0.7 m, and with v_z = 0 an estimate bias sank it on to 0.64 m, where the board left the
+    /// view for good (`boatland-sim faults` latency-300, issue 12).
+    pub align_height_gain_per_s: f64,
     /// Smallest alignment radius, m. Range 0.01..=5, default 0.08. Align → Land needs the
     /// horizontal error below `max(align_radius_min_m, align_radius_per_m * h)`.
     pub align_radius_min_m: f64,
@@ -555,6 +567,8 @@ impl Default for MissionConfig {
             explore_timeout_s: 60.0,
             search_timeout_s: 120.0,
             lost_timeout_s: 0.5,
+            align_min_height_m: 1.0,
+            align_height_gain_per_s: 0.5,
             align_radius_min_m: 0.08,
             align_radius_per_m: 0.05,
             align_dwell_s: 0.5,
@@ -573,6 +587,11 @@ impl Default for MissionConfig {
         }
     }
 }
+
+/// How far Align lets the height sink below its reference before it climbs back, m
+/// (`MissionConfig::align_height_gain_per_s`): the deck's heave and the height's noise stay inside
+/// it, so a settled Align flies the paper's constant height.
+pub const ALIGN_SINK_BAND_M: f64 = 0.25;
 
 impl MissionConfig {
     /// The height-dependent alignment radius `max(align_radius_min_m, align_radius_per_m * h)`,
@@ -897,6 +916,8 @@ impl ControllerConfig {
         range("mission.land_abort_dwell_s", m.land_abort_dwell_s, 0.0, 10.0)?;
         range("mission.land_lost_timeout_s", m.land_lost_timeout_s, 0.05, 10.0)?;
         range("mission.commit_height_m", m.commit_height_m, 0.0, 5.0)?;
+        range("mission.align_min_height_m", m.align_min_height_m, 0.0, 50.0)?;
+        range("mission.align_height_gain_per_s", m.align_height_gain_per_s, 0.0, 5.0)?;
         range("mission.touchdown_height_m", m.touchdown_height_m, 0.0, 5.0)?;
         if m.touchdown_height_m >= m.commit_height_m && m.commit_height_m > 0.0 {
             return Err(bad("mission.touchdown_height_m", m.touchdown_height_m, "must be below mission.commit_height_m"));

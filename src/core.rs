@@ -153,16 +153,19 @@ pub struct Controller {
 /// and scheduling (PX4 SIH on loopback: about 1 ms). Only the delay beyond it lowers the gains.
 pub const DESIGN_LINK_DELAY_S: f64 = 0.02;
 /// The extra one-way delay that halves the gains, s ([`delay_gain_factor`]).
-pub const DELAY_HALVING_S: f64 = 0.1;
+pub const DELAY_HALVING_S: f64 = 0.2;
 
 /// The factor on the horizontal loop's gain for an extra one-way link delay `extra_s` (each way):
 /// `1 / (1 + extra_s / DELAY_HALVING_S)`. Kp and the velocity-error feedback gain take it, Ki its
 /// square (the integral's crossover moves with Kp's), Kd stays. With PX4 SIH's fitted plant
-/// (`scripts/loop-margin.py`, K 0.8, τ 0.6 s, L 0.19 s, Kp 2 Ki 1 Kd 0.6 k_v 1: 42° and 6.1 dB at
-/// no extra delay) an extra 0.1 / 0.2 / 0.3 s each way (plant, telemetry and prediction delays
-/// all longer by it) left 10.8° / −20° / −52° and 1.2 / −2 / −5 dB unscaled (the Align ↔ Explore
-/// limit cycle of `boatland-sim faults` latency-100), and 61° / 72° / 78° with 6.5 / 6.4 / 6.2
-/// dB scaled: the design's gain margin is kept, at the price of a slower loop.
+/// (`scripts/loop-margin.py --kp 2 --ki 1 --kd 0.6 --k 1 --plant-delay 0.19`, K 0.8, τ 0.6 s:
+/// 42.4° and 6.1 dB at no extra delay) an extra 0.08 / 0.18 / 0.28 s each way (plant, telemetry
+/// and prediction delays all longer by it: `--plant-delay 0.19+x --le 0.05+x --lv 0.05+x`) left
+/// 17° / −15° / −46° and 2.0 / −1.5 / −4.4 dB unscaled (the Align ↔ Explore limit cycle of
+/// `boatland-sim faults` latency-100), and 42° / 45° / 49° with 4.8 / 4.1 / 3.8 dB scaled (0.71 /
+/// 0.53 / 0.42): the design's phase margin is kept, at the price of a slower loop. A halving delay
+/// of 0.1 s (0.26 at 0.28 s: 77°, crossover 0.61 rad/s) left the error wandering 0.3–0.8 m in
+/// Align for 20 s at 300 ms (too slow for the estimate's drifts), and the landing never came.
 pub fn delay_gain_factor(extra_s: f64) -> f64 {
     if extra_s.is_finite() && extra_s > 0.0 {
         1.0 / (1.0 + extra_s / DELAY_HALVING_S)
@@ -201,8 +204,11 @@ impl Controller {
 
     /// The link's measured one-way delay (half the TIMESYNC round trip), s: beyond
     /// [`DESIGN_LINK_DELAY_S`] it lowers the horizontal loop's gains ([`delay_gain_factor`]).
-    /// The simulator's core never gets one (its delays are the world's, designed for).
+    /// The simulator's episode sets the world's telemetry latency (which its setpoints take too).
+    /// The estimator allows for the whole delay ([`TargetEstimator::set_link_delay`]).
     pub fn set_link_delay(&mut self, one_way_s: f64) {
+        self.estimator.set_link_delay(one_way_s);
+        self.guidance.set_link_delay(one_way_s);
         self.extra_delay_s = if one_way_s.is_finite() { (one_way_s - DESIGN_LINK_DELAY_S).clamp(0.0, 1.0) } else { 0.0 };
     }
 
@@ -250,13 +256,14 @@ impl Controller {
         let horizontal_error = est.relative_level_m.map(|p| p.x.hypot(p.y)).filter(|e| e.is_finite());
         let situation = Situation {
             now_s: now,
-            target_age_s: est.target_age_s,
+            target_age_s: est.target_overdue_s,
             horizontal_error_m: horizontal_error,
             height_m: est.height_m,
             vertical_speed_mps: est.drone_velocity_ned_mps.map(|v| v.z),
             landed: inputs.landed,
             command: inputs.command,
             time_went_backwards: went_back,
+            radius_scale: 1.0 / f,
         };
         let transition = self.mission.step(&situation);
         if let Some(t) = &transition {
@@ -590,8 +597,8 @@ mod tests {
         assert_eq!(delay_gain_factor(0.0), 1.0);
         assert_eq!(delay_gain_factor(f64::NAN), 1.0);
         assert_eq!(delay_gain_factor(-1.0), 1.0);
-        assert!((delay_gain_factor(0.1) - 0.5).abs() < 1e-12);
-        assert!((delay_gain_factor(0.3) - 0.25).abs() < 1e-12);
+        assert!((delay_gain_factor(0.2) - 0.5).abs() < 1e-12);
+        assert!((delay_gain_factor(0.6) - 0.25).abs() < 1e-12);
         let mut c = Controller::new(ControllerConfig::default(), Box::new(ConstantSchedule::new(Gains { kp: 2.0, ki: 1.0, kd: 0.6, beta_s: 2.15 })));
         let tick = |c: &mut Controller, t: f64| c.tick(&Inputs { now_s: t, attitude: &[], velocity_ned_mps: &[], position_ned_m: &[], range_m: &[], landed: None, observations: &[], command: None });
         tick(&mut c, 0.0);
@@ -599,7 +606,7 @@ mod tests {
         c.set_link_delay(DESIGN_LINK_DELAY_S);
         tick(&mut c, 0.05);
         assert_eq!(c.last_status.gains.kp, 2.0, "the design's delay changes nothing");
-        c.set_link_delay(DESIGN_LINK_DELAY_S + 0.1);
+        c.set_link_delay(DESIGN_LINK_DELAY_S + DELAY_HALVING_S);
         tick(&mut c, 0.1);
         let g = c.last_status.gains;
         assert!((g.kp - 1.0).abs() < 1e-12 && (g.ki - 0.25).abs() < 1e-12 && g.kd == 0.6, "{g:?}");

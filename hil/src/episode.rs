@@ -216,6 +216,9 @@ pub fn run_episode_with(
         )),
     };
     let mut controller = Controller::new(scenario.controller.clone(), schedule);
+    // The delay the daemon measures with TIMESYNC on its link (half the round trip): the world's
+    // telemetry latency, which the setpoints take too.
+    controller.set_link_delay(world.config().telemetry.latency_s);
     let camera = scenario.controller.camera;
     let pose_options = PoseOptions::default();
 

@@ -109,6 +109,11 @@ pub struct TargetEstimate {
     pub velocity_valid: bool,
     /// Time since the last accepted observation's capture, s (>= 0).
     pub target_age_s: Option<f64>,
+    /// `target_age_s` less the link's measured one-way delay ([`TargetEstimator::set_link_delay`]),
+    /// s (>= 0). A 300 ms link makes every LANDING_TARGET 300 ms old on arrival, and a camera
+    /// frame waits as long for the attitude of its capture; the loss rules (`target_valid`, the
+    /// mission's lost timeouts) mean "no new observation", so they look at this one.
+    pub target_overdue_s: Option<f64>,
     /// Time since the last accepted observation *arrived* (was taken in), s (>= 0): how long
     /// the target has gone unseen, whatever the camera path's latency. A 90 ms pipeline (a real
     /// webcam and detector, or the bridge's frames under load) makes every observation 90 ms
@@ -245,7 +250,20 @@ pub struct TargetEstimator {
     ground_rejections: u32,
     innovation: Option<Vector3<f64>>,
     counters: EstimatorCounters,
+    /// The link's measured one-way delay, s ([`TargetEstimator::set_link_delay`]).
+    link_delay_s: f64,
+    /// Observations waiting for the attitude of their capture time, oldest first (at most
+    /// [`DEFERRED_MAX`]; see [`TargetEstimator::set_link_delay`]).
+    deferred: VecDeque<TargetObservation>,
 }
+
+/// How many observations wait for their telemetry at most (0.5 s of a 30 fps camera); beyond
+/// it the oldest is dropped (and counted).
+const DEFERRED_MAX: usize = 16;
+
+/// The longest link delay the estimator allows for, s: a longer measurement is taken as this
+/// (the freshness limits stretch by the delay, and no further).
+pub const MAX_LINK_DELAY_S: f64 = 0.5;
 
 fn finite3(v: &Vector3<f64>) -> bool {
     v.iter().all(|x| x.is_finite())
@@ -275,7 +293,31 @@ impl TargetEstimator {
             ground_rejections: 0,
             innovation: None,
             counters: EstimatorCounters::default(),
+            link_delay_s: 0.0,
+            deferred: VecDeque::with_capacity(DEFERRED_MAX),
         }
+    }
+
+    /// The link's measured one-way delay (half the TIMESYNC round trip), s; 0 until measured,
+    /// and in the simulator (whose world's delays are inside the limits). Everything that comes
+    /// over the link (attitude, velocity, position, range, LANDING_TARGET) is that much older on
+    /// arrival than the camera's own frames, so
+    /// - the freshness limits of link-borne samples (`range.timeout_s`,
+    ///   `estimate.telemetry_timeout_s`, the target's lost timeout for LANDING_TARGET) count
+    ///   from the capture time plus this delay: at 300 ms every range sample was stale on
+    ///   arrival, and the height was lost for good;
+    /// - the range's height is predicted over it to the tick with the drone's own vertical
+    ///   motion (descending at 1.5 m/s, a 0.3 s old range is 0.45 m high);
+    /// - an observation captured after the newest attitude waits (in order, at most
+    ///   [`DEFERRED_MAX`], for at most the delay plus `estimate.max_telemetry_gap_s`) until the
+    ///   attitude of its capture time has arrived: the camera's frames are not delayed by the
+    ///   link, and without the attitude of their capture every one of them was dropped (the
+    ///   board never seen at 300 ms). So every observation is used a link delay late, and the
+    ///   loss rules allow for it in `target_overdue_s`.
+    ///
+    /// Clamped to [0, [`MAX_LINK_DELAY_S`]]; a non-finite value is 0.
+    pub fn set_link_delay(&mut self, one_way_s: f64) {
+        self.link_delay_s = if one_way_s.is_finite() { one_way_s.clamp(0.0, MAX_LINK_DELAY_S) } else { 0.0 };
     }
 
     /// Forgets the target and the boat velocity (keeps the telemetry histories).
@@ -295,6 +337,7 @@ impl TargetEstimator {
     /// longer describe the past).
     pub fn reset_all(&mut self) {
         self.reset_target();
+        self.deferred.clear();
         self.attitude.clear();
         self.velocity.clear();
         self.position.clear();
@@ -379,7 +422,18 @@ impl TargetEstimator {
             }
         }
         for obs in inputs.observations {
-            self.observe(obs, now);
+            if self.deferred.len() == DEFERRED_MAX {
+                self.deferred.pop_front();
+                self.counters.observations_dropped += 1;
+            }
+            self.deferred.push_back(*obs);
+        }
+        while let Some(obs) = self.deferred.front().copied() {
+            if self.waits_for_telemetry(&obs, now) {
+                break;
+            }
+            self.deferred.pop_front();
+            self.observe(&obs, now);
         }
         self.counters.window_len = self.window_len();
     }
@@ -408,6 +462,14 @@ impl TargetEstimator {
         }
         let w = if b.time_s > a.time_s { (t_s - a.time_s) / (b.time_s - a.time_s) } else { 1.0 };
         Some(v(a) + (v(b) - v(a)) * w)
+    }
+
+    /// An observation captured after the newest attitude, while the link's delay may still bring
+    /// it (never without a measured delay).
+    fn waits_for_telemetry(&self, obs: &TargetObservation, now: f64) -> bool {
+        let tc = obs.capture_time_s();
+        let behind = self.attitude.latest().is_none_or(|a| a.time_s < tc);
+        self.link_delay_s > 0.0 && tc.is_finite() && behind && now - tc <= self.link_delay_s + self.cfg.max_telemetry_gap_s
     }
 
     fn observe(&mut self, obs: &TargetObservation, now: f64) {
@@ -576,8 +638,9 @@ impl TargetEstimator {
         if t_s <= last.time_s {
             return self.position.at(t_s, self.cfg.max_telemetry_gap_s);
         }
-        let v = self.velocity.latest().filter(|v| t_s - v.time_s < self.cfg.telemetry_timeout_s).map_or(Vector3::zeros(), |v| v.value);
-        (t_s - last.time_s < self.cfg.telemetry_timeout_s).then(|| last.value + v * (t_s - last.time_s))
+        let fresh_s = self.cfg.telemetry_timeout_s + self.link_delay_s;
+        let v = self.velocity.latest().filter(|v| t_s - v.time_s < fresh_s).map_or(Vector3::zeros(), |v| v.value);
+        (t_s - last.time_s < fresh_s).then(|| last.value + v * (t_s - last.time_s))
     }
 
     /// The boat velocity (NED, m/s) the feed-forward and the prediction use, valid or not.
@@ -702,7 +765,8 @@ impl TargetEstimator {
         let yaw = self.attitude.at(now_s, f64::INFINITY).map_or(0.0, |a| a.yaw_rad);
         let to_level = rot_z(-yaw);
         let age = self.fix.map(|f| (now_s - f.time_s).max(0.0)).filter(|a| a.is_finite());
-        let target_valid = age.is_some_and(|a| a < self.lost_timeout_s);
+        let overdue = age.map(|a| (a - self.link_delay_s).max(0.0));
+        let target_valid = overdue.is_some_and(|a| a < self.lost_timeout_s);
         let relative_ned = if now_s.is_finite() { self.predict_ned(now_s) } else { None };
         let relative_level = relative_ned.map(|r| to_level * r);
         let velocity_valid = self.velocity_valid();
@@ -714,14 +778,21 @@ impl TargetEstimator {
         let drone_velocity = self
             .velocity
             .latest()
-            .filter(|v| now_s - v.time_s < self.cfg.telemetry_timeout_s)
+            .filter(|v| now_s - v.time_s < self.cfg.telemetry_timeout_s + self.link_delay_s)
             .map(|v| v.value);
         let camera_h = match relative_level {
             Some(p) if target_valid && p.z.is_finite() => Some((p.z - self.range_cfg.camera_height_offset_m).max(0.0)),
             _ => None,
         };
         let range_h = match self.range {
-            Some(r) if (now_s - r.time_s) < self.range_cfg.timeout_s => Some((r.range_m * r.tilt_cos - self.range_cfg.offset_m).max(0.0)),
+            Some(r) if (now_s - r.time_s) < self.range_cfg.timeout_s + self.link_delay_s => {
+                // Predicted over the link's delay with the drone's own vertical motion (the
+                // odometry: integrated where samples exist, the newest velocity after them).
+                let ahead = (now_s - r.time_s).clamp(0.0, self.link_delay_s);
+                let sunk = self.odometry.at(r.time_s + ahead).z - self.odometry.at(r.time_s).z;
+                let sunk = if sunk.is_finite() { sunk } else { 0.0 };
+                Some((r.range_m * r.tilt_cos - self.range_cfg.offset_m - sunk).max(0.0))
+            }
             _ => None,
         };
         let (height_m, height_source) = match (range_h, camera_h) {
@@ -738,6 +809,7 @@ impl TargetEstimator {
             target_valid,
             velocity_valid,
             target_age_s: age,
+            target_overdue_s: overdue,
             target_unseen_s: self.fix.map(|f| (now_s - f.arrived_s).max(0.0)).filter(|a| a.is_finite()),
             relative_level_m: relative_level,
             relative_ned_m: relative_ned,
@@ -1237,6 +1309,60 @@ mod tests {
         // Neither: no height.
         let est = e.estimate(2.5);
         assert_eq!((est.height_m, est.height_source), (None, HeightSource::None));
+    }
+
+    #[test]
+    fn a_measured_link_delay_stretches_the_freshness_limits_and_predicts_the_height() {
+        // 300 ms each way (`boatland-sim faults` latency-300): every sample over the link is
+        // 0.3 s old on arrival. Descending at 1.5 m/s, range 2.15 m (2.0 m high) captured at
+        // 0.65 s, seen at 1.0 s.
+        let a = [att(0.65, 0.0, 0.0, 0.0)];
+        let v = [Timed::new(0.6, Vector3::new(0.0, 0.0, 1.5)), Timed::new(0.65, Vector3::new(0.0, 0.0, 1.5))];
+        let r = [Timed::new(0.65, 2.15)];
+        let lt = [level(0.62, 0.5, 0.0, 2.15)];
+        // Unmeasured: the range is stale (0.35 s >= 0.3 s), the height the board's, the target
+        // still valid on its capture age (0.38 s < 0.5 s), the velocity fresh (0.35 < 0.5 s).
+        let mut e = TargetEstimator::new(&cfg_no_mount());
+        let est = feed(&mut e, Feed { now: 1.0, att: &a, vel: &v, range: &r, obs: &lt });
+        assert_eq!(est.height_source, HeightSource::Camera);
+        assert!(est.target_valid && (est.target_overdue_s.unwrap() - 0.38).abs() < 1e-9);
+        // Measured: the range counts, predicted 0.3 s on (1.5 m/s: 0.45 m lower, not 0.35 s:
+        // the prediction covers the link's delay, no more); the LANDING_TARGET is 0.08 s overdue.
+        let mut e = TargetEstimator::new(&cfg_no_mount());
+        e.set_link_delay(0.3);
+        let est = feed(&mut e, Feed { now: 1.0, att: &a, vel: &v, range: &r, obs: &lt });
+        assert_eq!(est.height_source, HeightSource::Range);
+        assert!((est.height_m.unwrap() - (2.0 - 0.45)).abs() < 1e-9, "{:?}", est.height_m);
+        assert!((est.target_overdue_s.unwrap() - 0.08).abs() < 1e-9 && (est.target_age_s.unwrap() - 0.38).abs() < 1e-9);
+        // The limits stretch by the delay and no further: range stale from 0.3 + 0.3 s on, the
+        // target invalid from 0.5 + 0.3 s, the velocity from 0.5 + 0.3 s.
+        let est = e.estimate(0.65 + 0.6 - 1e-6);
+        assert_eq!(est.height_source, HeightSource::Range);
+        let est = e.estimate(0.65 + 0.6 + 1e-6);
+        assert_ne!(est.height_source, HeightSource::Range);
+        assert!(e.estimate(0.62 + 0.8 - 1e-6).target_valid && !e.estimate(0.62 + 0.8 + 1e-6).target_valid);
+        assert!(e.estimate(0.65 + 0.8 - 1e-6).drone_velocity_ned_mps.is_some() && e.estimate(0.65 + 0.8 + 1e-6).drone_velocity_ned_mps.is_none());
+        // A camera frame captured at 0.9 s waits for the attitude of 0.9 s (0.3 s later), then
+        // counts; without a delay it is used (or dropped) at once.
+        let mut e = TargetEstimator::new(&cfg_no_mount());
+        e.set_link_delay(0.3);
+        let frame = [cam(0.9, Vector3::new(0.0, 0.0, 2.15))];
+        let est = feed(&mut e, Feed { now: 0.95, att: &[att(0.6, 0.0, 0.0, 0.0)], vel: &[], range: &[], obs: &frame });
+        assert_eq!((est.target_age_s, est.counters.observations_accepted, est.counters.observations_dropped), (None, 0, 0));
+        let est = feed(&mut e, Feed { now: 1.2, att: &[att(0.85, 0.0, 0.0, 0.0), att(0.95, 0.0, 0.0, 0.0)], vel: &[], range: &[], obs: &[] });
+        assert_eq!(est.counters.observations_accepted, 1);
+        assert!((est.target_age_s.unwrap() - 0.3).abs() < 1e-9 && est.target_overdue_s.unwrap() < 1e-9);
+        // One whose attitude never comes is dropped once the delay and the gap have passed.
+        let est = feed(&mut e, Feed { now: 1.25, att: &[], vel: &[], range: &[], obs: &[cam(1.2, Vector3::new(0.0, 0.0, 2.15))] });
+        assert_eq!(est.counters.observations_dropped, 0);
+        let est = feed(&mut e, Feed { now: 1.2 + 0.4 + 1e-6, att: &[], vel: &[], range: &[], obs: &[] });
+        assert_eq!(est.counters.observations_dropped, 1);
+        // An absurd or non-finite delay is clamped.
+        for (d, expected) in [(f64::NAN, 0.0), (-1.0, 0.0), (7.0, MAX_LINK_DELAY_S)] {
+            let mut e = TargetEstimator::new(&cfg_no_mount());
+            e.set_link_delay(d);
+            assert_eq!(e.link_delay_s, expected);
+        }
     }
 
     #[test]

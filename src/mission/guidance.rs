@@ -11,14 +11,18 @@
 //!   that the drone arrives over it at the boat's speed. Before the boat velocity is valid the
 //!   prediction is where the target was last seen and there is no feed-forward.
 //! - Align: `ramp(PID(e)) + feed-forward` while t_align < beta (the paper's ramp on the PID's
-//!   output; the measured boat velocity is matched at once), pass-through after; v_z = 0 (constant height). While the ramp holds the command back
-//!   towards the error, the PID does not integrate on that axis (`control.ramp_holds_integrator`).
+//!   output; the measured boat velocity is matched at once), pass-through after; v_z = 0
+//!   (constant height), but never sinking more than `config::ALIGN_SINK_BAND_M` below
+//!   `max(the height Align began at, mission.align_min_height_m)`: below that it climbs back
+//!   (`mission.align_height_gain_per_s`). While the ramp holds the command back towards the
+//!   error, the PID does not integrate on that axis (`control.ramp_holds_integrator`).
 //! - Land: feed-forward + PID(e), no ramp; v_z from the tanh descent along a reference height,
 //!   with a PI term on the measured height above it (`descent.height_gain_per_s`; 0 without a
 //!   height); below the commit height with the target unseen (no observation arrived for
 //!   `descent.blind_after_s`), at least `descent.blind_drop_mps`; never above the stall bound
 //!   (`descent.stall_bound`: a speed from which the autopilot, left without setpoints, still
-//!   reaches the deck at `descent.stall_touchdown_mps`).
+//!   reaches the deck at `descent.stall_touchdown_mps`), its time stretched by the link's
+//!   measured round trip ([`Guidance::set_link_delay`]).
 //! - Yaw (Align, Land): `yaw_gain_per_s` × the board's yaw relative to the heading; 0 without a
 //!   fresh board pose.
 //!
@@ -34,7 +38,7 @@
 //! saturate the command; without a fresh velocity or a target it is skipped.
 
 use super::{Phase, Transition};
-use crate::config::{ControllerConfig, MissionConfig, RampConfig};
+use crate::config::{ControllerConfig, MissionConfig, RampConfig, ALIGN_SINK_BAND_M};
 use crate::control::descent::StallBound;
 use crate::control::{Gains, HorizontalPid, PidLimits, Ramp, RampParams, TanhDescent};
 use crate::estimate::TargetEstimate;
@@ -73,6 +77,10 @@ pub struct Guidance {
     blind_drop: (f64, f64),
     /// Land's bound for a stall (`descent.stall_bound`).
     stall: Option<StallBound>,
+    /// The link's measured one-way delay, s ([`Guidance::set_link_delay`]).
+    link_delay_s: f64,
+    /// Align's height floor reference, m (set on its first tick with a height).
+    align_reference_m: Option<f64>,
     /// The feed-forward of the last tick, level frame, m/s (Align's ramp restarts from the
     /// command minus it).
     last_ff: [f64; 2],
@@ -156,8 +164,18 @@ impl Guidance {
             ramp_holds_integrator: cfg.control.ramp_holds_integrator,
             blind_drop: (cfg.descent.blind_drop_mps, cfg.descent.blind_after_s),
             stall: Option::<StallBound>::from(&cfg.descent),
+            link_delay_s: 0.0,
+            align_reference_m: None,
             last_ff: [0.0; 2],
         }
+    }
+
+    /// The link's measured one-way delay, s (0 until measured; clamped to
+    /// [0, `estimate::MAX_LINK_DELAY_S`]). A setpoint that slows the descent reaches the autopilot
+    /// that much later, and its effect is seen that much later again: the stall bound's time
+    /// (`descent.stall_time_s`) grows by the round trip.
+    pub fn set_link_delay(&mut self, one_way_s: f64) {
+        self.link_delay_s = if one_way_s.is_finite() { one_way_s.clamp(0.0, crate::estimate::MAX_LINK_DELAY_S) } else { 0.0 };
     }
 
     /// Resets every controller.
@@ -165,30 +183,50 @@ impl Guidance {
         self.pid.reset();
         self.ramp.start([0.0, 0.0]);
         self.height_tracking.reset();
+        self.align_reference_m = None;
     }
 
     /// Entry actions of a phase. `flying_mps` is the horizontal velocity commanded last tick
     /// (level frame): Align's ramp starts from it so the command does not jump.
     /// - Explore: the PID restarts (no derivative kick when a target reappears).
-    /// - Align: the ramp restarts from `flying_mps` minus the last feed-forward; the PID keeps its integrator (coming back
-    ///   from Land it holds the boat-speed compensation).
+    /// - Align: the ramp restarts from `flying_mps` minus the last feed-forward, the height
+    ///   floor from the next height; the PID keeps its integrator (coming back from Land it
+    ///   holds the boat-speed compensation).
     /// - Land: nothing (tracking continues).
     /// - Idle, Abort: everything resets.
     /// - Touchdown: nothing (it keeps tracking the deck until the disarm).
     pub fn on_enter(&mut self, t: &Transition, flying_mps: [f64; 2]) {
         match t.to {
             Phase::Explore => self.pid.reset(),
-            Phase::Align => self.ramp.start([flying_mps[0] - self.last_ff[0], flying_mps[1] - self.last_ff[1]]),
+            Phase::Align => {
+                self.ramp.start([flying_mps[0] - self.last_ff[0], flying_mps[1] - self.last_ff[1]]);
+                self.align_reference_m = None;
+            }
             Phase::Land => self.height_tracking.reset(),
             Phase::Idle | Phase::Abort => self.reset(),
             Phase::Touchdown => {}
         }
     }
 
+    /// Align's v_z (down): 0, or a climb back once the height `h` has sunk more than
+    /// [`ALIGN_SINK_BAND_M`] below the reference (`max(first height, align_min_height_m)`), at
+    /// `align_height_gain_per_s` × the shortfall beyond the band, at most `search_climb_mps`.
+    fn align_floor(&mut self, h: Option<f64>) -> f64 {
+        let m = self.mission;
+        let Some(h) = h.filter(|h| h.is_finite()) else { return 0.0 };
+        let r = *self.align_reference_m.get_or_insert(h.max(m.align_min_height_m));
+        let short = r - ALIGN_SINK_BAND_M - h;
+        if short > 0.0 {
+            -(m.align_height_gain_per_s * short).min(m.search_climb_mps)
+        } else {
+            0.0
+        }
+    }
+
     /// The setpoint of this tick, before limits.
     pub fn setpoint(&mut self, inp: &GuidanceInput<'_>) -> Setpoint {
         let est = inp.estimate;
-        let m = &self.mission;
+        let m = self.mission;
         let ff = est.boat_velocity_level_mps.map_or([0.0; 2], |v| [v.x * m.feedforward_gain, v.y * m.feedforward_gain]);
         self.last_ff = ff;
         let err = est.relative_level_m.map(|p| [p.x, p.y]);
@@ -252,7 +290,7 @@ impl Guidance {
                     let held = |k: usize| (v[k] - out[k]).abs() > self.ramp_cfg.deadband_mps && (v[k] - out[k]) * e[k] > 0.0;
                     self.pid.hold_integrator([held(0), held(1)]);
                 }
-                (add(out, ff), 0.0)
+                (add(out, ff), self.align_floor(est.height_m))
             }
             Phase::Land => {
                 let v = match err {
@@ -267,7 +305,7 @@ impl Guidance {
                 let down = if blind && committed { down.max(drop) } else { down };
                 // Never faster than a stall could survive (`descent.stall_bound`).
                 let down = match (self.stall, est.height_m) {
-                    (Some(b), Some(h)) => down.min(b.max_speed_mps(h)),
+                    (Some(b), Some(h)) => down.min(StallBound { hold_after_s: b.hold_after_s + 2.0 * self.link_delay_s, ..b }.max_speed_mps(h)),
                     _ => down,
                 };
                 (v, down)
@@ -368,6 +406,67 @@ mod tests {
         // last sighting, with no feed-forward (it used to hold and let the boat drive away).
         let v = explore_setpoint([4.0, 3.0], None);
         assert!(v[0] > 0.0 && v[1] > 0.0 && (v[0] / v[1] - 4.0 / 3.0).abs() < 1e-6, "{v:?}");
+    }
+
+    /// One tick of `phase` at height `h` (target 0.1 m off, level frame), after `g`'s history.
+    fn tick(g: &mut Guidance, phase: Phase, h: f64) -> Setpoint {
+        use nalgebra::Vector3;
+        let cfg = ControllerConfig::default();
+        let mut est = crate::estimate::TargetEstimator::new(&cfg).estimate(0.0);
+        est.relative_level_m = Some(Vector3::new(0.1, 0.0, h));
+        est.target_age_s = Some(0.05);
+        est.target_unseen_s = Some(0.05);
+        est.height_m = Some(h);
+        let gains = Gains { kp: 2.0, ki: 1.0, kd: 0.6, beta_s: 2.15 };
+        g.setpoint(&GuidanceInput { phase, time_in_phase_s: 5.0, dt_s: 0.05, estimate: &est, gains, feedback_factor: 1.0 })
+    }
+
+    fn enter(g: &mut Guidance, to: Phase) {
+        g.on_enter(&Transition { time_s: 0.0, from: Phase::Land, to, reason: super::super::Reason::ErrorGrew }, [0.0; 2]);
+    }
+
+    #[test]
+    fn align_climbs_back_once_it_sank_below_its_floor() {
+        let m = MissionConfig::default();
+        let mut g = Guidance::new(&ControllerConfig::default());
+        // Entered at 2.4 m (from Land, still sinking): v_z 0 while within the band below it...
+        enter(&mut g, Phase::Align);
+        assert_eq!(tick(&mut g, Phase::Align, 2.4).velocity_level_mps[2], 0.0);
+        assert_eq!(tick(&mut g, Phase::Align, 2.4 - ALIGN_SINK_BAND_M + 1e-9).velocity_level_mps[2], 0.0);
+        // ... a climb at the gain beyond it, at most search_climb_mps.
+        let vz = tick(&mut g, Phase::Align, 2.0).velocity_level_mps[2];
+        assert!((vz + m.align_height_gain_per_s * (2.4 - ALIGN_SINK_BAND_M - 2.0)).abs() < 1e-12, "{vz}");
+        assert_eq!(tick(&mut g, Phase::Align, 0.7).velocity_level_mps[2], -m.search_climb_mps);
+        // Never a descent above the reference (the paper's constant height).
+        assert_eq!(tick(&mut g, Phase::Align, 3.5).velocity_level_mps[2], 0.0);
+        // Entered low down: the reference is align_min_height_m.
+        enter(&mut g, Phase::Align);
+        assert_eq!(tick(&mut g, Phase::Align, 0.5).velocity_level_mps[2], -(m.align_height_gain_per_s * (m.align_min_height_m - ALIGN_SINK_BAND_M - 0.5)));
+        // Gain 0: the paper's v_z = 0 whatever the height.
+        let mut cfg = ControllerConfig::default();
+        cfg.mission.align_height_gain_per_s = 0.0;
+        let mut g = Guidance::new(&cfg);
+        enter(&mut g, Phase::Align);
+        tick(&mut g, Phase::Align, 3.0);
+        assert_eq!(tick(&mut g, Phase::Align, 0.3).velocity_level_mps[2], 0.0);
+    }
+
+    #[test]
+    fn a_measured_link_delay_slows_the_descent_by_the_stall_bound() {
+        // Held up at 1.5 m for 2 s (an estimate bias), the height tracking pushes the descent
+        // to the stall bound; a 0.3 s link lowers the bound (its time + the 0.6 s round trip).
+        let cfg = ControllerConfig::default();
+        let b = Option::<StallBound>::from(&cfg.descent).unwrap();
+        let pushed = |delay: f64| {
+            let mut g = Guidance::new(&cfg);
+            g.set_link_delay(delay);
+            enter(&mut g, Phase::Land);
+            (0..40).map(|_| tick(&mut g, Phase::Land, 1.5).velocity_level_mps[2]).last().unwrap()
+        };
+        let (fast, slow) = (pushed(0.0), pushed(0.3));
+        assert!((fast - b.max_speed_mps(1.5)).abs() < 1e-12, "{fast}");
+        let bound = StallBound { hold_after_s: b.hold_after_s + 0.6, ..b }.max_speed_mps(1.5);
+        assert!(slow < fast - 0.1 && (slow - bound).abs() < 1e-12, "{slow} {fast} {bound}");
     }
 
     #[test]

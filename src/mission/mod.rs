@@ -22,10 +22,12 @@
 //! - [`Reason::SearchTimeout`]: Explore and Align together for `search_timeout_s` since the start
 //!   or the last Land → Abort (a target seen on and off, never landed on).
 //!
-//! Align (ramp + PID at constant height):
+//! Align (ramp + PID at constant height, never sinking far below where it began; the guidance
+//! doc):
 //! - [`Reason::TargetLost`]: target age >= `lost_timeout_s` (or no target) → Explore.
 //! - [`Reason::Aligned`]: the height is known and the horizontal error < the alignment radius
-//!   `max(align_radius_min_m, align_radius_per_m * h)` for `align_dwell_s` → Land.
+//!   `max(align_radius_min_m, align_radius_per_m * h)` (× the situation's `radius_scale`, 1
+//!   unless the link is slow) for `align_dwell_s` → Land.
 //!
 //! Land (tanh descent + PID):
 //! - [`Reason::AutopilotLanded`]: the autopilot reports landed → Touchdown.
@@ -38,8 +40,8 @@
 //!   minimum at the deck, as PX4 SIH's reads 0 cm there — does not take the drone back up):
 //!   - [`Reason::LandTargetLost`]: target age >= `land_lost_timeout_s` → Align (which holds the
 //!     altitude; its own `TargetLost` rule then takes it to Explore).
-//!   - [`Reason::ErrorGrew`]: error > `land_abort_factor` × the alignment radius for
-//!     `land_abort_dwell_s` → Align.
+//!   - [`Reason::ErrorGrew`]: error > `land_abort_factor` × the alignment radius (× the
+//!     situation's `radius_scale`) for `land_abort_dwell_s` → Align.
 //!
 //! Touchdown and Abort stay until Start. Never does: I/O, clocks, computing velocities (that is
 //! [`guidance`]).
@@ -132,7 +134,8 @@ pub struct Transition {
 pub struct Situation {
     /// The tick's time, s.
     pub now_s: f64,
-    /// Time since the target was last observed, s (None: no target at all).
+    /// Time since the target was last observed, s (None: no target at all): the capture age
+    /// less the link's delay for LANDING_TARGET (`TargetEstimate::target_overdue_s`).
     pub target_age_s: Option<f64>,
     /// Horizontal error (norm of the predicted target's level x, y), m.
     pub horizontal_error_m: Option<f64>,
@@ -146,6 +149,13 @@ pub struct Situation {
     pub command: Option<MissionCommand>,
     /// The tick's time is earlier than the previous tick's.
     pub time_went_backwards: bool,
+    /// The factor on the alignment radius in the `Aligned` and `ErrorGrew` rules, >= 1 (a
+    /// smaller or non-finite value counts as 1): `1 / core::delay_gain_factor`. A loop slowed
+    /// for a long link tracks that much looser (the estimate's wandering errors are rejected
+    /// later): at 300 ms each way the error wandered 0.1–0.5 m in Align for 40 s at 2 m, never
+    /// inside the 10 cm radius for the dwell, and a Land that grew to 0.45 m was taken for a
+    /// diverging one (`boatland-sim faults` latency-300, issue 12).
+    pub radius_scale: f64,
 }
 
 /// How little the measured height may change during `touchdown_dwell_s` for the drone to count
@@ -241,6 +251,7 @@ impl Mission {
         }
         let h = s.height_m.filter(|h| h.is_finite());
         let radius = c.align_radius_m(h);
+        let radius_scale = if s.radius_scale.is_finite() { s.radius_scale.max(1.0) } else { 1.0 };
         let age = s.target_age_s.filter(|a| a.is_finite());
         match self.phase {
             Phase::Idle | Phase::Touchdown | Phase::Abort => None,
@@ -257,7 +268,7 @@ impl Mission {
                 if !age.is_some_and(|a| a < c.lost_timeout_s) {
                     return Some((Phase::Explore, Reason::TargetLost));
                 }
-                let inside = h.is_some() && s.horizontal_error_m.is_some_and(|e| e < radius);
+                let inside = h.is_some() && s.horizontal_error_m.is_some_and(|e| e < radius * radius_scale);
                 dwell(&mut self.aligned_since_s, inside, now, c.align_dwell_s).then_some((Phase::Land, Reason::Aligned))
             }
             Phase::Land => {
@@ -291,7 +302,7 @@ impl Mission {
                 if above_commit && !age.is_some_and(|a| a < c.land_lost_timeout_s) {
                     return Some((Phase::Align, Reason::LandTargetLost));
                 }
-                let diverged = above_commit && s.horizontal_error_m.is_some_and(|e| e > c.land_abort_factor * radius);
+                let diverged = above_commit && s.horizontal_error_m.is_some_and(|e| e > c.land_abort_factor * radius * radius_scale);
                 dwell(&mut self.diverged_since_s, diverged, now, c.land_abort_dwell_s).then_some((Phase::Align, Reason::ErrorGrew))
             }
         }
@@ -448,6 +459,33 @@ mod tests {
         assert_eq!(m.step(&far(10.799_999)), None);
         let t = m.step(&far(10.8)).unwrap();
         assert_eq!((t.to, t.reason), (Phase::Align, Reason::ErrorGrew));
+    }
+
+    #[test]
+    fn a_slow_link_widens_the_radii() {
+        // 300 ms each way: gains × 0.42, radii × 2.4 (abort: 0.45 m → 1.08 m at 3 m).
+        let scale = 1.0 / crate::core::delay_gain_factor(0.28);
+        let mut m = started(Phase::Land, 10.0);
+        let at = |t: f64, e: f64, k: f64| Situation { horizontal_error_m: Some(e), radius_scale: k, ..sit(t) };
+        let edge = 0.45 * scale;
+        assert_eq!(m.step(&at(10.5, edge, scale)), None);
+        assert_eq!(m.step(&at(11.0, edge, scale)), None);
+        assert_eq!(m.step(&at(11.1, edge + 1e-6, scale)), None);
+        assert!(m.step(&at(11.4, edge + 1e-6, scale)).is_some());
+        // Aligned inside the widened radius (0.15 m → 0.36 m at 3 m) for the dwell.
+        let mut m = started(Phase::Align, 10.0);
+        assert_eq!(m.step(&at(10.5, 0.15 * scale - 1e-6, scale)), None);
+        let t = m.step(&at(11.0, 0.15 * scale - 1e-6, scale)).unwrap();
+        assert_eq!(t.reason, Reason::Aligned);
+        // Below 1 or broken: the plain radii.
+        for k in [0.5, f64::NAN, 0.0] {
+            let mut m = started(Phase::Land, 10.0);
+            assert_eq!(m.step(&at(10.5, 0.450_001, k)), None);
+            assert!(m.step(&at(10.8, 0.450_001, k)).is_some(), "{k}");
+            let mut m = started(Phase::Align, 10.0);
+            assert_eq!(m.step(&at(10.5, 0.151, k)), None);
+            assert_eq!(m.step(&at(11.5, 0.151, k)), None);
+        }
     }
 
     #[test]
