@@ -212,6 +212,17 @@ impl Controller {
         self.extra_delay_s = if one_way_s.is_finite() { (one_way_s - DESIGN_LINK_DELAY_S).clamp(0.0, 1.0) } else { 0.0 };
     }
 
+    /// The boat's track, to carry over a restart of the process ([`TargetEstimator::track`]).
+    pub fn track(&self) -> Option<crate::estimate::Track> {
+        self.estimator.track()
+    }
+
+    /// Takes in a track from before a restart (`time_s` on this core's clock) as a lost fix
+    /// ([`TargetEstimator::seed`]); false when refused.
+    pub fn seed_track(&mut self, track: &crate::estimate::Track, now_s: f64) -> bool {
+        self.estimator.seed(track, now_s)
+    }
+
     /// The configuration in use.
     pub fn config(&self) -> &ControllerConfig {
         &self.config

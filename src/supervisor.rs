@@ -30,7 +30,9 @@
 //!   `reengage_attempts` times per `land`; the core restarts in Explore (it still knows where the boat was going). Any other mode (a
 //!   pilot took over), an `abort`, a disarm or the window passing ends it, said in the log.
 //!   The autopilot leaving the mode while the daemon ran (a pilot's switch, a failsafe of its
-//!   own) never re-engages.
+//!   own) never re-engages. A daemon that was killed or crashed in flight is the same outage
+//!   ([`Event::Restarted`]: its successor reads its mission file): the window counts from the
+//!   old daemon's last word, and the attempts are shared across the restarts of one landing.
 //!
 //! Times are seconds on the daemon's monotonic clock. Every limit is inclusive: a timeout fires
 //! at exactly its limit (the tests step one microsecond before and at each).
@@ -194,6 +196,9 @@ pub enum Event<'a> {
     LinkGap { gap_s: f64 },
     /// Every tick, after the core's.
     Core(CoreOutput),
+    /// At start: the daemon before this one stopped `ago_s` ago while it was flying a landing
+    /// (its mission file, `mission.state_file`), after `resumes` restarts of that landing.
+    Restarted { ago_s: f64, resumes: u32 },
 }
 
 /// What the daemon does for the supervisor, in order.
@@ -361,6 +366,17 @@ impl Supervisor {
                 self.outage_at = Some((now, "the daemon's stall"));
                 if self.offboard != Offboard::Off {
                     out.push(Action::Info(format!("the daemon did not run for {gap_s:.1} s")));
+                }
+            }
+            Event::Restarted { ago_s, resumes } => {
+                let fresh = ago_s.is_finite() && (0.0..=self.cfg.reengage_window_s).contains(&ago_s);
+                if !fresh {
+                    out.push(Action::Info(format!("not resuming the landing of the daemon before: it stopped {ago_s:.1} s ago (mission.reengage_window_s {} s)", self.cfg.reengage_window_s)));
+                } else if resumes >= self.cfg.reengage_attempts {
+                    out.push(Action::Error(format!("not resuming the landing of the daemon before: it was resumed {resumes} times already (mission.reengage_attempts {})", self.cfg.reengage_attempts)));
+                } else {
+                    self.reengaged = resumes;
+                    self.await_resume(now - ago_s, "the daemon's restart", &mut out);
                 }
             }
             Event::LinkGap { gap_s } => {

@@ -453,6 +453,7 @@ pub fn daemon_config(port: u16, frames: Option<std::net::SocketAddr>, dir: &Path
     link.insert("tlog_dir".into(), d("tlog"));
     section(&mut v, "socket")?.insert("path".into(), d("boatland.sock"));
     section(&mut v, "logs")?.insert("dir".into(), d("logs"));
+    section(&mut v, "mission")?.insert("state_file".into(), d("mission.json"));
     if let Some(a) = frames {
         let camera = section(&mut v, "camera")?;
         camera.insert("source".into(), toml::Value::String("stream".into()));
@@ -587,20 +588,26 @@ pub fn run_flight(opts: &DemoOptions) -> anyhow::Result<Flight> {
     }
     std::fs::write(&config, text)?;
     let socket = dir.join("boatland.sock");
-    let daemon = Command::new(&boatland)
-        .args(["run", "--config"])
-        .arg(&config)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::from(std::fs::File::create(dir.join("daemon.log"))?))
-        .spawn()
-        .with_context(|| format!("starting the daemon {}", boatland.display()))?;
+    // Every start appends to one log (a restart after a SIGKILL, as systemd would do it).
+    let log_path = dir.join("daemon.log");
+    let spawn_daemon = || -> anyhow::Result<std::process::Child> {
+        let log = std::fs::OpenOptions::new().create(true).append(true).open(&log_path)?;
+        Command::new(&boatland)
+            .args(["run", "--config"])
+            .arg(&config)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::from(log))
+            .spawn()
+            .with_context(|| format!("starting the daemon {}", boatland.display()))
+    };
+    let daemon = spawn_daemon()?;
     let daemon_started = Instant::now();
     let daemon_pid = daemon.id();
     guard.add("daemon", daemon);
     let fail = |guard: &Guard, e: anyhow::Error| -> anyhow::Error { e.context(format!("daemon log (last lines):\n{}", guard.daemon_log_tail())) };
 
-    let flown = fly(opts, &socket, &lines, mock_boot, deadline, &mut guard);
+    let flown = fly(opts, &socket, &lines, mock_boot, deadline, &mut guard, &spawn_daemon);
     let flown = match flown {
         Ok(f) => f,
         Err(e) => return Err(fail(&guard, e)),
@@ -681,6 +688,10 @@ struct Flown {
     process_fault_done: bool,
 }
 
+/// After a SIGKILL the daemon is started again this much later, as systemd does it
+/// (`Restart=on-failure`, `RestartSec=2` in systemd/boatland.service).
+pub const RESTART_AFTER_KILL: Duration = Duration::from_secs(2);
+
 /// Does `fault` to process `pid`; for a stop, sleeps through it (draining the mock's lines into
 /// `last`) and continues it.
 fn do_process_fault(fault: ProcessFaultKind, pid: u32, lines: &mpsc::Receiver<String>, last: &mut serde_json::Value) {
@@ -712,6 +723,7 @@ fn fly(
     mock_boot: Instant,
     deadline: Instant,
     guard: &mut Guard,
+    spawn_daemon: &dyn Fn() -> anyhow::Result<std::process::Child>,
 ) -> anyhow::Result<Flown> {
     let step = Duration::from_millis(100);
     let alive = |guard: &mut Guard| -> anyhow::Result<()> {
@@ -791,17 +803,37 @@ fn fly(
     let land = std::thread::spawn(move || -> anyhow::Result<()> { Conn::open(&sock, Duration::from_secs(15))?.command(r#"{"cmd":"land"}"#) });
     let mut land = Some(land);
     let mut boat_speed_estimate_mps = None;
-    let daemon_pid = guard.children.iter().find(|(n, _)| *n == "daemon").map(|(_, c)| c.id());
+    let mut daemon_pid = guard.children.iter().find(|(n, _)| *n == "daemon").map(|(_, c)| c.id());
     let mut last_status = serde_json::Value::Null;
     let mut last_summary = serde_json::Value::Null;
     let mut pending_fault = opts.process_fault;
+    // The daemon is down (SIGKILLed, not restarted yet); it was killed once; when.
     let mut daemon_killed = false;
+    let mut was_killed = false;
+    let mut killed_at: Option<Instant> = None;
     let (summary, touchdown_seen, daemon_cpu_at_touchdown_s) = loop {
         if land.as_ref().is_some_and(|h| h.is_finished()) {
             let done = land.take().unwrap().join().map_err(|_| anyhow!("the land request panicked"))?;
-            if !daemon_killed {
+            if !was_killed {
                 done?;
             }
+        }
+        if killed_at.is_some_and(|t| t.elapsed() >= RESTART_AFTER_KILL) {
+            // systemd's `Restart=on-failure` with `RestartSec=2` (systemd/boatland.service).
+            let child = spawn_daemon()?;
+            daemon_pid = Some(child.id());
+            guard.add("daemon", child);
+            killed_at = None;
+            let up_by = Instant::now() + Duration::from_secs(10);
+            while !boatland::daemon::client::listening(socket) {
+                alive(guard)?;
+                if Instant::now() > up_by.min(deadline) {
+                    bail!("the restarted daemon did not create its socket {}", socket.display());
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            conn = Conn::open(socket, Duration::from_secs(15))?;
+            daemon_killed = false;
         }
         if !daemon_killed {
             let s = status(&mut conn)?;
@@ -830,6 +862,8 @@ fn fly(
                 pending_fault = None;
                 if f.kind == ProcessFaultKind::Kill {
                     daemon_killed = true;
+                    was_killed = true;
+                    killed_at = Some(Instant::now());
                     // Reap it, so that `alive` does not count the kill as an early exit.
                     guard.children.retain_mut(|(n, c)| {
                         if *n == "daemon" {
@@ -865,7 +899,7 @@ fn fly(
     if let Some(h) = land {
         if h.is_finished() {
             let done = h.join().map_err(|_| anyhow!("the land request panicked"))?;
-            if !daemon_killed {
+            if !was_killed {
                 done?;
             }
         }

@@ -355,6 +355,13 @@ pub struct MissionSection {
     /// PX4 SIH the daemon re-engaged a vehicle that had reached its ground after a stall, before
     /// the land detector said ON_GROUND (2026-12-22).
     pub reengage_min_height_m: f64,
+    /// The mission file (`daemon::mission_file`): where the daemon says, on every phase change
+    /// and once a second in flight, whether it is flying a landing and the boat's last track,
+    /// so that a successor started by systemd after a crash resumes it (within
+    /// `reengage_window_s`, within `reengage_attempts` over all restarts of one landing).
+    /// Default `/var/lib/boatland/mission.json` (systemd's `StateDirectory=boatland`; its
+    /// directory is created if missing). Empty: no file, a restarted daemon does not resume.
+    pub state_file: PathBuf,
 }
 
 /// See [`MissionSection::takeoff_altitude`].
@@ -379,6 +386,7 @@ impl Default for MissionSection {
             reengage_attempts: 2,
             reengage_window_s: 30.0,
             reengage_min_height_m: 0.5,
+            state_file: PathBuf::from("/var/lib/boatland/mission.json"),
         }
     }
 }

@@ -103,7 +103,17 @@ pub(crate) struct ControlLoop {
     range: Vec<Timed<f64>>,
     observations: Vec<TargetObservation>,
     last_attitude: Option<Timed<Attitude>>,
+    /// The mission file (`mission.state_file`; None: empty key): when it was last written
+    /// (daemon seconds; None: not since the start, and never before a first `land`), how many
+    /// restarts this landing has been resumed after, and whether its write failure was logged.
+    mission_file: Option<std::path::PathBuf>,
+    mission_written_s: Option<f64>,
+    resumes: u32,
+    mission_file_error_said: bool,
 }
+
+/// While flying, the mission file is rewritten at least this often, s.
+const MISSION_FILE_PERIOD_S: f64 = 1.0;
 
 /// A gap between two control ticks this long is a stall of the daemon (its period is 50 ms;
 /// a loaded machine delays ticks by tens of ms, a stopped process by seconds), s.
@@ -239,6 +249,7 @@ fn outcome(r: Result<CommandOutcome, LinkError>) -> Outcome {
 impl ControlLoop {
     pub(crate) fn new(link: LinkHandle, config: Arc<DaemonConfig>, core: Controller) -> Self {
         let (done_tx, done_rx) = mpsc::unbounded_channel();
+        let mission_file = Some(config.mission.state_file.clone()).filter(|p| !p.as_os_str().is_empty());
         let supervisor = Supervisor::new(supervisor_config(&config), Flavour::Px4);
         Self {
             link,
@@ -274,7 +285,78 @@ impl ControlLoop {
             range: Vec::new(),
             observations: Vec::new(),
             last_attitude: None,
+            mission_file,
+            mission_written_s: None,
+            resumes: 0,
+            mission_file_error_said: false,
         }
+    }
+
+    /// At the first tick: a predecessor that was flying a landing (its mission file) is an
+    /// outage of ours to resume from (`supervisor::Event::Restarted`), and its boat track seeds
+    /// the core.
+    fn read_mission_file(&mut self, now_s: f64) -> Vec<Action> {
+        let Some(path) = self.mission_file.clone() else { return Vec::new() };
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            if let Err(e) = std::fs::create_dir_all(dir) {
+                tracing::warn!("mission file {}: cannot create its directory: {e}", path.display());
+            }
+        }
+        let file = match super::mission_file::read(&path) {
+            Ok(Some(f)) => f,
+            Ok(None) => return Vec::new(),
+            Err(e) => {
+                tracing::warn!("{e}: a landing in flight before this start is not resumed");
+                return Vec::new();
+            }
+        };
+        if !file.flying {
+            return Vec::new();
+        }
+        let now_unix = super::mission_file::unix_now_s();
+        let ago_s = now_unix - file.written_unix_s;
+        tracing::warn!("the daemon before this one was flying a landing ({}) {ago_s:.1} s ago, resumed {} times", file.phase, file.resumes);
+        let actions = self.supervisor.step(Event::Restarted { ago_s, resumes: file.resumes }, now_s);
+        if actions.iter().any(|a| matches!(a, Action::Info(t) if t.contains("will re-engage"))) {
+            self.resumes = file.resumes + 1;
+            if let Some(t) = file.track {
+                let seeded = self.core.seed_track(&t.to_track(now_s, now_unix), now_s);
+                tracing::info!("the boat's last track ({:.1} s old): {}", now_unix - t.capture_unix_s, if seeded { "taken in" } else { "refused (too old or implausible)" });
+            }
+            // Said at once, so that a crash loop uses the attempts up.
+            self.write_mission_file(now_s, true);
+        }
+        actions
+    }
+
+    /// Writes the mission file (once a `land` has started a mission, or a restart resumed one):
+    /// on `force`, else when flying and it is `MISSION_FILE_PERIOD_S` old.
+    fn write_mission_file(&mut self, now_s: f64, force: bool) {
+        let Some(path) = self.mission_file.clone() else { return };
+        let phase = self.core.phase();
+        let due = self.mission_written_s.is_some_and(|t| phase.is_flying() && now_s - t >= MISSION_FILE_PERIOD_S);
+        if !(force || due) {
+            return;
+        }
+        let now_unix = super::mission_file::unix_now_s();
+        let file = super::mission_file::MissionFile {
+            version: super::mission_file::VERSION,
+            // A resume in waiting counts as flying: a second crash before it re-engaged keeps it.
+            flying: phase.is_flying() || (self.resumes > 0 && phase == crate::mission::Phase::Idle && self.mission_written_s.is_none()),
+            phase: format!("{phase:?}").to_lowercase(),
+            written_unix_s: now_unix,
+            resumes: self.resumes,
+            track: self.core.track().map(|t| super::mission_file::TrackUnix::from_track(&t, now_s, now_unix)),
+        };
+        match super::mission_file::write(&path, &file) {
+            Ok(()) => self.mission_file_error_said = false,
+            Err(e) if !self.mission_file_error_said => {
+                self.mission_file_error_said = true;
+                tracing::warn!("{e}: a restarted daemon would not resume this landing");
+            }
+            Err(_) => {}
+        }
+        self.mission_written_s = Some(now_s);
     }
 
     /// Runs until shutdown; then hands the vehicle back (Hold) if it was flying OFFBOARD.
@@ -445,6 +527,11 @@ impl ControlLoop {
     fn tick(&mut self, ch: &mut Channels) {
         let now = Instant::now();
         let now_s = self.link.seconds(now);
+        if self.ticks == 0 {
+            let actions = self.read_mission_file(now_s);
+            let mut none = None;
+            self.apply(actions, None, &mut none);
+        }
         let mut command = self.queued.take();
         while let Ok(d) = self.done_rx.try_recv() {
             self.commands.retain(|(k, _)| *k != d.token);
@@ -529,7 +616,11 @@ impl ControlLoop {
                     )));
                 } else {
                     let event = match c {
-                        MissionCommand::Start => Event::Land,
+                        MissionCommand::Start => {
+                            // A new landing: its restarts are counted afresh.
+                            self.resumes = 0;
+                            Event::Land
+                        }
                         MissionCommand::Abort => Event::Abort,
                     };
                     let actions = self.supervisor.step(event, now_s);
@@ -604,6 +695,10 @@ impl ControlLoop {
         let mut next = None;
         self.apply(actions, None, &mut next);
         self.queued = next;
+        // A mission started by `land` or a resume is said on every phase change, and once a
+        // second while flying; an idle daemon never writes.
+        let started = out.transition.is_some_and(|t| t.from == crate::mission::Phase::Idle || self.mission_written_s.is_some());
+        self.write_mission_file(now_s, started);
         self.publish(&out, &state, now_s, ch, landed_flag);
     }
 

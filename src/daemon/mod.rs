@@ -45,6 +45,7 @@ pub mod config;
 pub mod control;
 pub mod csv;
 pub mod logging;
+pub mod mission_file;
 pub mod procfs;
 pub mod socket;
 pub mod status;

@@ -42,7 +42,7 @@
 use std::collections::VecDeque;
 
 use nalgebra::{Matrix3, Vector2, Vector3};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::history::History;
 use super::kalman::{BoatFilter, KalmanParams, Motion, Outcome};
@@ -255,6 +255,22 @@ pub struct TargetEstimator {
     /// Observations waiting for the attitude of their capture time, oldest first (at most
     /// [`DEFERRED_MAX`]; see [`TargetEstimator::set_link_delay`]).
     deferred: VecDeque<TargetObservation>,
+    /// The boat's ground velocity of a [`Track`] taken in ([`TargetEstimator::seed`]), used until
+    /// the ground filter has its own.
+    seeded_ground_mps: Option<Vector2<f64>>,
+}
+
+/// What the estimator knew of the boat, in the autopilot's frame, to be carried over a restart
+/// of the process ([`TargetEstimator::track`], [`TargetEstimator::seed`]): the last fix's
+/// capture time (on the clock of the estimator that gave it), where the board was relative to
+/// the drone (NED-aligned), the autopilot's position estimate then (`LOCAL_POSITION_NED`: the
+/// autopilot keeps that frame while the companion restarts) and the boat's ground velocity.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Track {
+    pub time_s: f64,
+    pub relative_ned_m: [f64; 3],
+    pub position_ned_m: [f64; 3],
+    pub ground_velocity_ned_mps: [f64; 2],
 }
 
 /// How many observations wait for their telemetry at most (0.5 s of a 30 fps camera); beyond
@@ -295,7 +311,47 @@ impl TargetEstimator {
             counters: EstimatorCounters::default(),
             link_delay_s: 0.0,
             deferred: VecDeque::with_capacity(DEFERRED_MAX),
+            seeded_ground_mps: None,
         }
+    }
+
+    /// The boat's track to carry over a restart: the last fix with the autopilot's position at
+    /// it and the ground filter's velocity (None without them).
+    pub fn track(&self) -> Option<Track> {
+        let f = self.fix?;
+        let p = f.position_m?;
+        let w = self.ground_velocity()?;
+        let t = Track { time_s: f.time_s, relative_ned_m: [f.rel_ned.x, f.rel_ned.y, f.rel_ned.z], position_ned_m: [p.x, p.y, p.z], ground_velocity_ned_mps: [w.x, w.y] };
+        let fin = t.time_s.is_finite() && t.relative_ned_m.iter().chain(&t.position_ned_m).chain(&t.ground_velocity_ned_mps).all(|x| x.is_finite());
+        fin.then_some(t)
+    }
+
+    /// Takes in a [`Track`] from before a restart, its `time_s` already on this estimator's
+    /// clock, as a lost fix: the prediction (module doc, 5.) carries it on in the ground frame
+    /// with its velocity until an observation replaces it. Refused (false) when the estimator
+    /// has a fix of its own, when anything is not finite, when the relative position or the
+    /// speed are beyond what an observation could give, or the track is older than
+    /// `estimate.reset_timeout_s`.
+    pub fn seed(&mut self, track: &Track, now_s: f64) -> bool {
+        let rel = Vector3::from(track.relative_ned_m);
+        let pos = Vector3::from(track.position_ned_m);
+        let w = Vector2::from(track.ground_velocity_ned_mps);
+        let age = now_s - track.time_s;
+        let ok = self.fix.is_none()
+            && finite3(&rel)
+            && finite3(&pos)
+            && w.iter().all(|x| x.is_finite())
+            && rel.norm() <= MAX_TARGET_DISTANCE_M
+            && w.norm() <= MAX_PLAUSIBLE_SPEED_MPS
+            && pos.norm() <= MAX_PLAUSIBLE_POSITION_M
+            && age.is_finite()
+            && (0.0..self.cfg.reset_timeout_s).contains(&age);
+        if ok {
+            let odometry_m = self.odometry.at(track.time_s);
+            self.fix = Some(Fix { time_s: track.time_s, rel_ned: rel, odometry_m, position_m: Some(pos), marker: MarkerUse::External, board_yaw_ned: None, arrived_s: track.time_s });
+            self.seeded_ground_mps = Some(w);
+        }
+        ok
     }
 
     /// The link's measured one-way delay (half the TIMESYNC round trip), s; 0 until measured,
@@ -323,6 +379,7 @@ impl TargetEstimator {
     /// Forgets the target and the boat velocity (keeps the telemetry histories).
     pub fn reset_target(&mut self) {
         self.fix = None;
+        self.seeded_ground_mps = None;
         self.vel_ref = None;
         self.window.clear();
         self.kalman = None;
@@ -629,6 +686,7 @@ impl TargetEstimator {
         self.ground
             .filter(|f| f.updates() >= self.cfg.min_velocity_samples.max(1) && f.velocity_sigma_mps() <= self.cfg.kalman_valid_velocity_sigma_mps)
             .map(|f| f.velocity())
+            .or(self.seeded_ground_mps)
     }
 
     /// The position estimate at `t_s`, extrapolated past the newest sample with the newest
@@ -1023,6 +1081,68 @@ mod tests {
         // With the position estimate as the ground-frame odometry: on the boat.
         let ground = blind_prediction_error(true);
         assert!(ground.xy().norm() < 0.3, "{ground:?}");
+    }
+
+    #[test]
+    fn a_track_carries_the_boat_over_a_restart() {
+        // A boat at 1 m/s north seen for 2 s from a drone hovering at the origin of the
+        // autopilot's frame; its track handed to a fresh estimator (a restarted daemon) whose
+        // clock reads 5 s less, 3 s later, the drone now 4 m north at 10 m up (the autopilot's
+        // position estimate, which outlives the companion).
+        let mut old = TargetEstimator::new(&ControllerConfig::default());
+        let truth = |t: f64| Vector3::new(2.0 + t, 0.0, 4.0);
+        let dt = 1.0 / 30.0;
+        for i in 0..=60 {
+            let t = i as f64 * dt;
+            let p = truth(t);
+            let inputs = Inputs {
+                now_s: t + 0.001,
+                attitude: &[att(t, 0.0, 0.0, 0.0)],
+                velocity_ned_mps: &[Timed::new(t, Vector3::zeros())],
+                position_ned_m: &[Timed::new(t, Vector3::zeros())],
+                range_m: &[],
+                landed: None,
+                observations: &[level(t, p.x, p.y, p.z)],
+                command: None,
+            };
+            old.update(&inputs);
+        }
+        let track = old.track().expect("a track with position and ground velocity");
+        assert!((track.ground_velocity_ned_mps[0] - 1.0).abs() < 0.1, "{track:?}");
+        let shift = 5.0;
+        let seeded = Track { time_s: track.time_s - shift, ..track };
+        let mut new = TargetEstimator::new(&ControllerConfig::default());
+        assert!(new.seed(&seeded, 2.0 + 3.0 - shift));
+        let now = 2.0 + 3.0 - shift;
+        let drone = Vector3::new(4.0, 0.0, -6.0);
+        let inputs = Inputs {
+            now_s: now,
+            attitude: &[att(now, 0.0, 0.0, 0.0)],
+            velocity_ned_mps: &[Timed::new(now, Vector3::zeros())],
+            position_ned_m: &[Timed::new(now, drone)],
+            range_m: &[],
+            landed: None,
+            observations: &[],
+            command: None,
+        };
+        new.update(&inputs);
+        let est = new.estimate(now);
+        assert!(!est.target_valid && (est.target_age_s.unwrap() - 3.0).abs() < 0.01);
+        // The board is at 2 + 5 = 7 m north of the origin: 3 m ahead of the drone.
+        let rel = est.relative_ned_m.unwrap();
+        assert!((rel.x - 3.0).abs() < 0.3 && rel.y.abs() < 0.1, "{rel:?}");
+        // A second seed, a fix of its own, or a broken or stale track are refused.
+        assert!(!new.seed(&seeded, now));
+        let mut fresh = TargetEstimator::new(&ControllerConfig::default());
+        for bad in [
+            Track { time_s: f64::NAN, ..seeded },
+            Track { relative_ned_m: [f64::INFINITY, 0.0, 0.0], ..seeded },
+            Track { ground_velocity_ned_mps: [500.0, 0.0], ..seeded },
+            Track { time_s: now - 25.0, ..seeded },
+            Track { time_s: now + 1.0, ..seeded },
+        ] {
+            assert!(!fresh.seed(&bad, now), "{bad:?}");
+        }
     }
 
     #[test]

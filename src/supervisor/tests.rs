@@ -606,3 +606,55 @@ fn after_a_gap_in_the_link_it_re_engages_from_the_failsafe_s_hold() {
     k.phase = Phase::Abort;
     assert!(k.tick(5.15).contains(&Action::StartStream));
 }
+
+#[test]
+fn after_a_restart_mid_landing_it_re_engages_within_the_window_and_the_shared_attempts() {
+    let window = SupervisorConfig::default().reengage_window_s;
+    // The daemon before stopped 3 s ago while flying: the vehicle in Hold, armed, in the air.
+    let mut k = Kit::new();
+    let a = k.sup.step(Event::Restarted { ago_s: 3.0, resumes: 0 }, 10.0);
+    assert!(infos(&a).iter().any(|i| i.starts_with("the daemon's restart: will re-engage") && i.contains("attempt 1 of 2")), "{a:?}");
+    let a = k.tick(10.1);
+    assert!(a.contains(&Action::StartStream), "{a:?}");
+    assert!(infos(&a).contains(&"re-engaging after the daemon's restart (attempt 1 of 2)"), "{a:?}");
+    let token = sent(&k.tick(10.1 + k.sup.cfg.min_stream_s), Request::VelocityMode).expect("mode asked");
+    k.sup.step(Event::Done { token, outcome: Outcome::Accepted }, 11.5);
+    k.in_mode(true);
+    assert!(k.tick(11.6).contains(&Action::Core(MissionCommand::Start)));
+
+    // The window counts from the old daemon's last word: stopped at 10 - 3 = 7 s, so the vehicle
+    // found in Hold only at 7 + window + 1 µs stays with the autopilot; at the limit it is taken.
+    for (at, taken) in [(7.0 + window, true), (7.0 + window + US, false)] {
+        let mut k = Kit::new();
+        k.vehicle.link = LinkState::Waiting;
+        k.sup.step(Event::Restarted { ago_s: 3.0, resumes: 0 }, 10.0);
+        k.tick(10.0);
+        k.vehicle.link = LinkState::Up;
+        let a = k.tick(at);
+        assert_eq!(a.contains(&Action::StartStream), taken, "{at}: {a:?}");
+    }
+    // Too old, or the attempts used up by earlier restarts of this landing: no resume, said.
+    let mut k = Kit::new();
+    let a = k.sup.step(Event::Restarted { ago_s: window + US, resumes: 0 }, 100.0);
+    assert!(infos(&a).iter().any(|i| i.contains("not resuming")), "{a:?}");
+    assert!(!k.tick(100.1).contains(&Action::StartStream));
+    let mut k = Kit::new();
+    let a = k.sup.step(Event::Restarted { ago_s: 1.0, resumes: 2 }, 100.0);
+    assert!(error(&a).is_some_and(|e| e.contains("resumed 2 times already")), "{a:?}");
+    assert!(!k.tick(100.1).contains(&Action::StartStream));
+    for ago in [f64::NAN, -1.0, f64::INFINITY] {
+        let mut k = Kit::new();
+        k.sup.step(Event::Restarted { ago_s: ago, resumes: 0 }, 100.0);
+        assert!(!k.tick(100.1).contains(&Action::StartStream), "{ago}");
+    }
+    // One attempt left after one restart: the second resume is the last.
+    let mut k = Kit::new();
+    let a = k.sup.step(Event::Restarted { ago_s: 1.0, resumes: 1 }, 100.0);
+    assert!(infos(&a).iter().any(|i| i.contains("attempt 2 of 2")), "{a:?}");
+    // A pilot's mode is never overridden by a restart either.
+    let mut k = Kit::new();
+    k.vehicle.mode_name = Some("POSCTL".into());
+    k.sup.step(Event::Restarted { ago_s: 1.0, resumes: 0 }, 100.0);
+    let a = k.tick(100.1);
+    assert!(!a.contains(&Action::StartStream) && infos(&a).iter().any(|i| i.contains("a pilot's choice")), "{a:?}");
+}

@@ -340,7 +340,7 @@ impl Daemon {
         let text = format!(
             "[link]\naddress = \"{address}\"\ntlog_dir = \"{d}/tlog\"\nlink_loss_timeout_s = 1.0\ncommand_ack_timeout_s = 0.3\n{link_keys}\n\n\
              [socket]\npath = \"{s}\"\n{socket_keys}\n\n[logs]\ndir = \"{d}/logs\"\nlevel = \"debug\"\n\n\
-             [mission]\ntakeoff_altitude = \"relative\"\n{extra}\n",
+             [mission]\ntakeoff_altitude = \"relative\"\nstate_file = \"{d}/mission.json\"\n{extra}\n",
             d = dir.display(),
             s = socket.display()
         );
