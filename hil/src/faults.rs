@@ -3,7 +3,8 @@
 //! take-off from its deck, `land` in the climb) with one fault: the mock's knobs (loss,
 //! latency, frame drops, gusts; a link cut, a camera cut or forged frames from another port
 //! started once the vehicle is in OFFBOARD at 2 m above the deck) or a signal to the daemon in
-//! Land at 2 m (SIGKILL; SIGSTOP for 2 s). Its verdict:
+//! Land at 2 m (SIGKILL, after which the daemon is started again 2 s later, as systemd's
+//! `Restart=on-failure` does; SIGSTOP for 2 s). Its verdict:
 //! - **landed**: the mock's touchdown on the deck, |vz| ≤ 1 m/s, tilt ≤ 25° (the demo's success);
 //! - **safe**: no touchdown within the window after `land` (60 s), the vehicle armed and in the
 //!   air, holding (Hold, or OFFBOARD with the daemon hovering), with how far from the deck it is
@@ -72,7 +73,7 @@ pub fn cells() -> Vec<Cell> {
         cell("link-cut-0.5s", "the link cut both ways for 0.5 s at 2 m", mock_fault("link-cut", 0.5), lt, true),
         cell("link-cut-5s", "the link cut both ways for 5 s at 2 m", mock_fault("link-cut", 5.0), lt, false),
         cell("camera-cut", "the camera dead from 2 m on", mock_fault("camera-cut", 120.0), cam, false),
-        signal("daemon-sigkill", "the daemon SIGKILLed in Land at 2 m", ProcessFaultKind::Kill, false),
+        signal("daemon-sigkill", "the daemon SIGKILLed in Land at 2 m, restarted 2 s later (systemd)", ProcessFaultKind::Kill, true),
         signal("daemon-sigstop-2s", "the daemon SIGSTOPped for 2 s in Land at 2 m", ProcessFaultKind::Stop(2.0), true),
         cell("forged-heartbeat", "HEARTBEAT (1/1, AUTO.LOITER) from another port, 20/s for 5 s", mock_fault("forge-heartbeat", 5.0), lt, true),
         cell("forged-target", "LANDING_TARGET from system 99, 20 m off, 20/s for 5 s", mock_fault("forge-target", 5.0), lt, true),

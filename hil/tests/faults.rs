@@ -1,8 +1,10 @@
 //! The fault matrix's quick cells (`boatland-sim faults --quick`), as `make test` flies them: the
 //! mock and the daemon as real processes, one fault each, mid-landing (issue 12). Every run must
 //! end landed or safe, never unsafe; the forged frames from another port must be dropped and
-//! counted by the daemon, and those landings go on. The other cells (loss, latency, gusts, long
-//! cuts, the daemon killed) take minutes in all: `boatland-sim faults` runs them (README).
+//! counted by the daemon, and those landings go on; a daemon killed in Land and restarted (as
+//! systemd does it) must resume the landing from its mission file. The other cells (loss,
+//! latency, gusts, long cuts, a dead camera) take minutes in all: `boatland-sim faults` runs
+//! them (README).
 //!
 //! It needs the daemon binary `boatland` next to `boatland-sim` (`cargo test --workspace`
 //! builds it).
@@ -19,7 +21,7 @@ fn the_quick_cells_end_landed_or_safe_and_forgeries_change_nothing() {
     let quick: Vec<&str> = faults::cells().iter().filter(|c| c.quick).map(|c| c.name).collect();
     assert_eq!(
         quick,
-        ["link-cut-0.5s", "daemon-sigstop-2s", "forged-heartbeat", "forged-target", "forged-command", "forged-on-ground"],
+        ["link-cut-0.5s", "daemon-sigkill", "daemon-sigstop-2s", "forged-heartbeat", "forged-target", "forged-command", "forged-on-ground"],
         "a quick cell added or removed: say here what it must give"
     );
     let json = std::env::temp_dir().join(format!("boatland-faults-{}.json", std::process::id()));
@@ -39,6 +41,13 @@ fn the_quick_cells_end_landed_or_safe_and_forgeries_change_nothing() {
             assert_eq!(verdict, "landed", "{cell}: {}", r["detail"]);
             let foreign = r["foreign_datagrams"].as_u64().unwrap_or(0);
             assert!(foreign >= 20, "{cell}: the forged datagrams were not seen and dropped: {}", r["detail"]);
+        }
+        if cell == "daemon-sigkill" {
+            // Killed in Land: any later Explore is the restarted daemon's (one that did not
+            // resume stays idle).
+            let detail = r["detail"].as_str().unwrap_or("");
+            let after_land = detail.split_once("phases ").and_then(|(_, p)| p.split_once("land")).map_or("", |(_, rest)| rest);
+            assert!(after_land.contains("explore"), "{cell}: the restarted daemon did not resume the landing: {detail}");
         }
     }
     assert!(out.status.success(), "boatland-sim faults exited with {}: {stderr}", out.status);
