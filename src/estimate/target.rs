@@ -354,14 +354,14 @@ impl TargetEstimator {
         ok
     }
 
-    /// The link's measured one-way delay (half the TIMESYNC round trip), s; 0 until measured,
-    /// and in the simulator (whose world's delays are inside the limits). Everything that comes
+    /// The link's measured one-way delay (half the TIMESYNC round trip), s; 0 until measured
+    /// (the simulator's episode gives the world's telemetry latency). Everything that comes
     /// over the link (attitude, velocity, position, range, LANDING_TARGET) is that much older on
     /// arrival than the camera's own frames, so
     /// - the freshness limits of link-borne samples (`range.timeout_s`,
-    ///   `estimate.telemetry_timeout_s`, the target's lost timeout for LANDING_TARGET) count
-    ///   from the capture time plus this delay: at 300 ms every range sample was stale on
-    ///   arrival, and the height was lost for good;
+    ///   `estimate.telemetry_timeout_s`) and the target's lost timeout count from the capture
+    ///   time plus this delay: at 300 ms every range sample was stale on arrival, and the height
+    ///   was lost for good;
     /// - the range's height is predicted over it to the tick with the drone's own vertical
     ///   motion (descending at 1.5 m/s, a 0.3 s old range is 0.45 m high);
     /// - an observation captured after the newest attitude waits (in order, at most
@@ -522,11 +522,13 @@ impl TargetEstimator {
     }
 
     /// An observation captured after the newest attitude, while the link's delay may still bring
-    /// it (never without a measured delay).
+    /// it (never without a measured delay, nor one stamped beyond `future_tolerance_s`: it would
+    /// hold up every later one).
     fn waits_for_telemetry(&self, obs: &TargetObservation, now: f64) -> bool {
         let tc = obs.capture_time_s();
         let behind = self.attitude.latest().is_none_or(|a| a.time_s < tc);
-        self.link_delay_s > 0.0 && tc.is_finite() && behind && now - tc <= self.link_delay_s + self.cfg.max_telemetry_gap_s
+        let plausible = tc.is_finite() && tc <= now + self.cfg.future_tolerance_s;
+        self.link_delay_s > 0.0 && plausible && behind && now - tc <= self.link_delay_s + self.cfg.max_telemetry_gap_s
     }
 
     fn observe(&mut self, obs: &TargetObservation, now: f64) {
@@ -1477,6 +1479,10 @@ mod tests {
         assert_eq!(est.counters.observations_dropped, 0);
         let est = feed(&mut e, Feed { now: 1.2 + 0.4 + 1e-6, att: &[], vel: &[], range: &[], obs: &[] });
         assert_eq!(est.counters.observations_dropped, 1);
+        // One stamped far ahead does not wait (it would hold up every later frame): dropped at
+        // once, and the next frame is not held behind it.
+        let est = feed(&mut e, Feed { now: 2.0, att: &[att(1.95, 0.0, 0.0, 0.0)], vel: &[], range: &[], obs: &[cam(100.0, Vector3::new(0.0, 0.0, 2.15)), cam(1.95, Vector3::new(0.0, 0.0, 2.15))] });
+        assert_eq!((est.counters.observations_dropped, est.counters.observations_accepted), (2, 2));
         // An absurd or non-finite delay is clamped.
         for (d, expected) in [(f64::NAN, 0.0), (-1.0, 0.0), (7.0, MAX_LINK_DELAY_S)] {
             let mut e = TargetEstimator::new(&cfg_no_mount());
