@@ -341,6 +341,11 @@ impl Supervisor {
         self.offboard
     }
 
+    /// A re-engagement is waiting (after an outage of ours, or a restart it accepted).
+    pub fn awaiting_resume(&self) -> bool {
+        self.resume.is_some()
+    }
+
     /// One event at `now` (s, the daemon's monotonic clock); the actions to carry out, in order.
     pub fn step(&mut self, event: Event<'_>, now: f64) -> Vec<Action> {
         let mut out = Vec::new();

@@ -317,7 +317,7 @@ impl ControlLoop {
         let ago_s = now_unix - file.written_unix_s;
         tracing::warn!("the daemon before this one was flying a landing ({}) {ago_s:.1} s ago, resumed {} times", file.phase, file.resumes);
         let actions = self.supervisor.step(Event::Restarted { ago_s, resumes: file.resumes }, now_s);
-        if actions.iter().any(|a| matches!(a, Action::Info(t) if t.contains("will re-engage"))) {
+        if self.supervisor.awaiting_resume() {
             self.resumes = file.resumes + 1;
             if let Some(t) = file.track {
                 let seeded = self.core.seed_track(&t.to_track(now_s, now_unix), now_s);

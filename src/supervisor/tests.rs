@@ -612,8 +612,10 @@ fn after_a_restart_mid_landing_it_re_engages_within_the_window_and_the_shared_at
     let window = SupervisorConfig::default().reengage_window_s;
     // The daemon before stopped 3 s ago while flying: the vehicle in Hold, armed, in the air.
     let mut k = Kit::new();
+    assert!(!k.sup.awaiting_resume());
     let a = k.sup.step(Event::Restarted { ago_s: 3.0, resumes: 0 }, 10.0);
     assert!(infos(&a).iter().any(|i| i.starts_with("the daemon's restart: will re-engage") && i.contains("attempt 1 of 2")), "{a:?}");
+    assert!(k.sup.awaiting_resume());
     let a = k.tick(10.1);
     assert!(a.contains(&Action::StartStream), "{a:?}");
     assert!(infos(&a).contains(&"re-engaging after the daemon's restart (attempt 1 of 2)"), "{a:?}");
@@ -641,6 +643,7 @@ fn after_a_restart_mid_landing_it_re_engages_within_the_window_and_the_shared_at
     let mut k = Kit::new();
     let a = k.sup.step(Event::Restarted { ago_s: 1.0, resumes: 2 }, 100.0);
     assert!(error(&a).is_some_and(|e| e.contains("resumed 2 times already")), "{a:?}");
+    assert!(!k.sup.awaiting_resume());
     assert!(!k.tick(100.1).contains(&Action::StartStream));
     for ago in [f64::NAN, -1.0, f64::INFINITY] {
         let mut k = Kit::new();
