@@ -137,7 +137,7 @@ pub fn read(path: &Path) -> Result<Option<MissionFile>, MissionFileError> {
     if !meta.file_type().is_file() {
         return Err(error(path, "is not a regular file"));
     }
-    let uid = std::fs::metadata("/proc/self").map(|m| m.uid()).map_err(|e| error(path, format!("cannot read the daemon's user id: {e}")))?;
+    let uid = super::procfs::own_uid().map_err(|e| error(path, format!("cannot read the daemon's user id: {e}")))?;
     if meta.uid() != uid {
         return Err(error(path, format!("belongs to uid {}, not to the daemon's user (uid {uid})", meta.uid())));
     }

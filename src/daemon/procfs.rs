@@ -1,5 +1,15 @@
 //! A process's CPU time and peak memory from Linux's `/proc` (for the demo's report, the mock's
-//! summary, the benchmarks and the tests; `None` where `/proc` is not there or unreadable).
+//! summary, the benchmarks and the tests; `None` where `/proc` is not there or unreadable), and
+//! the daemon's own user id (the files it trusts are its user's).
+
+/// The daemon's effective user id (the owner of `/proc/self`).
+///
+/// # Errors
+/// `/proc/self` unreadable.
+pub fn own_uid() -> std::io::Result<u32> {
+    use std::os::unix::fs::MetadataExt;
+    Ok(std::fs::metadata("/proc/self")?.uid())
+}
 
 /// User + system CPU seconds of process `pid` (`None`: this process) so far: fields 14 and 15 of
 /// `/proc/PID/stat`, read after the command name's closing parenthesis (a name may hold spaces

@@ -67,11 +67,6 @@ fn group_id(group: &str) -> Result<u32, String> {
         .ok_or_else(|| format!("no group {group:?} in /etc/group"))
 }
 
-/// The daemon's effective user id (the owner of `/proc/self`).
-fn own_uid() -> std::io::Result<u32> {
-    use std::os::unix::fs::MetadataExt;
-    Ok(std::fs::metadata("/proc/self")?.uid())
-}
 
 /// Binds the socket: creates the parent directory (it must then be the daemon user's own and
 /// not a symbolic link), replaces a stale socket file, refuses a live one or a symbolic link,
@@ -89,7 +84,7 @@ pub fn bind(path: &Path, group: Option<&str>) -> Result<UnixListener, DaemonErro
         if meta.file_type().is_symlink() {
             return Err(denied(format!("its directory {} is a symbolic link", parent.display())));
         }
-        let uid = own_uid().map_err(|e| err("cannot read the daemon's user id", e))?;
+        let uid = super::procfs::own_uid().map_err(|e| err("cannot read the daemon's user id", e))?;
         if meta.uid() != uid {
             return Err(denied(format!(
                 "its directory {} belongs to uid {}, not to the daemon's user (uid {uid}): another user could replace the socket",

@@ -15,4 +15,4 @@ pub mod kalman;
 pub mod target;
 
 pub use history::{History, Interpolate};
-pub use target::{EstimatorCounters, HeightSource, TargetEstimate, TargetEstimator, Track, MAX_LINK_DELAY_S};
+pub use target::{EstimatorCounters, HeightSource, TargetEstimate, TargetEstimator, Track, clamp_link_delay, MAX_LINK_DELAY_S};

@@ -281,6 +281,16 @@ const DEFERRED_MAX: usize = 16;
 /// (the freshness limits stretch by the delay, and no further).
 pub const MAX_LINK_DELAY_S: f64 = 0.5;
 
+/// A measured one-way link delay as the estimator and the guidance take it: clamped to
+/// [0, [`MAX_LINK_DELAY_S`]], a non-finite value as 0.
+pub fn clamp_link_delay(one_way_s: f64) -> f64 {
+    if one_way_s.is_finite() {
+        one_way_s.clamp(0.0, MAX_LINK_DELAY_S)
+    } else {
+        0.0
+    }
+}
+
 fn finite3(v: &Vector3<f64>) -> bool {
     v.iter().all(|x| x.is_finite())
 }
@@ -373,7 +383,7 @@ impl TargetEstimator {
     ///
     /// Clamped to [0, [`MAX_LINK_DELAY_S`]]; a non-finite value is 0.
     pub fn set_link_delay(&mut self, one_way_s: f64) {
-        self.link_delay_s = if one_way_s.is_finite() { one_way_s.clamp(0.0, MAX_LINK_DELAY_S) } else { 0.0 };
+        self.link_delay_s = clamp_link_delay(one_way_s);
     }
 
     /// Forgets the target and the boat velocity (keeps the telemetry histories).

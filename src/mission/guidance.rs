@@ -175,7 +175,7 @@ impl Guidance {
     /// that much later, and its effect is seen that much later again: the stall bound's time
     /// (`descent.stall_time_s`) grows by the round trip.
     pub fn set_link_delay(&mut self, one_way_s: f64) {
-        self.link_delay_s = if one_way_s.is_finite() { one_way_s.clamp(0.0, crate::estimate::MAX_LINK_DELAY_S) } else { 0.0 };
+        self.link_delay_s = crate::estimate::clamp_link_delay(one_way_s);
     }
 
     /// Resets every controller.

@@ -135,7 +135,7 @@ pub struct Situation {
     /// The tick's time, s.
     pub now_s: f64,
     /// Time since the target was last observed, s (None: no target at all): the capture age
-    /// less the link's delay for LANDING_TARGET (`TargetEstimate::target_overdue_s`).
+    /// less the link's measured delay (`TargetEstimate::target_overdue_s`).
     pub target_age_s: Option<f64>,
     /// Horizontal error (norm of the predicted target's level x, y), m.
     pub horizontal_error_m: Option<f64>,
